@@ -1,0 +1,361 @@
+"""The PyBullet scene of BlockPush: board, xArm6 with a cylinder effector, rod, blocks, camera.
+
+This module owns every simulator call, so the Gymnasium env above it reads as task logic.
+Geometry follows language-table (see ANCHORS.md): board x in [0.15, 0.60] m, y in
+[-0.3048, 0.3048] m with the robot base at the origin; effector cylinder r = 12.7 mm, 135 mm
+long, hanging from link 6 held at z = 0.145 m; 10 Hz control of 24 substeps of 1/240 s.
+
+Two choices keep a step cheap. The arm's detailed visual meshes (about 50k triangles) are
+swapped for pybullet_data's own convex collision meshes of the same links (about 2.8k), which
+look the same from the camera at a tenth of the rendering cost. The arm's links do not collide
+(they stay above the 3.81 cm blocks); only the effector cylinder touches the scene.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet
+import pybullet_data
+from pybullet_utils.bullet_client import BulletClient
+
+from push_env.shapes import (
+    BLOCK_FRICTION,
+    BLOCK_HEIGHT,
+    BLOCK_MASS,
+    ROD_COLOUR,
+    BlockSpec,
+    mesh_file,
+)
+
+BOARD_X = (0.15, 0.60)
+BOARD_Y = (-0.3048, 0.3048)
+BOARD_COLOUR = (0.22, 0.22, 0.24, 1.0)
+FLOOR_COLOUR = (0.55, 0.55, 0.58, 1.0)
+
+EFFECTOR_RADIUS = 0.0127
+EFFECTOR_LENGTH = 0.135
+EFFECTOR_Z = 0.145  # height of link 6, the cylinder's top
+EFFECTOR_COLOUR = (0.85, 0.85, 0.85, 1.0)
+
+ROD_HALF_EXTENTS = (0.00395, 0.00395, 0.076)
+
+TIME_STEP = 1.0 / 240.0
+SUBSTEPS = 24  # 10 Hz control
+
+# Language-table's camera: position (0.75, 0, 0.5), Euler (pi/5, pi, -pi/2), 180x320 with
+# fx = fy = 0.803 * 320.
+CAMERA_POSITION = (0.75, 0.0, 0.5)
+CAMERA_EULER = (math.pi / 5, math.pi, -math.pi / 2)
+REFERENCE_SIZE = (180, 320)
+REFERENCE_FOCAL = 0.803 * 320
+
+ARM_JOINTS = (1, 2, 3, 4, 5, 6)  # revolute joints; index 0 is the fixed world joint
+LINK6 = 6
+EFFECTOR_LINK = 7
+ARM_REST_POSE = (0.0, -0.25, -1.1, 0.0, 1.35, 0.0)
+ARM_FORCES = (50.0, 50.0, 32.0, 32.0, 32.0, 20.0)
+EFFECTOR_DOWN = pybullet.getQuaternionFromEuler((math.pi, 0.0, 0.0))
+
+
+def focal_length(image_size: tuple[int, int]) -> float:
+    """Focal length in pixels for an image size.
+
+    The reference 180x320 field of view is kept inside every frame: the focal length scales
+    with the tighter of the two ratios, so a 160x320 or 256x256 image sees at least the
+    reference view (and the whole board), never a crop of it.
+    """
+    h, w = image_size
+    return REFERENCE_FOCAL * min(h / REFERENCE_SIZE[0], w / REFERENCE_SIZE[1])
+
+
+def _light_arm_urdf() -> Path:
+    """The xArm6 URDF of pybullet_data, with light visuals and our cylinder at link 6.
+
+    Mesh paths become absolute so the rewritten file can live in a temporary folder.
+    """
+    xarm_dir = Path(pybullet_data.getDataPath()) / "xarm"
+    text = (xarm_dir / "xarm6_robot_white.urdf").read_text()
+    text = re.sub(
+        r"package://xarm_description/meshes/xarm6/visual/(\w+)\.stl",
+        lambda m: f"package://xarm_description/meshes/xarm6/collision/{m.group(1)}_vhacd.obj",
+        text,
+    )
+    text = text.replace("package://", f"{xarm_dir}/")
+    r, length = EFFECTOR_RADIUS, EFFECTOR_LENGTH
+    colour = " ".join(str(c) for c in EFFECTOR_COLOUR)
+    effector = f"""
+  <link name="effector">
+    <visual><origin xyz="0 0 0"/><geometry><cylinder radius="{r}" length="{length}"/></geometry>
+      <material name="EffectorGrey"><color rgba="{colour}"/></material></visual>
+    <collision><origin xyz="0 0 0"/><geometry><cylinder radius="{r}" length="{length}"/>
+      </geometry></collision>
+    <inertial><origin xyz="0 0 0"/><mass value="0.05"/>
+      <inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-5"/></inertial>
+  </link>
+  <joint name="effector_joint" type="fixed">
+    <parent link="link6"/><child link="effector"/><origin xyz="0 0 {length / 2}" rpy="0 0 0"/>
+  </joint>
+</robot>"""
+    text = text.replace("</robot>", effector)
+    path = Path(tempfile.mkdtemp(prefix="push_env_")) / "xarm6_light.urdf"
+    path.write_text(text)
+    return path
+
+
+def _load_backdrop(client: BulletClient) -> list[int]:
+    """The static backdrop into a client: the dark board and a lighter floor, visual only."""
+    cx, cy = (BOARD_X[0] + BOARD_X[1]) / 2, (BOARD_Y[0] + BOARD_Y[1]) / 2
+    half = ((BOARD_X[1] - BOARD_X[0]) / 2 + 0.03, (BOARD_Y[1] - BOARD_Y[0]) / 2 + 0.03, 0.01)
+    board = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=BOARD_COLOUR)
+    floor = client.createVisualShape(
+        pybullet.GEOM_BOX, halfExtents=(0.9, 0.9, 0.01), rgbaColor=FLOOR_COLOUR)
+    return [
+        client.createMultiBody(0, -1, board, basePosition=(cx, cy, -half[2])),
+        client.createMultiBody(0, -1, floor, basePosition=(0.3, 0, -0.05)),
+    ]
+
+
+# TinyRenderer leaves 1 - 6e-8 where nothing was drawn; every body in view lies far nearer.
+_EMPTY_DEPTH = 0.9999
+_BACKDROPS: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _backdrop(camera: Camera) -> np.ndarray:
+    """The backdrop seen by a camera, ``[H, W, 3]`` uint8, rendered once per process."""
+    key = (camera.height, camera.width)
+    if key not in _BACKDROPS:
+        client = BulletClient(connection_mode=pybullet.DIRECT)
+        try:
+            _load_backdrop(client)
+            _, _, rgba, _, _ = client.getCameraImage(
+                camera.width, camera.height, camera.view, camera.projection,
+                renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK)
+        finally:
+            client.disconnect()
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(camera.height, camera.width, 4)
+        _BACKDROPS[key] = np.ascontiguousarray(rgba[..., :3])
+    return _BACKDROPS[key]
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A fixed pinhole camera: PyBullet view and projection matrices for one image size."""
+
+    height: int
+    width: int
+    view: tuple[float, ...]
+    projection: tuple[float, ...]
+
+    @classmethod
+    def for_size(cls, image_size: tuple[int, int]) -> Camera:
+        h, w = image_size
+        orientation = np.array(pybullet.getMatrixFromQuaternion(
+            pybullet.getQuaternionFromEuler(CAMERA_EULER))).reshape(3, 3)
+        look = orientation @ np.array([0.0, 0.0, 1.0])
+        up = orientation @ np.array([0.0, -1.0, 0.0])
+        position = np.array(CAMERA_POSITION)
+        view = pybullet.computeViewMatrix(position, position + look, up)
+        fov = math.degrees(2 * math.atan(h / 2 / focal_length(image_size)))
+        projection = pybullet.computeProjectionMatrixFOV(fov, w / h, 0.05, 3.0)
+        return cls(h, w, tuple(view), tuple(projection))
+
+
+class Scene:
+    """A BlockPush world in its own PyBullet client.
+
+    Args:
+        blocks: the blocks to load, in a fixed order that defines their ids.
+        gui: open PyBullet's GUI instead of the headless DIRECT client.
+    """
+
+    def __init__(self, blocks: tuple[BlockSpec, ...], gui: bool = False):
+        self.blocks = blocks
+        self.client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        c = self.client
+        c.setTimeStep(TIME_STEP)
+        c.setGravity(0, 0, -9.81)
+        self._board_id = self._load_board()
+        if gui:  # the GUI shows the bodies themselves, not our rendered frames
+            _load_backdrop(c)
+        self.arm_id = c.loadURDF(
+            str(_light_arm_urdf()), useFixedBase=True,
+            flags=pybullet.URDF_ENABLE_CACHED_GRAPHICS_SHAPES,
+        )
+        for link in range(-1, c.getNumJoints(self.arm_id)):
+            if link != EFFECTOR_LINK:
+                c.setCollisionFilterGroupMask(self.arm_id, link, 0, 0)
+        c.setCollisionFilterPair(self.arm_id, self._board_id, EFFECTOR_LINK, -1, 0)
+        self._joint_lower, self._joint_upper = zip(
+            *(c.getJointInfo(self.arm_id, j)[8:10] for j in ARM_JOINTS), strict=True)
+        self.rod_id = self._load_rod()
+        self.block_ids = tuple(self._load_block(spec) for spec in blocks)
+        # Segmentation ids: 0 background (board, floor), 1..n blocks, then rod, effector, arm.
+        n = len(blocks)
+        self.segmentation_names = (
+            "background", *(b.name for b in blocks), "rod", "effector", "arm")
+        self._seg_lut = self._segmentation_lookup(n)
+
+    # ----------------------------------------------------------------------------- building
+    def _load_board(self) -> int:
+        # Collision: an infinite plane at z = 0 (plane-convex contacts are several times
+        # cheaper than box-convex ones). The board's look lives in the cached background.
+        c = self.client
+        plane = c.createCollisionShape(pybullet.GEOM_PLANE)
+        # A body without a visual shape is drawn from its collision shape (and even a
+        # transparent one fills the depth buffer), so give it a speck far out of view.
+        speck = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=(1e-4,) * 3,
+                                    visualFramePosition=(0, 0, -10))
+        return c.createMultiBody(0, plane, speck, basePosition=(0, 0, 0))
+
+    def _load_rod(self) -> int:
+        c = self.client
+        collision = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=ROD_HALF_EXTENTS)
+        visual = c.createVisualShape(
+            pybullet.GEOM_BOX, halfExtents=ROD_HALF_EXTENTS, rgbaColor=ROD_COLOUR)
+        # Mass 0: a static body, so neither the effector nor a block can move it.
+        return c.createMultiBody(0, collision, visual, basePosition=(0.4, 0, ROD_HALF_EXTENTS[2]))
+
+    def _load_block(self, spec: BlockSpec) -> int:
+        c = self.client
+        path = str(mesh_file(spec.shape))
+        collision = c.createCollisionShape(pybullet.GEOM_MESH, fileName=path)
+        visual = c.createVisualShape(pybullet.GEOM_MESH, fileName=path, rgbaColor=spec.rgba)
+        block = c.createMultiBody(BLOCK_MASS, collision, visual, basePosition=(0, 0, 1))
+        # Resting blocks may sleep (contacts with the board are most of a step's physics);
+        # any contact with a moving body wakes them.
+        c.changeDynamics(block, -1, lateralFriction=BLOCK_FRICTION,
+                         activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING)
+        return block
+
+    def _segmentation_lookup(self, n_blocks: int) -> dict[int, int]:
+        lut = {self.block_ids[i]: i + 1 for i in range(n_blocks)}
+        lut[self.rod_id] = n_blocks + 1
+        return lut
+
+    # ----------------------------------------------------------------------------- state
+    def set_pose(self, body: int, xy: np.ndarray, yaw: float, z: float) -> None:
+        quat = self.client.getQuaternionFromEuler((0.0, 0.0, float(yaw)))
+        self.client.resetBasePositionAndOrientation(body, (float(xy[0]), float(xy[1]), z), quat)
+        self.client.resetBaseVelocity(body, (0, 0, 0), (0, 0, 0))
+
+    def place_blocks(self, xy: np.ndarray, yaw: np.ndarray) -> None:
+        for block, p, a in zip(self.block_ids, xy, yaw, strict=True):
+            self.set_pose(block, p, a, BLOCK_HEIGHT / 2 + 1e-4)
+
+    def sleep_blocks(self) -> None:
+        """Put the (settled) blocks to sleep until something touches them."""
+        for block in self.block_ids:
+            self.client.changeDynamics(block, -1, activationState=pybullet.ACTIVATION_STATE_SLEEP)
+
+    def place_rod(self, xy: np.ndarray) -> None:
+        self.set_pose(self.rod_id, xy, 0.0, ROD_HALF_EXTENTS[2])
+
+    def _inverse_kinematics(self, xy: np.ndarray) -> list[float]:
+        joints = self.client.calculateInverseKinematics(
+            self.arm_id, LINK6, (float(xy[0]), float(xy[1]), EFFECTOR_Z), EFFECTOR_DOWN,
+            lowerLimits=self._joint_lower, upperLimits=self._joint_upper,
+            jointRanges=[u - lo for lo, u in zip(self._joint_lower, self._joint_upper,
+                                                 strict=True)],
+            restPoses=ARM_REST_POSE, maxNumIterations=50, residualThreshold=1e-5,
+        )
+        return list(joints)
+
+    def teleport_effector(self, xy: np.ndarray) -> None:
+        """Put the arm at rest with the effector over ``xy`` (a reset, not a motion)."""
+        for j, q in zip(ARM_JOINTS, ARM_REST_POSE, strict=True):
+            self.client.resetJointState(self.arm_id, j, q)
+        for _ in range(4):  # IK from the current pose: a few rounds converge exactly
+            joints = self._inverse_kinematics(xy)
+            for j, q in zip(ARM_JOINTS, joints, strict=True):
+                self.client.resetJointState(self.arm_id, j, q)
+        self.drive_effector(xy)
+
+    def drive_effector(self, xy: np.ndarray) -> None:
+        """Command the joints (position control) toward the effector set-point ``xy``."""
+        self.client.setJointMotorControlArray(
+            self.arm_id, ARM_JOINTS, pybullet.POSITION_CONTROL,
+            targetPositions=self._inverse_kinematics(xy), forces=ARM_FORCES,
+        )
+
+    def simulate(self, substeps: int = SUBSTEPS) -> None:
+        for _ in range(substeps):
+            self.client.stepSimulation()
+
+    def effector_xy(self) -> np.ndarray:
+        return np.array(self.client.getLinkState(self.arm_id, EFFECTOR_LINK)[0][:2])
+
+    def rod_xy(self) -> np.ndarray:
+        return np.array(self.client.getBasePositionAndOrientation(self.rod_id)[0][:2])
+
+    def block_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every block's xy ``[n, 2]`` and yaw ``[n]`` in the robot base frame."""
+        xy = np.empty((len(self.block_ids), 2))
+        yaw = np.empty(len(self.block_ids))
+        for i, block in enumerate(self.block_ids):
+            pos, quat = self.client.getBasePositionAndOrientation(block)
+            xy[i] = pos[:2]
+            yaw[i] = self.client.getEulerFromQuaternion(quat)[2]
+        return xy, yaw
+
+    # ----------------------------------------------------------------------------- camera
+    def render(self, camera: Camera, segmentation: bool = False
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+        """One frame: RGB ``[H, W, 3]`` uint8 and, if asked, segmentation ids ``[H, W]``.
+
+        TinyRenderer's cost grows with the pixels that triangles cover, and the board and floor
+        cover most of the frame. They never move, never occlude anything and cast no shadow,
+        so they are rendered once per camera (:func:`_backdrop`) and only the pixels that the
+        moving bodies cover are drawn each step. The result equals a frame of the whole scene
+        (:meth:`render_reference`; a test checks it pixel for pixel).
+        """
+        rgb, depth, seg = self._camera_image(camera, segmentation)
+        drawn = depth < _EMPTY_DEPTH
+        rgb = np.where(drawn[..., None], rgb, _backdrop(camera))
+        ids = None if seg is None else self._segmentation_ids(seg)
+        return rgb, ids
+
+    def render_reference(self, camera: Camera) -> np.ndarray:
+        """A frame of the whole scene, board and floor included, in one TinyRenderer call."""
+        backdrop = _load_backdrop(self.client)
+        try:
+            return self._camera_image(camera, False)[0]
+        finally:
+            for body in backdrop:
+                self.client.removeBody(body)
+
+    def _camera_image(self, camera: Camera, segmentation: bool
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        flags = (pybullet.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX if segmentation
+                 else pybullet.ER_NO_SEGMENTATION_MASK)
+        _, _, rgba, depth, seg = self.client.getCameraImage(
+            camera.width, camera.height, camera.view, camera.projection,
+            renderer=pybullet.ER_TINY_RENDERER, flags=flags,
+        )
+        shape = (camera.height, camera.width)
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(*shape, 4)[..., :3]
+        depth = np.asarray(depth, dtype=np.float32).reshape(shape)
+        return rgb, depth, (np.asarray(seg).reshape(shape) if segmentation else None)
+
+    def _segmentation_ids(self, raw: np.ndarray) -> np.ndarray:
+        raw = raw.astype(np.int64)  # [H, W]: body id + ((link + 1) << 24), -1 for nothing
+        body = np.where(raw >= 0, raw & ((1 << 24) - 1), -1)
+        link = np.where(raw >= 0, (raw >> 24) - 1, -2)
+        ids = np.zeros(raw.shape, dtype=np.int32)
+        for uid, sid in self._seg_lut.items():
+            ids[body == uid] = sid
+        n = len(self.block_ids)
+        on_arm = body == self.arm_id
+        ids[on_arm & (link == EFFECTOR_LINK)] = n + 2
+        ids[on_arm & (link != EFFECTOR_LINK)] = n + 3
+        return ids
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.disconnect()
+            self.client = None
