@@ -191,6 +191,9 @@ class Scene:
             if link != EFFECTOR_LINK:
                 c.setCollisionFilterGroupMask(self.arm_id, link, 0, 0)
         c.setCollisionFilterPair(self.arm_id, self._board_id, EFFECTOR_LINK, -1, 0)
+        # The arm is always driven: it never sleeps, so no sleep timer outlives an episode.
+        c.changeDynamics(self.arm_id, -1,
+                         activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING)
         self._joint_lower, self._joint_upper = zip(
             *(c.getJointInfo(self.arm_id, j)[8:10] for j in ARM_JOINTS), strict=True)
         self.rod_id = self._load_rod()
@@ -200,6 +203,9 @@ class Scene:
         self.segmentation_names = (
             "background", *(b.name for b in blocks), "rod", "effector", "arm")
         self._seg_lut = self._segmentation_lookup(n)
+        # A snapshot of the fresh world: restoring it before each episode clears the contact
+        # and solver caches of the last one, so a reset seed alone decides the episode.
+        self._fresh_state = c.saveState()
 
     # ----------------------------------------------------------------------------- building
     def _load_board(self) -> int:
@@ -228,7 +234,8 @@ class Scene:
         visual = c.createVisualShape(pybullet.GEOM_MESH, fileName=path, rgbaColor=spec.rgba)
         block = c.createMultiBody(BLOCK_MASS, collision, visual, basePosition=(0, 0, 1))
         # Resting blocks may sleep (contacts with the board are most of a step's physics);
-        # any contact with a moving body wakes them.
+        # any contact with a moving body wakes them. They fall asleep on Bullet's own timer
+        # (2 s at rest): forcing them to sleep at reset made replay by seed inexact.
         c.changeDynamics(block, -1, lateralFriction=BLOCK_FRICTION,
                          activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING)
         return block
@@ -239,6 +246,10 @@ class Scene:
         return lut
 
     # ----------------------------------------------------------------------------- state
+    def restore_fresh(self) -> None:
+        """Forget everything simulated since construction (bodies stay loaded)."""
+        self.client.restoreState(self._fresh_state)
+
     def set_pose(self, body: int, xy: np.ndarray, yaw: float, z: float) -> None:
         quat = self.client.getQuaternionFromEuler((0.0, 0.0, float(yaw)))
         self.client.resetBasePositionAndOrientation(body, (float(xy[0]), float(xy[1]), z), quat)
@@ -247,11 +258,6 @@ class Scene:
     def place_blocks(self, xy: np.ndarray, yaw: np.ndarray) -> None:
         for block, p, a in zip(self.block_ids, xy, yaw, strict=True):
             self.set_pose(block, p, a, BLOCK_HEIGHT / 2 + 1e-4)
-
-    def sleep_blocks(self) -> None:
-        """Put the (settled) blocks to sleep until something touches them."""
-        for block in self.block_ids:
-            self.client.changeDynamics(block, -1, activationState=pybullet.ACTIVATION_STATE_SLEEP)
 
     def place_rod(self, xy: np.ndarray) -> None:
         self.set_pose(self.rod_id, xy, 0.0, ROD_HALF_EXTENTS[2])

@@ -1,0 +1,230 @@
+"""A scripted demonstrator for BlockPush, reading the privileged state the env puts in ``info``.
+
+Each step it recomputes a plan from the state, so it needs no memory beyond a push/approach
+flag (with hysteresis):
+
+* Block plan: the target block goes to the rod in a straight line, unless another block sits
+  in that corridor; then the block is first pushed to a via point beside that obstacle.
+* Approach: the effector goes to a pre-push point behind the block on the line to the block's
+  goal, walking around the target block, the other blocks and the rod on the way (a tangent
+  detour around the first circle that the straight path would cross).
+* Push: once behind the block and on the line, it pushes toward the point just behind the
+  block, so a block that drifts or turns is steered back; it slows down near the rod and
+  goes back to approach when the block slips off the line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from push_env.env import MAX_ACTION, BlockPushEnv
+from push_env.scene import BOARD_X, BOARD_Y, EFFECTOR_RADIUS, ROD_HALF_EXTENTS
+from push_env.shapes import BlockSpec, footprint_radius
+
+CONTROL_DT = 0.1  # s per env step
+
+
+@dataclass(frozen=True)
+class OracleConfig:
+    """Speeds and distances of the scripted demonstrator (metres, seconds)."""
+
+    approach_speed: float = 0.3
+    """Effector speed while moving to the pre-push point (m/s)."""
+    push_speed: float = 0.2
+    """Effector speed while pushing (m/s)."""
+    slow_speed: float = 0.1
+    """Pushing speed within ``slow_distance`` of the rod (m/s)."""
+    slow_distance: float = 0.1
+    standoff: float = 0.03
+    """How far behind the contact point the approach ends."""
+    enter_push_lateral: float = 0.008
+    """Largest lateral offset from the push line at which pushing starts."""
+    leave_push_lateral: float = 0.02
+    """Lateral offset at which a push is abandoned for a new approach."""
+    clearance: float = 0.012
+    """Free space kept between the effector and an obstacle while approaching."""
+    noise_std: float = 0.0
+    """Standard deviation of Gaussian noise added to each action (m), for diverse demos."""
+
+    def __post_init__(self) -> None:
+        for name in ("approach_speed", "push_speed", "slow_speed"):
+            v = getattr(self, name)
+            if not 0 < v * CONTROL_DT <= MAX_ACTION:
+                raise ValueError(
+                    f"{name} must be in (0, {MAX_ACTION / CONTROL_DT}] m/s, got {v}")
+        if self.noise_std < 0:
+            raise ValueError(f"noise_std must be >= 0, got {self.noise_std}")
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v)
+    return v / n if n > 1e-9 else np.zeros_like(v)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _first_blocking_circle(start: np.ndarray, end: np.ndarray, centres: np.ndarray,
+                           radii: np.ndarray) -> int | None:
+    """Index of the nearest circle that the segment start->end crosses, or None.
+
+    Circles that contain the end point are ignored (the goal lies there: go anyway), and so
+    are circles whose centre lies behind the start (the path leads away from them).
+    """
+    seg = end - start
+    length = np.linalg.norm(seg)
+    if length < 1e-9 or len(centres) == 0:
+        return None
+    direction = seg / length
+    rel = centres - start
+    along = rel @ direction
+    across = np.abs(rel[:, 0] * direction[1] - rel[:, 1] * direction[0])
+    inside_end = np.linalg.norm(centres - end, axis=1) < radii
+    hits = (across < radii) & (along > 0) & (along < length + radii) & ~inside_end
+    if not hits.any():
+        return None
+    candidates = np.flatnonzero(hits)
+    return int(candidates[np.argmin(along[candidates])])
+
+
+class PushOracle:
+    """Scripted pushing policy for :class:`~push_env.env.BlockPushEnv` (wrapped or not).
+
+    Example:
+        >>> env = gym.make("BlockPush8-v0")
+        >>> oracle = PushOracle(env)
+        >>> obs, info = env.reset(seed=0)
+        >>> oracle.reset(seed=0)
+        >>> obs, reward, terminated, truncated, info = env.step(oracle.act(obs, info))
+
+    Args:
+        env: the environment; only its block set is read, the state comes from ``info``.
+        config: speeds, distances and action noise.
+        seed: seed of the noise generator (see :meth:`reset`).
+    """
+
+    def __init__(self, env: gym.Env, config: OracleConfig | None = None, seed: int | None = None):
+        base = env.unwrapped
+        if not isinstance(base, BlockPushEnv):
+            raise TypeError(f"PushOracle needs a BlockPushEnv, got {type(base).__name__}")
+        self.config = config or OracleConfig()
+        self.radii = np.array([
+            footprint_radius(BlockSpec.from_name(n).shape) for n in base.block_names])
+        # Effector centre to block centre when they touch, roughly: the effector radius plus
+        # the block's mean half-width (about 85% of its bounding radius).
+        self.push_offsets = EFFECTOR_RADIUS + 0.85 * self.radii
+        self.rod_radius = float(np.hypot(*ROD_HALF_EXTENTS[:2]))
+        self._rng = np.random.default_rng(seed)
+        self._pushing = False
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start a new episode; ``seed`` reseeds the action noise."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self._pushing = False
+
+    # ----------------------------------------------------------------------------- acting
+    def act(self, obs: dict[str, Any], info: dict[str, Any]) -> np.ndarray:
+        """The next action, ``[2]`` float32, from an observation and its ``info``."""
+        target = int(obs["target"])
+        setpoint = np.asarray(obs["effector_target_translation"], dtype=np.float64)
+        effector = np.asarray(info["effector_translation"], dtype=np.float64)
+        blocks = np.asarray(info["block_translations"], dtype=np.float64)
+        rod = np.asarray(info["rod_translation"], dtype=np.float64)
+
+        block = blocks[target]
+        goal = self._block_goal(target, blocks, rod)
+        direction = _unit(goal - block)
+        offset = self.push_offsets[target]
+        rel = effector - block
+        along = float(rel @ direction)  # negative when the effector is behind the block
+        lateral = abs(_cross(direction, rel))
+
+        cfg = self.config
+        behind = -(offset + cfg.standoff + 0.02) < along < -0.5 * offset
+        limit = cfg.leave_push_lateral if self._pushing else cfg.enter_push_lateral
+        self._pushing = behind and lateral < limit
+
+        if self._pushing:
+            near = np.linalg.norm(rod - block) < cfg.slow_distance
+            speed = cfg.slow_speed if near else cfg.push_speed
+            # Aim at the contact point moved forward: the effector leans into the block and
+            # steers it back onto the line when it drifts.
+            waypoint = block - direction * offset + direction * 0.05
+        else:
+            speed = cfg.approach_speed
+            prepush = block - direction * (offset + cfg.standoff)
+            waypoint = self._route(effector, prepush, target, blocks, rod)
+        action = self._move(setpoint, effector, waypoint, speed)
+        if cfg.noise_std > 0:
+            action = action + self._rng.normal(0.0, cfg.noise_std, size=2)
+        return np.clip(action, -MAX_ACTION, MAX_ACTION).astype(np.float32)
+
+    # ----------------------------------------------------------------------------- planning
+    def _block_goal(self, target: int, blocks: np.ndarray, rod: np.ndarray) -> np.ndarray:
+        """The rod, or a via point beside the first block in the target's corridor."""
+        others = np.array([i for i in range(len(blocks)) if i != target], dtype=int)
+        block = blocks[target]
+        if len(others) == 0:
+            return rod
+        radii = self.radii[others] + self.radii[target] + 0.005
+        hit = _first_blocking_circle(block, rod, blocks[others], radii)
+        if hit is None:
+            return rod
+        centre, radius = blocks[others[hit]], radii[hit]
+        direction = _unit(rod - block)
+        side = np.array([-direction[1], direction[0]])
+        if _cross(direction, centre - block) > 0:  # obstacle on the left: pass on its right
+            side = -side
+        return centre + side * (radius + 0.02)
+
+    def _route(self, effector: np.ndarray, goal: np.ndarray, target: int, blocks: np.ndarray,
+               rod: np.ndarray) -> np.ndarray:
+        """Next waypoint toward ``goal``, detouring around the first obstacle in the way."""
+        cfg = self.config
+        centres = np.vstack([blocks, rod[None]])
+        radii = np.append(self.radii, self.rod_radius) + EFFECTOR_RADIUS + cfg.clearance
+        # The target block itself is walked around at a larger berth, so it is not nudged.
+        radii[target] += 0.005
+        hit = _first_blocking_circle(effector, goal, centres, radii)
+        if hit is None:
+            return goal
+        centre, radius = centres[hit], radii[hit]
+        away = effector - centre
+        distance = np.linalg.norm(away)
+        if distance < 1.2 * radius:
+            # Close to the obstacle: walk along a circle around it toward the goal's side.
+            follow = 1.25 * radius
+            angle = np.arctan2(away[1], away[0])
+            to_goal = goal - centre
+            turn = np.angle(np.exp(1j * (np.arctan2(to_goal[1], to_goal[0]) - angle)))
+            step = cfg.approach_speed * CONTROL_DT / follow
+            angle += np.sign(turn) * min(step, abs(turn))
+            return centre + follow * np.array([np.cos(angle), np.sin(angle)])
+        direction = _unit(goal - effector)
+        side = _unit(away - (away @ direction) * direction)
+        if not side.any():
+            side = np.array([-direction[1], direction[0]])
+        # A point on a slightly larger circle, on the side the effector is already on.
+        return centre + side * radius * 1.3
+
+    @staticmethod
+    def _move(setpoint: np.ndarray, effector: np.ndarray, waypoint: np.ndarray,
+              speed: float) -> np.ndarray:
+        """A set-point change of at most ``speed * dt`` toward the waypoint.
+
+        The step is taken from the measured effector, so that a set-point that ran ahead of
+        a blocked effector is pulled back instead of winding up.
+        """
+        waypoint = np.clip(waypoint, (BOARD_X[0], BOARD_Y[0]), (BOARD_X[1], BOARD_Y[1]))
+        delta = waypoint - effector
+        step = speed * CONTROL_DT
+        distance = np.linalg.norm(delta)
+        if distance > step:
+            delta = delta * (step / distance)
+        return effector + delta - setpoint

@@ -1,0 +1,27 @@
+"""Gymnasium registration of the BlockPush environments (no simulator import here)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+MAX_EPISODE_STEPS = 200
+
+# Block sets as in the paper (names "<colour>_<shape>"); kept here too so that registering
+# needs no PyBullet import. push_env.env re-exports them.
+BLOCK_SETS: dict[str, tuple[str, ...]] = {
+    "BlockPush1-v0": ("blue_cube",),
+    "BlockPush4-v0": ("red_moon", "blue_cube", "green_star", "yellow_pentagon"),
+    "BlockPush8-v0": ("red_moon", "blue_cube", "green_star", "yellow_pentagon",
+                      "red_pentagon", "blue_moon", "green_cube", "yellow_star"),
+}
+
+
+def register_envs() -> None:
+    for env_id, blocks in BLOCK_SETS.items():
+        if env_id not in gym.registry:
+            gym.register(
+                id=env_id,
+                entry_point="push_env.env:BlockPushEnv",
+                max_episode_steps=MAX_EPISODE_STEPS,
+                kwargs={"blocks": blocks},
+            )

@@ -1,0 +1,88 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from push_env import BlockPushEnv
+from push_env.sampling import sample_layout
+
+
+@pytest.mark.parametrize("action", [
+    [np.nan, 0.0], [0.0, np.inf], [-np.inf, 0.0],
+])
+def test_non_finite_action_raises(action, make_env):
+    env = make_env("BlockPush1-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array(action, np.float32))
+
+
+@pytest.mark.parametrize("action", [[0.0], [0.0, 0.0, 0.0], [[0.0, 0.0]], "up"])
+def test_wrongly_shaped_action_raises(action, make_env):
+    env = make_env("BlockPush1-v0").unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape|numeric"):
+        env.step(action)
+
+
+def test_action_outside_box_is_clipped(make_env):
+    env = make_env("BlockPush1-v0")
+    obs, _ = env.reset(seed=0)
+    start = obs["effector_target_translation"].copy()
+    obs, *_ = env.step(np.array([-5.0, 5.0], np.float32))
+    moved = obs["effector_target_translation"] - start
+    assert np.all(np.abs(moved) <= 0.1 + 1e-6)
+    assert moved[0] < -0.05 or start[0] - 0.1 < 0.15  # clipped to 0.1 or to the board
+
+
+def test_setpoint_stays_on_board(make_env):
+    env = make_env("BlockPush1-v0")
+    env.reset(seed=0)
+    for _ in range(8):
+        obs, *_ = env.step(np.array([0.1, 0.1], np.float32))
+    np.testing.assert_allclose(obs["effector_target_translation"], [0.60, 0.3048], atol=1e-6)
+
+
+def test_step_before_reset_raises():
+    env = BlockPushEnv(image_size=(16, 16))
+    try:
+        with pytest.raises(RuntimeError, match="reset"):
+            env.step(np.zeros(2, np.float32))
+    finally:
+        env.close()
+
+
+def test_unknown_keyword_raises_at_make():
+    with pytest.raises(TypeError, match="colour"):
+        gym.make("BlockPush4-v0", colour="red")
+
+
+@pytest.mark.parametrize("blocks", [("purple_cube",), ("red_triangle",), ("bluecube",), ()])
+def test_bad_block_names_raise_at_make(blocks):
+    with pytest.raises(ValueError, match="block"):
+        gym.make("BlockPush4-v0", blocks=blocks)
+
+
+def test_duplicate_blocks_raise():
+    with pytest.raises(ValueError, match="distinct"):
+        BlockPushEnv(blocks=("red_moon", "red_moon"), image_size=(16, 16))
+
+
+def test_target_not_in_scene_raises():
+    with pytest.raises(ValueError, match="yellow_star"):
+        gym.make("BlockPush4-v0", target="yellow_star")
+
+
+@pytest.mark.parametrize("size", [(0, 64), (64,), (32.5, 64), (-1, -1), "big", (4096, 64)])
+def test_bad_image_size_raises_at_make(size):
+    with pytest.raises(ValueError, match="image_size"):
+        gym.make("BlockPush1-v0", image_size=size)
+
+
+def test_bad_render_mode_raises():
+    with pytest.raises(ValueError, match="render_mode"):
+        BlockPushEnv(render_mode="video", image_size=(16, 16))
+
+
+def test_impossible_layout_raises_clearly():
+    rng = np.random.default_rng(0)
+    with pytest.raises(RuntimeError, match="could not place 80 blocks"):
+        sample_layout(rng, ["cube"] * 80, target=0)
