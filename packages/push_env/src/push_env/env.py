@@ -127,8 +127,8 @@ class BlockPushEnv(gym.Env[dict[str, Any], np.ndarray]):
         self.observation_space = spaces.Dict({
             "rgb": spaces.Box(0, 255, (h, w, 3), np.uint8),
             "target": spaces.Discrete(n),
-            "effector_translation": spaces.Box(
-                effector_low - _EFFECTOR_MARGIN, effector_high + _EFFECTOR_MARGIN, dtype=np.float32),
+            "effector_translation": spaces.Box(effector_low - _EFFECTOR_MARGIN,
+                                               effector_high + _EFFECTOR_MARGIN, dtype=np.float32),
             "effector_target_translation": spaces.Box(effector_low, effector_high, dtype=np.float32),
         })
         self.action_space = spaces.Box(-MAX_ACTION, MAX_ACTION, (2,), np.float32)
@@ -153,7 +153,7 @@ class BlockPushEnv(gym.Env[dict[str, Any], np.ndarray]):
         self._layout = sample_layout(
             self.np_random, [s.shape for s in self.scene.blocks], self._target)
         scene = self.scene
-        scene.restore_fresh()
+        scene.renew_bodies()
         scene.place_rod(self._layout.rod_xy)
         scene.place_blocks(self._layout.block_xy, self._layout.block_yaw)
         scene.teleport_effector(self._layout.effector_xy)

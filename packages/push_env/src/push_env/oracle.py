@@ -92,6 +92,32 @@ def _first_blocking_circle(start: np.ndarray, end: np.ndarray, centres: np.ndarr
     return int(candidates[np.argmin(along[candidates])])
 
 
+def _merge_overlapping(centres: np.ndarray, radii: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Replace every pair of overlapping circles by one circle enclosing both, until none."""
+    circles = [(c.copy(), float(r)) for c, r in zip(centres, radii, strict=True)]
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(circles)):
+            for j in range(i + 1, len(circles)):
+                (ci, ri), (cj, rj) = circles[i], circles[j]
+                gap = float(np.linalg.norm(cj - ci))
+                if gap >= ri + rj:
+                    continue
+                if gap + rj <= ri or gap + ri <= rj:  # one inside the other
+                    circles[i] = (ci, ri) if ri >= rj else (cj, rj)
+                else:
+                    radius = (gap + ri + rj) / 2
+                    circles[i] = (ci + (cj - ci) / gap * (radius - ri), radius)
+                del circles[j]
+                merged = True
+                break
+            if merged:
+                break
+    return np.array([c for c, _ in circles]), np.array([r for _, r in circles])
+
+
 class PushOracle:
     """Scripted pushing policy for :class:`~push_env.env.BlockPushEnv` (wrapped or not).
 
@@ -146,9 +172,12 @@ class PushOracle:
         lateral = abs(_cross(direction, rel))
 
         cfg = self.config
-        behind = -(offset + cfg.standoff + 0.02) < along < -0.5 * offset
-        limit = cfg.leave_push_lateral if self._pushing else cfg.enter_push_lateral
-        self._pushing = behind and lateral < limit
+        if self._pushing:
+            # Keep pushing while behind the centre: the effector may sink into a moon's hollow.
+            self._pushing = along < -0.003 and lateral < cfg.leave_push_lateral
+        else:
+            behind = -(offset + cfg.standoff + 0.02) < along < -0.5 * offset
+            self._pushing = behind and lateral < cfg.enter_push_lateral
 
         if self._pushing:
             near = np.linalg.norm(rod - block) < cfg.slow_distance
@@ -185,25 +214,39 @@ class PushOracle:
 
     def _route(self, effector: np.ndarray, goal: np.ndarray, target: int, blocks: np.ndarray,
                rod: np.ndarray) -> np.ndarray:
-        """Next waypoint toward ``goal``, detouring around the first obstacle in the way."""
+        """Next waypoint toward ``goal``, detouring around the first obstacle in the way.
+
+        The target block comes first: while it is in the way the effector walks around it
+        and may brush other blocks (light, and out of the task). Otherwise the other blocks
+        and the rod are obstacles, overlapping ones merged so that no gap too narrow to pass
+        traps the effector between two detours.
+        """
         cfg = self.config
-        centres = np.vstack([blocks, rod[None]])
-        radii = np.append(self.radii, self.rod_radius) + EFFECTOR_RADIUS + cfg.clearance
-        # The target block itself is walked around at a larger berth, so it is not nudged.
-        radii[target] += 0.005
+        # The target block is walked around at a larger berth, so it is not nudged.
+        target_radius = self.radii[target] + EFFECTOR_RADIUS + cfg.clearance + 0.005
+        if _first_blocking_circle(effector, goal, blocks[target][None],
+                                  np.array([target_radius])) is not None:
+            return self._detour(effector, goal, blocks[target], target_radius)
+        others = [i for i in range(len(blocks)) if i != target]
+        centres = np.vstack([blocks[others], rod[None]])
+        radii = np.append(self.radii[others], self.rod_radius) + EFFECTOR_RADIUS + cfg.clearance
+        centres, radii = _merge_overlapping(centres, radii)
         hit = _first_blocking_circle(effector, goal, centres, radii)
         if hit is None:
             return goal
-        centre, radius = centres[hit], radii[hit]
+        return self._detour(effector, goal, centres[hit], radii[hit])
+
+    def _detour(self, effector: np.ndarray, goal: np.ndarray, centre: np.ndarray,
+                radius: float) -> np.ndarray:
+        """A waypoint that takes the effector around one circular obstacle toward the goal."""
         away = effector - centre
-        distance = np.linalg.norm(away)
-        if distance < 1.2 * radius:
+        if np.linalg.norm(away) < 1.2 * radius:
             # Close to the obstacle: walk along a circle around it toward the goal's side.
             follow = 1.25 * radius
             angle = np.arctan2(away[1], away[0])
             to_goal = goal - centre
             turn = np.angle(np.exp(1j * (np.arctan2(to_goal[1], to_goal[0]) - angle)))
-            step = cfg.approach_speed * CONTROL_DT / follow
+            step = self.config.approach_speed * CONTROL_DT / follow
             angle += np.sign(turn) * min(step, abs(turn))
             return centre + follow * np.array([np.cos(angle), np.sin(angle)])
         direction = _unit(goal - effector)

@@ -14,7 +14,9 @@ look the same from the camera at a tenth of the rendering cost. The arm's links 
 from __future__ import annotations
 
 import math
+import os
 import re
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -176,6 +178,11 @@ class Scene:
 
     def __init__(self, blocks: tuple[BlockSpec, ...], gui: bool = False):
         self.blocks = blocks
+        if gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+            # PyBullet's GUI would end the whole process without an X server: refuse first.
+            raise RuntimeError(
+                "render_mode='human' opens PyBullet's GUI and needs a display, but DISPLAY is "
+                "not set: use render_mode='rgb_array' on a headless machine")
         self.client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         c = self.client
         c.setTimeStep(TIME_STEP)
@@ -203,9 +210,6 @@ class Scene:
         self.segmentation_names = (
             "background", *(b.name for b in blocks), "rod", "effector", "arm")
         self._seg_lut = self._segmentation_lookup(n)
-        # A snapshot of the fresh world: restoring it before each episode clears the contact
-        # and solver caches of the last one, so a reset seed alone decides the episode.
-        self._fresh_state = c.saveState()
 
     # ----------------------------------------------------------------------------- building
     def _load_board(self) -> int:
@@ -246,9 +250,20 @@ class Scene:
         return lut
 
     # ----------------------------------------------------------------------------- state
-    def restore_fresh(self) -> None:
-        """Forget everything simulated since construction (bodies stay loaded)."""
-        self.client.restoreState(self._fresh_state)
+    def renew_bodies(self) -> None:
+        """Replace the rod and the blocks by fresh bodies, before each episode.
+
+        Bullet keeps contact manifolds, solver warm-starts and sleep timers per body, and no
+        PyBullet call clears them all (restoreState leaves some), so an episode that follows
+        another would differ from the same seed in a new env. Fresh bodies carry nothing over;
+        they cost about 5 ms for 8 blocks.
+        """
+        c = self.client
+        for body in (self.rod_id, *self.block_ids):
+            c.removeBody(body)
+        self.rod_id = self._load_rod()
+        self.block_ids = tuple(self._load_block(spec) for spec in self.blocks)
+        self._seg_lut = self._segmentation_lookup(len(self.blocks))
 
     def set_pose(self, body: int, xy: np.ndarray, yaw: float, z: float) -> None:
         quat = self.client.getQuaternionFromEuler((0.0, 0.0, float(yaw)))

@@ -1,0 +1,76 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from push_env import OracleConfig, PushOracle
+from push_env.oracle import _merge_overlapping
+
+
+def _run(env, oracle, seed, max_steps=200):
+    obs, info = env.reset(seed=seed)
+    oracle.reset(seed=seed)
+    actions = []
+    for _ in range(max_steps):
+        action = oracle.act(obs, info)
+        actions.append(action)
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    return bool(info["success"]), np.array(actions)
+
+
+@pytest.mark.parametrize(("env_id", "seeds", "needed"), [
+    ("BlockPush1-v0", range(100, 105), 5),
+    ("BlockPush8-v0", range(100, 108), 7),
+])
+def test_oracle_solves_most_episodes(env_id, seeds, needed, make_env):
+    env = make_env(env_id, image_size=(8, 8))
+    oracle = PushOracle(env)
+    successes = sum(_run(env, oracle, s)[0] for s in seeds)
+    assert successes >= needed
+
+
+def test_oracle_actions_are_valid(make_env):
+    env = make_env("BlockPush4-v0", image_size=(8, 8))
+    _, actions = _run(env, PushOracle(env), seed=3, max_steps=40)
+    assert actions.dtype == np.float32 and actions.shape[1] == 2
+    assert np.all(np.abs(actions) <= 0.1)
+
+
+def test_noisy_oracle_is_deterministic_by_seed_and_differs_from_clean(make_env):
+    env = make_env("BlockPush4-v0", image_size=(8, 8))
+    noisy = PushOracle(env, OracleConfig(noise_std=0.01))
+    _, a = _run(env, noisy, seed=5, max_steps=20)
+    _, b = _run(env, noisy, seed=5, max_steps=20)
+    _, clean = _run(env, PushOracle(env), seed=5, max_steps=20)
+    np.testing.assert_array_equal(a, b)
+    k = min(len(a), len(clean))
+    assert not np.allclose(a[:k], clean[:k])
+
+
+def test_oracle_works_through_wrappers(make_env):
+    env = gym.wrappers.RecordEpisodeStatistics(make_env("BlockPush1-v0", image_size=(8, 8)))
+    assert _run(env, PushOracle(env), seed=1)[0]
+
+
+def test_oracle_rejects_other_envs():
+    with pytest.raises(TypeError, match="BlockPushEnv"):
+        PushOracle(gym.make("CartPole-v1"))
+
+
+@pytest.mark.parametrize("field", ["approach_speed", "push_speed", "slow_speed"])
+def test_bad_config_raises(field):
+    with pytest.raises(ValueError, match=field):
+        OracleConfig(**{field: 2.0})
+    with pytest.raises(ValueError, match="noise_std"):
+        OracleConfig(noise_std=-1.0)
+
+
+def test_merge_overlapping_circles():
+    centres = np.array([[0.0, 0.0], [0.15, 0.0], [1.0, 1.0]])
+    radii = np.array([0.1, 0.1, 0.1])
+    merged_c, merged_r = _merge_overlapping(centres, radii)
+    assert len(merged_c) == 2
+    np.testing.assert_allclose(merged_c[0], [0.075, 0.0])
+    assert merged_r[0] == pytest.approx(0.175)
+    np.testing.assert_allclose(merged_c[1], [1.0, 1.0])
