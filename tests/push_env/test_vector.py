@@ -1,6 +1,5 @@
 import gymnasium as gym
 import numpy as np
-
 import push_env  # noqa: F401
 
 

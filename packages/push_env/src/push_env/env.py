@@ -127,9 +127,9 @@ class BlockPushEnv(gym.Env[dict[str, Any], np.ndarray]):
         self.observation_space = spaces.Dict({
             "rgb": spaces.Box(0, 255, (h, w, 3), np.uint8),
             "target": spaces.Discrete(n),
-            "effector_translation": spaces.Box(effector_low - _EFFECTOR_MARGIN,
-                                               effector_high + _EFFECTOR_MARGIN, dtype=np.float32),
-            "effector_target_translation": spaces.Box(effector_low, effector_high, dtype=np.float32),
+            "effector_translation": spaces.Box(
+                effector_low - _EFFECTOR_MARGIN, effector_high + _EFFECTOR_MARGIN),
+            "effector_target_translation": spaces.Box(effector_low, effector_high),
         })
         self.action_space = spaces.Box(-MAX_ACTION, MAX_ACTION, (2,), np.float32)
 
