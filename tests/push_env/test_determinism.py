@@ -44,3 +44,15 @@ def test_different_seeds_give_different_scenes(make_env):
     for i in range(5):
         for j in range(i + 1, 5):
             assert not np.allclose(layouts[i], layouts[j])
+
+
+def test_replay_after_many_episodes_of_any_length(make_env):
+    """Nothing of earlier episodes (contacts, sleep timers, body order) leaks into a reset."""
+    fresh = make_env("BlockPush8-v0", image_size=(8, 8))
+    _, reference, _ = _rollout(fresh, seed=11, n_steps=12)
+    used = make_env("BlockPush8-v0", image_size=(8, 8))
+    for seed, n_steps in [(1, 3), (2, 25), (3, 1), (4, 8), (5, 2)]:
+        _rollout(used, seed=seed, n_steps=n_steps)
+        _, states, _ = _rollout(used, seed=11, n_steps=12)
+        for x, y in zip(states, reference, strict=True):
+            np.testing.assert_array_equal(x, y)

@@ -187,6 +187,9 @@ class Scene:
         c = self.client
         c.setTimeStep(TIME_STEP)
         c.setGravity(0, 0, -9.81)
+        # Sort the broadphase pairs, whose order otherwise depends on the history of the
+        # AABB tree (bodies added and removed by earlier episodes).
+        c.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
         self._board_id = self._load_board()
         if gui:  # the GUI shows the bodies themselves, not our rendered frames
             _load_backdrop(c)
@@ -259,11 +262,16 @@ class Scene:
         they cost about 5 ms for 8 blocks.
         """
         c = self.client
-        for body in (self.rod_id, *self.block_ids):
+        old_ids = (self.rod_id, *self.block_ids)
+        # PyBullet reuses freed ids last-in first-out: removing in reverse gives every body
+        # its old id back, so the solver sees the same body order in every episode.
+        for body in reversed(old_ids):
             c.removeBody(body)
         self.rod_id = self._load_rod()
         self.block_ids = tuple(self._load_block(spec) for spec in self.blocks)
         self._seg_lut = self._segmentation_lookup(len(self.blocks))
+        if (self.rod_id, *self.block_ids) != old_ids:
+            raise RuntimeError(f"PyBullet gave new body ids {self.block_ids}, not {old_ids[1:]}")
 
     def set_pose(self, body: int, xy: np.ndarray, yaw: float, z: float) -> None:
         quat = self.client.getQuaternionFromEuler((0.0, 0.0, float(yaw)))

@@ -1,0 +1,101 @@
+"""BlockPush throughput: steps/s, reset time, the bare floor of a step, the oracle's cost.
+
+    uv run benchmarks/env_throughput.py [--steps 300]
+
+For each env and image size it measures, in one run:
+  * env steps/s with random actions (the whole ``gym.make`` stack, TimeLimit included),
+  * mean reset time,
+  * the bare floor: one TinyRenderer frame of the whole scene (board and floor drawn, as a
+    plain renderer would) + 24 physics substeps + one IK call, with no env code at all,
+  * the step / floor ratio, and the oracle's share of an oracle-driven step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import push_env  # noqa: F401  (registers the envs)
+from push_env import PushOracle
+
+
+def _per_call(fn, n: int) -> float:
+    start = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - start) / n
+
+
+def measure(env_id: str, size: tuple[int, int], steps: int) -> dict[str, float]:
+    env = gym.make(env_id, image_size=size)
+    base = env.unwrapped
+    env.reset(seed=0)
+    env.action_space.seed(0)
+
+    def random_step():
+        *_, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+
+    random_step()  # warm caches
+    step_s = _per_call(random_step, steps)
+    seeds = iter(range(1000, 1000 + steps))
+    reset_s = _per_call(lambda: env.reset(seed=next(seeds)), max(10, steps // 10))
+
+    scene, camera = base.scene, base.camera
+    xy = base.setpoint
+
+    def bare_floor():
+        scene.render_reference(camera)
+        scene.drive_effector(xy)
+        scene.simulate()
+
+    env.reset(seed=0)
+    floor_s = _per_call(bare_floor, max(20, steps // 5))
+
+    # The oracle's own cost, in an oracle-driven episode.
+    oracle = PushOracle(env)
+    obs, info = env.reset(seed=0)
+    act_time, step_time, n = 0.0, 0.0, 0
+    while n < steps:
+        t0 = time.perf_counter()
+        action = oracle.act(obs, info)
+        t1 = time.perf_counter()
+        obs, _, terminated, truncated, info = env.step(action)
+        t2 = time.perf_counter()
+        act_time, step_time, n = act_time + t1 - t0, step_time + t2 - t1, n + 1
+        if terminated or truncated:
+            obs, info = env.reset(seed=n)
+            oracle.reset()
+    env.close()
+    return {
+        "steps_per_s": 1.0 / step_s,
+        "step_ms": 1e3 * step_s,
+        "reset_ms": 1e3 * reset_s,
+        "floor_ms": 1e3 * floor_s,
+        "step_over_floor": step_s / floor_s,
+        "oracle_share": act_time / step_time,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=300, help="steps measured per setting")
+    args = parser.parse_args()
+    print(f"{'env':15s} {'image':>8s} {'steps/s':>8s} {'step ms':>8s} {'reset ms':>9s} "
+          f"{'floor ms':>9s} {'step/floor':>10s} {'oracle %':>9s}")
+    for size in ((180, 320), (64, 128)):
+        for env_id in ("BlockPush1-v0", "BlockPush4-v0", "BlockPush8-v0"):
+            r = measure(env_id, size, args.steps)
+            print(f"{env_id:15s} {size[0]:>3d}x{size[1]:<4d} {r['steps_per_s']:8.1f} "
+                  f"{r['step_ms']:8.2f} {r['reset_ms']:9.2f} {r['floor_ms']:9.2f} "
+                  f"{r['step_over_floor']:10.2f} {100 * r['oracle_share']:8.2f}%", flush=True)
+    print(f"numpy {np.__version__}; the floor renders the board and floor every frame, the env "
+          "draws them once per camera and composites (pixel-identical, tested).")
+
+
+if __name__ == "__main__":
+    main()

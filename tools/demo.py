@@ -1,0 +1,82 @@
+"""Run the scripted oracle on seeded BlockPush episodes; print its success; save a video.
+
+    uv run tools/demo.py --env BlockPush8-v0 --episodes 20 --video out/demo.mp4
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import imageio.v2 as imageio
+import numpy as np
+import tyro
+from tqdm import tqdm
+
+from push_env import OracleConfig, PushOracle
+
+
+@dataclass
+class Args:
+    env: str = "BlockPush8-v0"
+    """Environment id: BlockPush1-v0, BlockPush4-v0 or BlockPush8-v0."""
+    episodes: int = 20
+    """Number of episodes, seeded seed, seed + 1, ..."""
+    seed: int = 0
+    """Seed of the first episode."""
+    image_size: tuple[int, int] = (180, 320)
+    """Frame size (H, W)."""
+    noise_std: float = 0.0
+    """Gaussian action noise of the oracle (m)."""
+    video: Path = Path("out/demo.mp4")
+    """Where to write the first episode (.mp4 or .gif)."""
+
+
+def run_episode(env: gym.Env, oracle: PushOracle, seed: int, record: bool
+                ) -> tuple[bool, int, list[np.ndarray]]:
+    obs, info = env.reset(seed=seed)
+    oracle.reset(seed=seed)
+    frames = [obs["rgb"]] if record else []
+    steps = 0
+    while True:
+        obs, _, terminated, truncated, info = env.step(oracle.act(obs, info))
+        steps += 1
+        if record:
+            frames.append(obs["rgb"])
+        if terminated or truncated:
+            return bool(info["success"]), steps, frames
+
+
+def main(args: Args) -> float:
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.video.suffix.lower() not in (".mp4", ".gif"):
+        raise ValueError(f"--video must end in .mp4 or .gif, got {args.video}")
+    env = gym.make(args.env, image_size=args.image_size)
+    oracle = PushOracle(env, OracleConfig(noise_std=args.noise_std))
+    successes, lengths = [], []
+    start = time.perf_counter()
+    bar = tqdm(range(args.seed, args.seed + args.episodes), desc=args.env, unit="ep")
+    for i, seed in enumerate(bar):
+        success, steps, frames = run_episode(env, oracle, seed, record=i == 0)
+        successes.append(success)
+        lengths.append(steps)
+        bar.set_postfix(success=f"{np.mean(successes):.1%}")
+        if frames:
+            args.video.parent.mkdir(parents=True, exist_ok=True)
+            imageio.mimsave(args.video, frames, fps=10)
+    env.close()
+    elapsed = time.perf_counter() - start
+    rate = float(np.mean(successes))
+    print(f"{args.env}: oracle success {rate:.1%} ({sum(successes)}/{len(successes)}), "
+          f"mean episode length {np.mean(lengths):.1f} steps, "
+          f"{sum(lengths) / elapsed:.0f} steps/s; video of seed {args.seed}: {args.video}")
+    return rate
+
+
+if __name__ == "__main__":
+    logging.basicConfig(level=logging.INFO)
+    main(tyro.cli(Args))
