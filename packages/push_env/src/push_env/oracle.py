@@ -3,11 +3,15 @@
 Each step it recomputes a plan from the state, so it needs no memory beyond a push/approach
 flag (with hysteresis):
 
-* Block plan: the target block goes to the rod in a straight line, unless another block sits
-  in that corridor; then the block is first pushed to a via point beside that obstacle.
-* Approach: the effector goes to a pre-push point behind the block on the line to the block's
-  goal, walking around the target block, the other blocks and the rod on the way (a tangent
-  detour around the first circle that the straight path would cross).
+* Block plan: the target block goes to a point just short of the rod, on the rod's free side
+  nearest the block (another block may lean on the rod), in a straight line unless a block or
+  the rod stands in that corridor; then the block is first pushed to a via point beside that
+  obstacle, on the side that stays on the board.
+* Push direction: toward the block's goal, turned just enough that the effector can get
+  behind the block (a block near an edge is first slid along it).
+* Approach: the effector goes to a pre-push point behind the block, walking around the target
+  block (which it must not nudge), the other blocks and the rod: a tangent detour around the
+  first circle that the straight path would cross, or a walk along that circle when close.
 * Push: once behind the block and on the line, it pushes toward the point just behind the
   block, so a block that drifts or turns is steered back; it slows down near the rod and
   goes back to approach when the block slips off the line.
@@ -67,6 +71,34 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 def _cross(a: np.ndarray, b: np.ndarray) -> float:
     return float(a[0] * b[1] - a[1] * b[0])
+
+
+BLOCK_EDGE_MARGIN = 0.05  # via points for the block stay this far inside the board
+PREPUSH_EDGE_MARGIN = 0.005  # pre-push points must be this far inside the set-point range
+
+
+def _on_board(xy: np.ndarray, margin: float) -> bool:
+    return bool(BOARD_X[0] + margin <= xy[0] <= BOARD_X[1] - margin
+                and BOARD_Y[0] + margin <= xy[1] <= BOARD_Y[1] - margin)
+
+
+def _reachable_direction(block: np.ndarray, direction: np.ndarray, behind: float
+                         ) -> np.ndarray:
+    """The push direction closest to ``direction`` whose pre-push point is on the board.
+
+    A block near an edge cannot be pushed away from that edge (the effector cannot get
+    behind it); pushing it at an angle slides it along and off the edge, after which the
+    direct direction is reachable again.
+    """
+    for degrees in range(0, 181, 10):
+        for sign in (1, -1):
+            angle = np.radians(sign * degrees)
+            c, s = np.cos(angle), np.sin(angle)
+            turned = np.array([c * direction[0] - s * direction[1],
+                               s * direction[0] + c * direction[1]])
+            if _on_board(block - turned * behind, PREPUSH_EDGE_MARGIN):
+                return turned
+    return direction
 
 
 def _first_blocking_circle(start: np.ndarray, end: np.ndarray, centres: np.ndarray,
@@ -165,8 +197,9 @@ class PushOracle:
 
         block = blocks[target]
         goal = self._block_goal(target, blocks, rod)
-        direction = _unit(goal - block)
         offset = self.push_offsets[target]
+        direction = _reachable_direction(block, _unit(goal - block),
+                                         offset + self.config.standoff)
         rel = effector - block
         along = float(rel @ direction)  # negative when the effector is behind the block
         lateral = abs(_cross(direction, rel))
@@ -196,21 +229,50 @@ class PushOracle:
 
     # ----------------------------------------------------------------------------- planning
     def _block_goal(self, target: int, blocks: np.ndarray, rod: np.ndarray) -> np.ndarray:
-        """The rod, or a via point beside the first block in the target's corridor."""
-        others = np.array([i for i in range(len(blocks)) if i != target], dtype=int)
+        """Where to push the target block next.
+
+        The end point lies just short of the rod, on the free side closest to the block's
+        bearing (another block may sit against the rod); if a block or the rod itself stands
+        in the corridor to it, the goal is a via point beside that obstacle.
+        """
         block = blocks[target]
-        if len(others) == 0:
-            return rod
-        radii = self.radii[others] + self.radii[target] + 0.005
-        hit = _first_blocking_circle(block, rod, blocks[others], radii)
+        others = [i for i in range(len(blocks)) if i != target]
+        end = self._approach_point(target, block, blocks[others], rod)
+        centres = np.vstack([blocks[others], rod[None]])
+        radii = np.append(self.radii[others], self.rod_radius) + self.radii[target] + 0.005
+        hit = _first_blocking_circle(block, end, centres, radii)
         if hit is None:
-            return rod
-        centre, radius = blocks[others[hit]], radii[hit]
-        direction = _unit(rod - block)
-        side = np.array([-direction[1], direction[0]])
-        if _cross(direction, centre - block) > 0:  # obstacle on the left: pass on its right
-            side = -side
-        return centre + side * (radius + 0.02)
+            return end
+        centre, radius = centres[hit], radii[hit]
+        direction = _unit(end - block)
+        left = np.array([-direction[1], direction[0]])
+        # Pass on the obstacle's far side from the line, unless that leaves the board.
+        sides = (-left, left) if _cross(direction, centre - block) > 0 else (left, -left)
+        for side in sides:
+            via = centre + side * (radius + 0.02)
+            if _on_board(via, BLOCK_EDGE_MARGIN):
+                return via
+        return end  # both ways run off the board: push straight and shove the obstacle
+
+    def _approach_point(self, target: int, block: np.ndarray, others: np.ndarray,
+                        rod: np.ndarray) -> np.ndarray:
+        """A point 1 cm short of touching the rod, on a side that no other block occupies."""
+        reach = self.radii[target] + self.rod_radius + 0.01  # < 5 cm: success on arrival
+        block_angle = np.arctan2(block[1] - rod[1], block[0] - rod[0])
+        best, best_cost = rod, np.inf
+        for degrees in range(0, 360, 15):
+            angle = block_angle + np.radians(degrees)
+            point = rod + reach * np.array([np.cos(angle), np.sin(angle)])
+            if not _on_board(point, BLOCK_EDGE_MARGIN / 2):
+                continue
+            if len(others) and np.any(np.linalg.norm(others - point, axis=1)
+                                      < self.radii[target] + 0.03):
+                continue
+            cost = min(degrees, 360 - degrees)
+            if cost < best_cost:
+                best, best_cost = point, cost
+        return best
+
 
     def _route(self, effector: np.ndarray, goal: np.ndarray, target: int, blocks: np.ndarray,
                rod: np.ndarray) -> np.ndarray:
@@ -234,7 +296,12 @@ class PushOracle:
         hit = _first_blocking_circle(effector, goal, centres, radii)
         if hit is None:
             return goal
-        return self._detour(effector, goal, centres[hit], radii[hit])
+        waypoint = self._detour(effector, goal, centres[hit], radii[hit])
+        if _first_blocking_circle(effector, waypoint, blocks[target][None],
+                                  np.array([target_radius])) is not None:
+            # The way around the obstacle leads into the target: go around the target.
+            return self._detour(effector, waypoint, blocks[target], target_radius)
+        return waypoint
 
     def _detour(self, effector: np.ndarray, goal: np.ndarray, centre: np.ndarray,
                 radius: float) -> np.ndarray:

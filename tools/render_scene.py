@@ -1,0 +1,59 @@
+"""Render one BlockPush scene to a PNG (the README's picture), optionally beside its GT masks.
+
+    uv run tools/render_scene.py --env BlockPush8-v0 --seed 3 --out docs/blockpush8.png
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import imageio.v2 as imageio
+import numpy as np
+import tyro
+
+import push_env  # noqa: F401  (registers the envs)
+
+# A fixed palette for segmentation ids (background black).
+_PALETTE = np.array([
+    [0, 0, 0], [230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48],
+    [145, 30, 180], [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212],
+    [0, 128, 128], [220, 190, 255], [170, 110, 40], [128, 0, 0], [170, 255, 195],
+], dtype=np.uint8)
+
+
+@dataclass
+class Args:
+    env: str = "BlockPush8-v0"
+    """Environment id."""
+    seed: int = 3
+    """Reset seed of the scene."""
+    image_size: tuple[int, int] = (180, 320)
+    """Frame size (H, W)."""
+    segmentation: bool = True
+    """Put the GT segmentation (one colour per id) beside the frame."""
+    out: Path = Path("docs/blockpush8.png")
+    """PNG to write."""
+
+
+def colour_segmentation(ids: np.ndarray) -> np.ndarray:
+    """``[H, W]`` ids to an ``[H, W, 3]`` uint8 picture."""
+    return _PALETTE[ids % len(_PALETTE)]
+
+
+def main(args: Args) -> None:
+    env = gym.make(args.env, image_size=args.image_size, segmentation=args.segmentation)
+    obs, info = env.reset(seed=args.seed)
+    picture = obs["rgb"]
+    if args.segmentation:
+        gap = np.full((picture.shape[0], 4, 3), 255, np.uint8)
+        picture = np.concatenate([picture, gap, colour_segmentation(info["segmentation"])], 1)
+    env.close()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    imageio.imwrite(args.out, picture)
+    print(f"wrote {args.out} ({picture.shape[1]}x{picture.shape[0]}), target: {info['target_name']}")
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
