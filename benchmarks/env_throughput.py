@@ -7,7 +7,9 @@ For each env and image size it measures, in one run:
   * mean reset time,
   * the bare floor: one TinyRenderer frame of the whole scene (board and floor drawn, as a
     plain renderer would) + 24 physics substeps + one IK call, with no env code at all,
-  * the step / floor ratio, and the oracle's share of an oracle-driven step.
+  * the step / floor ratio; step/own: the same floor drawn with the env's composited
+    renderer, i.e. what the env adds on top of its own simulator calls,
+  * the oracle's share of an oracle-driven step (time in ``act`` / time in ``step``).
 """
 
 from __future__ import annotations
@@ -53,8 +55,15 @@ def measure(env_id: str, size: tuple[int, int], steps: int) -> dict[str, float]:
         scene.drive_effector(xy)
         scene.simulate()
 
+    def composited_floor():  # the same, with the env's own renderer
+        scene.render(camera)
+        scene.drive_effector(xy)
+        scene.simulate()
+
     env.reset(seed=0)
     floor_s = _per_call(bare_floor, max(20, steps // 5))
+    env.reset(seed=0)
+    own_floor_s = _per_call(composited_floor, max(20, steps // 5))
 
     # The oracle's own cost, in an oracle-driven episode.
     oracle = PushOracle(env)
@@ -77,6 +86,7 @@ def measure(env_id: str, size: tuple[int, int], steps: int) -> dict[str, float]:
         "reset_ms": 1e3 * reset_s,
         "floor_ms": 1e3 * floor_s,
         "step_over_floor": step_s / floor_s,
+        "step_over_own_floor": step_s / own_floor_s,
         "oracle_share": act_time / step_time,
     }
 
@@ -86,13 +96,14 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=300, help="steps measured per setting")
     args = parser.parse_args()
     print(f"{'env':15s} {'image':>8s} {'steps/s':>8s} {'step ms':>8s} {'reset ms':>9s} "
-          f"{'floor ms':>9s} {'step/floor':>10s} {'oracle %':>9s}")
+          f"{'floor ms':>9s} {'step/floor':>10s} {'step/own':>9s} {'oracle %':>9s}")
     for size in ((180, 320), (64, 128)):
         for env_id in ("BlockPush1-v0", "BlockPush4-v0", "BlockPush8-v0"):
             r = measure(env_id, size, args.steps)
             print(f"{env_id:15s} {size[0]:>3d}x{size[1]:<4d} {r['steps_per_s']:8.1f} "
                   f"{r['step_ms']:8.2f} {r['reset_ms']:9.2f} {r['floor_ms']:9.2f} "
-                  f"{r['step_over_floor']:10.2f} {100 * r['oracle_share']:8.2f}%", flush=True)
+                  f"{r['step_over_floor']:10.2f} {r['step_over_own_floor']:9.2f} "
+                  f"{100 * r['oracle_share']:8.2f}%", flush=True)
     print(f"numpy {np.__version__}; the floor renders the board and floor every frame, the env "
           "draws them once per camera and composites (pixel-identical, tested).")
 

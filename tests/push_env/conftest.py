@@ -1,6 +1,7 @@
 import gymnasium as gym
-import push_env  # noqa: F401  (registers the envs)
 import pytest
+
+import push_env  # noqa: F401  (registers the envs)
 
 SMALL = (32, 64)
 ENV_IDS = ("BlockPush1-v0", "BlockPush4-v0", "BlockPush8-v0")

@@ -1,6 +1,7 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+
 from push_env import BlockPushEnv
 from push_env.sampling import sample_layout
 

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from push_env.scene import BOARD_X, BOARD_Y, REFERENCE_FOCAL, Camera, focal_length
 
 

@@ -1,6 +1,7 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+
 from push_env import OracleConfig, PushOracle
 from push_env.oracle import _merge_overlapping
 

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from push_env.scene import Camera
 
 

@@ -1,6 +1,7 @@
 import numpy as np
 import pybullet
 import pytest
+
 from push_env.scene import Scene
 from push_env.shapes import BLOCK_HEIGHT, SHAPES, BlockSpec, convex_parts, mesh_file
 

@@ -2,6 +2,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from conftest import ENV_IDS, SMALL
+
 from push_env import BLOCKS_1, BLOCKS_4, BLOCKS_8
 
 EXPECTED_BLOCKS = dict(zip(ENV_IDS, (BLOCKS_1, BLOCKS_4, BLOCKS_8), strict=True))

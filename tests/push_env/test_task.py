@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from push_env.sampling import MIN_TARGET_TO_ROD
 
 

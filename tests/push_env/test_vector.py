@@ -1,5 +1,6 @@
 import gymnasium as gym
 import numpy as np
+
 import push_env  # noqa: F401
 
 

@@ -19,6 +19,7 @@ flag (with hysteresis):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -65,7 +66,7 @@ class OracleConfig:
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v)
+    n = math.hypot(v[0], v[1])
     return v / n if n > 1e-9 else np.zeros_like(v)
 
 
@@ -77,9 +78,17 @@ BLOCK_EDGE_MARGIN = 0.05  # via points for the block stay this far inside the bo
 PREPUSH_EDGE_MARGIN = 0.005  # pre-push points must be this far inside the set-point range
 
 
-def _on_board(xy: np.ndarray, margin: float) -> bool:
-    return bool(BOARD_X[0] + margin <= xy[0] <= BOARD_X[1] - margin
-                and BOARD_Y[0] + margin <= xy[1] <= BOARD_Y[1] - margin)
+# Candidate turns of the push direction, smallest first: 0, +10, -10, +20, ... degrees, as
+# unit complex numbers (a rotation is then one multiplication).
+_TURNS = np.exp(1j * np.radians([0] + [sign * d for d in range(10, 181, 10) for sign in (1, -1)]))
+# Candidate sides of the rod from which the block arrives, relative to its bearing.
+_SIDES = np.exp(1j * np.radians([0] + [sign * d for d in range(15, 181, 15) for sign in (1, -1)]))
+
+
+def _on_board_mask(xy: np.ndarray, margin: float) -> np.ndarray:
+    """``[N, 2]`` points -> ``[N]`` bool, True where at least ``margin`` inside the board."""
+    return ((xy[:, 0] >= BOARD_X[0] + margin) & (xy[:, 0] <= BOARD_X[1] - margin)
+            & (xy[:, 1] >= BOARD_Y[0] + margin) & (xy[:, 1] <= BOARD_Y[1] - margin))
 
 
 def _reachable_direction(block: np.ndarray, direction: np.ndarray, behind: float
@@ -90,15 +99,13 @@ def _reachable_direction(block: np.ndarray, direction: np.ndarray, behind: float
     behind it); pushing it at an angle slides it along and off the edge, after which the
     direct direction is reachable again.
     """
-    for degrees in range(0, 181, 10):
-        for sign in (1, -1):
-            angle = np.radians(sign * degrees)
-            c, s = np.cos(angle), np.sin(angle)
-            turned = np.array([c * direction[0] - s * direction[1],
-                               s * direction[0] + c * direction[1]])
-            if _on_board(block - turned * behind, PREPUSH_EDGE_MARGIN):
-                return turned
-    return direction
+    turned = complex(direction[0], direction[1]) * _TURNS
+    prepush = complex(block[0], block[1]) - behind * turned
+    ok = _on_board_mask(np.stack([prepush.real, prepush.imag], axis=1), PREPUSH_EDGE_MARGIN)
+    if not ok.any():
+        return direction
+    best = turned[np.argmax(ok)]
+    return np.array([best.real, best.imag])
 
 
 def _first_blocking_circle(start: np.ndarray, end: np.ndarray, centres: np.ndarray,
@@ -109,14 +116,15 @@ def _first_blocking_circle(start: np.ndarray, end: np.ndarray, centres: np.ndarr
     are circles whose centre lies behind the start (the path leads away from them).
     """
     seg = end - start
-    length = np.linalg.norm(seg)
+    length = math.hypot(seg[0], seg[1])
     if length < 1e-9 or len(centres) == 0:
         return None
     direction = seg / length
     rel = centres - start
     along = rel @ direction
     across = np.abs(rel[:, 0] * direction[1] - rel[:, 1] * direction[0])
-    inside_end = np.linalg.norm(centres - end, axis=1) < radii
+    to_end = centres - end
+    inside_end = np.hypot(to_end[:, 0], to_end[:, 1]) < radii
     hits = (across < radii) & (along > 0) & (along < length + radii) & ~inside_end
     if not hits.any():
         return None
@@ -127,6 +135,10 @@ def _first_blocking_circle(start: np.ndarray, end: np.ndarray, centres: np.ndarr
 def _merge_overlapping(centres: np.ndarray, radii: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray]:
     """Replace every pair of overlapping circles by one circle enclosing both, until none."""
+    diff = centres[:, None] - centres[None]
+    gaps = np.hypot(diff[..., 0], diff[..., 1]) + np.diag(np.full(len(radii), np.inf))
+    if (gaps >= radii[:, None] + radii[None]).all():
+        return centres, radii  # the usual case: nothing to merge
     circles = [(c.copy(), float(r)) for c, r in zip(centres, radii, strict=True)]
     merged = True
     while merged:
@@ -134,7 +146,7 @@ def _merge_overlapping(centres: np.ndarray, radii: np.ndarray
         for i in range(len(circles)):
             for j in range(i + 1, len(circles)):
                 (ci, ri), (cj, rj) = circles[i], circles[j]
-                gap = float(np.linalg.norm(cj - ci))
+                gap = math.hypot(*(cj - ci))
                 if gap >= ri + rj:
                     continue
                 if gap + rj <= ri or gap + ri <= rj:  # one inside the other
@@ -213,7 +225,7 @@ class PushOracle:
             self._pushing = behind and lateral < cfg.enter_push_lateral
 
         if self._pushing:
-            near = np.linalg.norm(rod - block) < cfg.slow_distance
+            near = math.hypot(*(rod - block)) < cfg.slow_distance
             speed = cfg.slow_speed if near else cfg.push_speed
             # Aim at the contact point moved forward: the effector leans into the block and
             # steers it back onto the line when it drifts.
@@ -250,7 +262,7 @@ class PushOracle:
         sides = (-left, left) if _cross(direction, centre - block) > 0 else (left, -left)
         for side in sides:
             via = centre + side * (radius + 0.02)
-            if _on_board(via, BLOCK_EDGE_MARGIN):
+            if _on_board_mask(via[None], BLOCK_EDGE_MARGIN)[0]:
                 return via
         return end  # both ways run off the board: push straight and shove the obstacle
 
@@ -258,21 +270,15 @@ class PushOracle:
                         rod: np.ndarray) -> np.ndarray:
         """A point 1 cm short of touching the rod, on a side that no other block occupies."""
         reach = self.radii[target] + self.rod_radius + 0.01  # < 5 cm: success on arrival
-        block_angle = np.arctan2(block[1] - rod[1], block[0] - rod[0])
-        best, best_cost = rod, np.inf
-        for degrees in range(0, 360, 15):
-            angle = block_angle + np.radians(degrees)
-            point = rod + reach * np.array([np.cos(angle), np.sin(angle)])
-            if not _on_board(point, BLOCK_EDGE_MARGIN / 2):
-                continue
-            if len(others) and np.any(np.linalg.norm(others - point, axis=1)
-                                      < self.radii[target] + 0.03):
-                continue
-            cost = min(degrees, 360 - degrees)
-            if cost < best_cost:
-                best, best_cost = point, cost
-        return best
-
+        bearing = complex(*_unit(block - rod))
+        sides = complex(rod[0], rod[1]) + reach * bearing * _SIDES
+        points = np.stack([sides.real, sides.imag], axis=1)
+        ok = _on_board_mask(points, BLOCK_EDGE_MARGIN / 2)
+        if len(others):
+            diff = points[:, None] - others[None]
+            gaps = np.hypot(diff[..., 0], diff[..., 1])
+            ok &= (gaps >= self.radii[target] + 0.03).all(axis=1)
+        return points[np.argmax(ok)] if ok.any() else rod
 
     def _route(self, effector: np.ndarray, goal: np.ndarray, target: int, blocks: np.ndarray,
                rod: np.ndarray) -> np.ndarray:
@@ -307,7 +313,7 @@ class PushOracle:
                 radius: float) -> np.ndarray:
         """A waypoint that takes the effector around one circular obstacle toward the goal."""
         away = effector - centre
-        if np.linalg.norm(away) < 1.2 * radius:
+        if math.hypot(away[0], away[1]) < 1.2 * radius:
             # Close to the obstacle: walk along a circle around it toward the goal's side.
             follow = 1.25 * radius
             angle = np.arctan2(away[1], away[0])
@@ -334,7 +340,7 @@ class PushOracle:
         waypoint = np.clip(waypoint, (BOARD_X[0], BOARD_Y[0]), (BOARD_X[1], BOARD_Y[1]))
         delta = waypoint - effector
         step = speed * CONTROL_DT
-        distance = np.linalg.norm(delta)
+        distance = math.hypot(delta[0], delta[1])
         if distance > step:
             delta = delta * (step / distance)
         return effector + delta - setpoint
