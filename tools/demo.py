@@ -50,6 +50,14 @@ def run_episode(env: gym.Env, oracle: PushOracle, seed: int, record: bool
             return bool(info["success"]), steps, frames
 
 
+def save_video(path: Path, frames: list[np.ndarray], fps: int = 10) -> None:
+    """Frames to an MP4 (ffmpeg) or a GIF (Pillow, which takes a duration per frame)."""
+    if path.suffix.lower() == ".gif":
+        imageio.mimsave(path, frames, duration=1000 / fps, loop=0)
+    else:
+        imageio.mimsave(path, frames, fps=fps)
+
+
 def main(args: Args) -> float:
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
@@ -67,7 +75,7 @@ def main(args: Args) -> float:
         bar.set_postfix(success=f"{np.mean(successes):.1%}")
         if frames:
             args.video.parent.mkdir(parents=True, exist_ok=True)
-            imageio.mimsave(args.video, frames, fps=10)
+            save_video(args.video, frames)
     env.close()
     elapsed = time.perf_counter() - start
     rate = float(np.mean(successes))

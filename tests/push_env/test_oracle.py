@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from push_env import OracleConfig, PushOracle
-from push_env.oracle import _merge_overlapping
+from push_env.planar import first_blocking_circle, merge_overlapping, turns
 
 
 def _run(env, oracle, seed, max_steps=200):
@@ -67,10 +67,28 @@ def test_bad_config_raises(field):
 
 
 def test_merge_overlapping_circles():
-    centres = np.array([[0.0, 0.0], [0.15, 0.0], [1.0, 1.0]])
-    radii = np.array([0.1, 0.1, 0.1])
-    merged_c, merged_r = _merge_overlapping(centres, radii)
-    assert len(merged_c) == 2
-    np.testing.assert_allclose(merged_c[0], [0.075, 0.0])
-    assert merged_r[0] == pytest.approx(0.175)
-    np.testing.assert_allclose(merged_c[1], [1.0, 1.0])
+    centres, radii = merge_overlapping([0j, 0.15 + 0j, 1 + 1j], [0.1, 0.1, 0.1])
+    assert len(centres) == 2
+    assert centres[0] == pytest.approx(0.075 + 0j)
+    assert radii[0] == pytest.approx(0.175)
+    assert centres[1] == 1 + 1j
+    # A circle inside another disappears into it.
+    assert merge_overlapping([0j, 0.01 + 0j], [0.1, 0.02]) == ([0j], [0.1])
+
+
+def test_first_blocking_circle_picks_the_nearest_crossed_circle():
+    centres = [0.5 + 0j, 0.2 + 0.05j, 0.3 + 0.5j, -0.2 + 0j]
+    radii = [0.1, 0.1, 0.1, 0.3]
+    # The circle at 0.2 is nearest; the one off the line and the one behind are ignored.
+    assert first_blocking_circle(0j, 1 + 0j, centres, radii) == 1
+    # A circle holding the end point does not block.
+    assert first_blocking_circle(0j, 0.5 + 0j, [0.5 + 0j], [0.1]) is None
+    assert first_blocking_circle(0j, 1 + 0j, [0.5 + 0.2j], [0.1]) is None
+
+
+def test_turns_are_unit_and_ordered_by_size():
+    rotations = turns(30)
+    assert len(rotations) == 13 and rotations[0] == 1
+    assert all(abs(abs(r) - 1) < 1e-12 for r in rotations)
+    angles = [abs(np.angle(r, deg=True)) for r in rotations]
+    assert angles == sorted(angles)
