@@ -52,7 +52,8 @@ def main(args: Args) -> None:
     env.close()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     imageio.imwrite(args.out, picture)
-    print(f"wrote {args.out} ({picture.shape[1]}x{picture.shape[0]}), target: {info['target_name']}")
+    height, width = picture.shape[:2]
+    print(f"wrote {args.out} ({width}x{height}), target: {info['target_name']}")
 
 
 if __name__ == "__main__":
