@@ -1,0 +1,304 @@
+"""Oracle demonstration datasets: reading them, with numpy and Minari only.
+
+A dataset folder (written by ``tools/collect_demos.py``) holds a Minari dataset in ``data/``
+(arrow backend: frames JPEG-encoded, or raw with ``--lossless``) and ``collection.json``, the
+collector's resumable state. Minari reads it without this project::
+
+    minari.MinariDataset("DIR/data")
+
+This module adds what the experiments need: subsets by episode count or fraction, transitions
+with a frame history, all frames at once, the ground truth arrays and GT segmentation. It
+imports neither PyBullet nor torch, so training machines without the simulator can read data.
+
+Per step (``T + 1`` rows for an episode of ``T`` actions; the last has no action):
+observations ``rgb``, ``target``, ``effector_translation``, ``effector_target_translation``;
+infos ``block_translations [n, 2]``, ``block_yaws [n]``, ``effector_translation``,
+``rod_translation`` and, when collected, ``segmentation_png`` (PNG bytes
+of the ``[H, W]`` uint8 id map).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+DATA_DIR = "data"
+STATE_FILE = "collection.json"
+METADATA_KEY = "push_env"  # our block in Minari's dataset metadata
+# Per-step ground truth, float32. (No per-step scalars: Minari 0.5.4 cannot read back an info
+# array without trailing dimensions; the distance to the goal follows from these.)
+GT_KEYS = ("block_translations", "block_yaws", "effector_translation", "rod_translation")
+SEGMENTATION_KEY = "segmentation_png"
+
+
+class DatasetError(ValueError):
+    """A dataset folder that is missing, corrupt, truncated or not ours."""
+
+
+def _import_minari():
+    try:
+        import minari
+        import pyarrow
+    except ImportError as e:
+        raise ImportError(
+            "reading demonstration datasets needs Minari's arrow backend: "
+            "pip install 'push-env[data]' (or 'minari[arrow]' and 'pillow')") from e
+    return minari, pyarrow
+
+
+def decode_segmentation(png: bytes) -> np.ndarray:
+    """PNG bytes of a segmentation map to ``[H, W]`` uint8 ids."""
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)))
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One demonstration; arrays over its ``T + 1`` observations unless noted."""
+
+    index: int
+    seed: int
+    success: bool
+    rgb: np.ndarray
+    """``[T + 1, H, W, 3]`` uint8."""
+    target: int
+    effector_translation: np.ndarray
+    effector_target_translation: np.ndarray
+    actions: np.ndarray
+    """``[T, 2]`` float32."""
+    rewards: np.ndarray
+    """``[T]``."""
+    ground_truth: dict[str, np.ndarray]
+    segmentation: np.ndarray | None
+    """``[T + 1, H, W]`` uint8, or None when not collected."""
+
+    @property
+    def num_steps(self) -> int:
+        return len(self.actions)
+
+
+class DemoDataset:
+    """A read-only view of a demonstration dataset, or of a subset of its episodes.
+
+    Args:
+        path: the dataset folder (holding ``data/``), or its ``data/`` folder itself.
+        episode_indices: the episodes in this view, in order (default: all).
+
+    Raises:
+        DatasetError: the folder is missing, is not a Minari dataset of push_env, or one of its
+            files is corrupt; the message names the file.
+    """
+
+    def __init__(self, path: str | Path, episode_indices: np.ndarray | None = None):
+        path = Path(path)
+        data_path = path if (path / "metadata.json").exists() else path / DATA_DIR
+        self.path = data_path.parent
+        minari, _ = _import_minari()
+        metadata_file = data_path / "metadata.json"
+        if not metadata_file.exists():
+            raise DatasetError(f"{path} is not a dataset: {metadata_file} does not exist")
+        try:
+            json.loads(metadata_file.read_text())
+            self._minari = minari.MinariDataset(data_path)
+        except (ValueError, KeyError, OSError) as e:
+            raise DatasetError(f"{metadata_file} is corrupt or truncated: {e}") from e
+        meta = self._minari.storage.metadata.get(METADATA_KEY)
+        if not isinstance(meta, dict):
+            raise DatasetError(
+                f"{metadata_file} has no '{METADATA_KEY}' block: not a push_env dataset")
+        self.info: dict[str, Any] = meta
+        total = self._minari.total_episodes
+        self._indices = np.arange(total) if episode_indices is None else np.asarray(
+            episode_indices, dtype=np.int64)
+        if len(self._indices) and (self._indices.min() < 0 or self._indices.max() >= total):
+            raise ValueError(f"episode indices must be in [0, {total}), got {self._indices}")
+        self._episode_meta = self._read_episode_metadata()
+
+    # ----------------------------------------------------------------------------- facts
+    @property
+    def data_path(self) -> Path:
+        return self.path / DATA_DIR
+
+    @property
+    def env_id(self) -> str:
+        return self.info["env_id"]
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        return dict(self.info["env_kwargs"])
+
+    @property
+    def block_names(self) -> tuple[str, ...]:
+        return tuple(self.info["block_names"])
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        h, w = self.info["env_kwargs"]["image_size"]
+        return int(h), int(w)
+
+    @property
+    def has_segmentation(self) -> bool:
+        return bool(self.info["env_kwargs"].get("segmentation", False))
+
+    @property
+    def episode_indices(self) -> np.ndarray:
+        return self._indices.copy()
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self._indices)
+
+    def __len__(self) -> int:
+        return self.num_episodes
+
+    @property
+    def num_steps(self) -> int:
+        """Actions (transitions) over the selected episodes."""
+        return int(sum(m["total_steps"] for m in self._episode_meta))
+
+    @property
+    def num_frames(self) -> int:
+        """Observations over the selected episodes: steps + 1 per episode."""
+        return self.num_steps + self.num_episodes
+
+    @property
+    def episode_seeds(self) -> np.ndarray:
+        return np.array([m["seed"] for m in self._episode_meta], dtype=np.int64)
+
+    @property
+    def success(self) -> np.ndarray:
+        return np.array([m["success"] for m in self._episode_meta], dtype=bool)
+
+    # ----------------------------------------------------------------------------- subsets
+    def select(self, first: int | None = None, fraction: float | None = None) -> DemoDataset:
+        """The first ``first`` episodes, or the first ``round(fraction * n)``: deterministic.
+
+        The paper's data regimes are prefixes (1000 / 2000 / 3000 / 10000 episodes, or
+        fractions 0.0625 to 1.0 of a training set), so smaller regimes nest in larger ones.
+        """
+        if (first is None) == (fraction is None):
+            raise ValueError("select() takes exactly one of first= or fraction=")
+        if fraction is not None:
+            if not 0.0 < fraction <= 1.0:
+                raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+            first = max(1, round(fraction * self.num_episodes))
+        if not 0 < first <= self.num_episodes:
+            raise ValueError(
+                f"first must be in [1, {self.num_episodes}] for this dataset, got {first}")
+        return DemoDataset(self.data_path, self._indices[:first])
+
+    # ----------------------------------------------------------------------------- reading
+    def episode(self, i: int) -> Episode:
+        """The ``i``-th episode of this view."""
+        if not 0 <= i < self.num_episodes:
+            raise IndexError(f"episode {i} out of range for {self.num_episodes} episodes")
+        return next(self._iterate([i]))
+
+    def episodes(self) -> Iterator[Episode]:
+        return self._iterate(range(self.num_episodes))
+
+    def transitions(self, history: int = 1) -> Iterator[dict[str, Any]]:
+        """Every (observation, action) pair, with the ``history`` latest frames.
+
+        Yields dicts with ``rgb [history, H, W, 3]`` (oldest first; at an episode's start the
+        first frame is repeated), ``target``, ``effector_translation``,
+        ``effector_target_translation`` and ``action``.
+        """
+        if history < 1:
+            raise ValueError(f"history must be >= 1, got {history}")
+        for ep in self.episodes():
+            for t in range(ep.num_steps):
+                frames = [max(0, t - k) for k in range(history - 1, -1, -1)]
+                yield {
+                    "rgb": ep.rgb[frames],
+                    "target": ep.target,
+                    "effector_translation": ep.effector_translation[t],
+                    "effector_target_translation": ep.effector_target_translation[t],
+                    "action": ep.actions[t],
+                }
+
+    def frames(self) -> np.ndarray:
+        """All observation frames of the selected episodes, ``[num_frames, H, W, 3]`` uint8."""
+        out = np.empty((self.num_frames, *self.image_size, 3), dtype=np.uint8)
+        start = 0
+        for ep in self.episodes():
+            out[start:start + len(ep.rgb)] = ep.rgb
+            start += len(ep.rgb)
+        return out
+
+    def ground_truth(self) -> dict[str, np.ndarray]:
+        """GT arrays over all frames (``[num_frames, ...]``), with ``episode`` and ``target``.
+
+        ``block_translations [N, n, 2]`` and ``effector_translation [N, 2]`` are what the
+        localization probe regresses.
+        """
+        parts: dict[str, list[np.ndarray]] = {k: [] for k in (*GT_KEYS, "episode", "target")}
+        for k, ep in enumerate(self.episodes()):
+            for key in GT_KEYS:
+                parts[key].append(ep.ground_truth[key])
+            parts["episode"].append(np.full(len(ep.rgb), self._indices[k]))
+            parts["target"].append(np.full(len(ep.rgb), ep.target))
+        return {k: np.concatenate(v) for k, v in parts.items()}
+
+    def segmentations(self) -> np.ndarray:
+        """All GT segmentation maps, ``[num_frames, H, W]`` uint8."""
+        if not self.has_segmentation:
+            raise DatasetError(f"{self.path} was collected without GT segmentation")
+        return np.concatenate([ep.segmentation for ep in self.episodes()])
+
+    # ----------------------------------------------------------------------------- internals
+    def _read_episode_metadata(self) -> list[dict[str, Any]]:
+        storage = self._minari.storage
+        metas = []
+        for i in self._indices:
+            try:
+                metas.append(next(iter(storage.get_episode_metadata([int(i)]))))
+            except (OSError, ValueError, StopIteration) as e:
+                raise DatasetError(
+                    f"{self.data_path / str(i) / 'metadata.json'} is missing or corrupt: {e}"
+                ) from e
+        return metas
+
+    def _iterate(self, positions) -> Iterator[Episode]:
+        _, pa = _import_minari()
+        for k in positions:
+            index = int(self._indices[k])
+            try:
+                data = next(iter(self._minari.iterate_episodes([index])))
+            except (OSError, ValueError, pa.ArrowException) as e:
+                raise DatasetError(
+                    f"{self.data_path / str(index)}: the episode's data file is corrupt or "
+                    f"truncated ({e})") from e
+            meta = self._episode_meta[k]
+            obs, infos = data.observations, data.infos
+            segmentation = None
+            if SEGMENTATION_KEY in infos:
+                segmentation = np.stack([decode_segmentation(b) for b in infos[SEGMENTATION_KEY]])
+            yield Episode(
+                index=index,
+                seed=int(meta["seed"]),
+                success=bool(meta["success"]),
+                rgb=np.asarray(obs["rgb"]),
+                target=int(obs["target"][0]),
+                effector_translation=np.asarray(obs["effector_translation"]),
+                effector_target_translation=np.asarray(obs["effector_target_translation"]),
+                actions=np.asarray(data.actions),
+                rewards=np.asarray(data.rewards),
+                ground_truth={key: np.asarray(infos[key]) for key in GT_KEYS},
+                segmentation=segmentation,
+            )
+
+
+def open_demos(path: str | Path) -> DemoDataset:
+    """Open a demonstration dataset folder; see :class:`DemoDataset`."""
+    return DemoDataset(path)
