@@ -11,12 +11,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
-import imageio.v2 as imageio
 import numpy as np
 import tyro
 from tqdm import tqdm
 
 from push_env import OracleConfig, PushOracle
+from push_env.viz import save_video
 
 
 @dataclass
@@ -50,14 +50,6 @@ def run_episode(env: gym.Env, oracle: PushOracle, seed: int, record: bool
             return bool(info["success"]), steps, frames
 
 
-def save_video(path: Path, frames: list[np.ndarray], fps: int = 10) -> None:
-    """Frames to an MP4 (ffmpeg) or a GIF (Pillow, which takes a duration per frame)."""
-    if path.suffix.lower() == ".gif":
-        imageio.mimsave(path, frames, duration=1000 / fps, loop=0)
-    else:
-        imageio.mimsave(path, frames, fps=fps)
-
-
 def main(args: Args) -> float:
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
@@ -74,7 +66,6 @@ def main(args: Args) -> float:
         lengths.append(steps)
         bar.set_postfix(success=f"{np.mean(successes):.1%}")
         if frames:
-            args.video.parent.mkdir(parents=True, exist_ok=True)
             save_video(args.video, frames)
     env.close()
     elapsed = time.perf_counter() - start

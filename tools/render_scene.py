@@ -14,13 +14,7 @@ import numpy as np
 import tyro
 
 import push_env  # noqa: F401  (registers the envs)
-
-# A fixed palette for segmentation ids (background black).
-_PALETTE = np.array([
-    [0, 0, 0], [230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48],
-    [145, 30, 180], [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212],
-    [0, 128, 128], [220, 190, 255], [170, 110, 40], [128, 0, 0], [170, 255, 195],
-], dtype=np.uint8)
+from push_env.viz import colour_segmentation
 
 
 @dataclass
@@ -35,11 +29,6 @@ class Args:
     """Put the GT segmentation (one colour per id) beside the frame."""
     out: Path = Path("docs/blockpush8.png")
     """PNG to write."""
-
-
-def colour_segmentation(ids: np.ndarray) -> np.ndarray:
-    """``[H, W]`` ids to an ``[H, W, 3]`` uint8 picture."""
-    return _PALETTE[ids % len(_PALETTE)]
 
 
 def main(args: Args) -> None:

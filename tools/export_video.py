@@ -1,0 +1,55 @@
+"""Export demonstration episodes to MP4 or GIF, optionally with the GT segmentation overlaid.
+
+    uv run tools/export_video.py --data data/blockpush8 --episodes 0 1 2 --out out/demos.mp4
+    uv run tools/export_video.py --data data/blockpush8 --overlay --out out/seg.gif
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import tyro
+
+from push_env.data import open_demos
+from push_env.viz import overlay_segmentation, save_video
+
+
+@dataclass
+class Args:
+    data: Path
+    """Dataset folder (made by tools/collect_demos.py)."""
+    episodes: list[int] = field(default_factory=lambda: [0])
+    """Episode indices, played one after the other."""
+    out: Path = Path("out/episode.mp4")
+    """Output file, .mp4 or .gif."""
+    overlay: bool = False
+    """Blend the GT segmentation (needs a dataset collected with --segmentation)."""
+    alpha: float = 0.5
+    """Opacity of the overlay."""
+    fps: int = 10
+
+
+def main(args: Args) -> Path:
+    if args.out.suffix.lower() not in (".mp4", ".gif"):  # before any work
+        raise ValueError(f"--out must end in .mp4 or .gif, got {args.out}")
+    ds = open_demos(args.data)
+    if args.overlay and not ds.has_segmentation:
+        raise ValueError(f"--overlay needs GT segmentation, and {args.data} has none: "
+                         "collect with --segmentation")
+    clips = []
+    for index in args.episodes:
+        ep = ds.episode(index)
+        frames = ep.rgb
+        if args.overlay:
+            frames = overlay_segmentation(frames, ep.segmentation, args.alpha)
+        clips.append(frames)
+    frames = np.concatenate(clips)
+    save_video(args.out, frames, fps=args.fps)
+    print(f"wrote {args.out}: {len(args.episodes)} episodes, {len(frames)} frames")
+    return args.out
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
