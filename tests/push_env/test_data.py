@@ -74,7 +74,12 @@ def test_minari_reads_it_directly(dataset_dir):
     ours = open_demos(dataset_dir).episode(2)
     theirs = data[2]
     np.testing.assert_array_equal(theirs.actions, ours.actions)
+    np.testing.assert_array_equal(theirs.rewards, ours.rewards)
     np.testing.assert_array_equal(theirs.observations["rgb"], ours.rgb)
+    for key in ("effector_translation", "effector_target_translation"):
+        np.testing.assert_array_equal(theirs.observations[key], getattr(ours, key))
+    for key, value in ours.ground_truth.items():
+        np.testing.assert_array_equal(theirs.infos[key], value)
     assert data.spec.env_spec.id == "BlockPush4-v0"
 
 
@@ -244,19 +249,21 @@ def test_corrupt_or_missing_metadata_is_named(tmp_path, dataset_dir):
         open_demos(tmp_path / "nowhere")
 
 
-def test_loader_works_without_pybullet(dataset_dir):
+def test_loader_works_without_pybullet_torch_or_minari(dataset_dir):
     code = f"""
 import sys, importlib.abc
 class NoBullet(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path, target=None):
-        if name.split(".")[0] in ("pybullet", "pybullet_data", "pybullet_utils", "torch"):
+        if name.split(".")[0] in ("pybullet", "pybullet_data", "pybullet_utils", "torch",
+                                   "minari"):
             raise ImportError("no " + name + " here")
 sys.meta_path.insert(0, NoBullet())
 from push_env.data import open_demos
 ds = open_demos({str(dataset_dir)!r})
 print(ds.frames().shape[0] == ds.num_frames, next(ds.transitions(2))["rgb"].shape,
-      "pybullet" in sys.modules)
+      ds.segmentations().shape[0] == ds.num_frames,
+      any(m in sys.modules for m in ("pybullet", "torch", "minari")))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
-    assert out == f"True (2, {SIZE[0]}, {SIZE[1]}, 3) False"
+    assert out == f"True (2, {SIZE[0]}, {SIZE[1]}, 3) True False"

@@ -1,11 +1,11 @@
 """Oracle demonstrations into a Minari dataset: parallel, resumable, exactly N episodes.
 
 Attempt ``a`` of a collection seeded ``s`` is the episode reset with seed
-``episode_seed(s, a)``. Workers run attempts and each writes its episode as a one-episode
-Minari storage in ``DIR/.staging/``, JPEG encoding included, so that work runs in parallel.
-The main process takes finished attempts in attempt order, moves each kept episode into
-``DIR/data/<id>`` with one atomic rename, updates Minari's metadata atomically, and then
-records its progress in ``DIR/collection.json`` (also atomically): that file is the truth.
+``episode_seed(s, a)``. Workers run attempts and write each kept episode, JPEG encoding
+included, into a scratch Minari storage of their own in ``DIR/.staging/``, so that work runs
+in parallel. The main process takes finished attempts in attempt order, moves each kept
+episode into ``DIR/data/<id>`` with one atomic rename, and records its progress in
+``DIR/collection.json`` (written atomically): that file is the truth.
 
 Killed at any moment, a rerun of the same command reads ``collection.json``, deletes what lies
 past it (a moved episode not yet counted, staging leftovers), rewrites Minari's metadata from
@@ -43,6 +43,10 @@ logger = logging.getLogger(__name__)
 
 STATE_VERSION = 1
 STAGING_DIR = ".staging"
+# Minari's metadata.json (megabytes: it holds the serialised spaces) is brought up to date
+# every this many episodes and at the end; collection.json is the truth in between, and a
+# reader of an unfinished folder sees a consistent prefix.
+METADATA_EVERY = 50
 
 
 def episode_seed(collection_seed: int, attempt: int) -> int:
@@ -136,44 +140,69 @@ def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
 
 
 # --------------------------------------------------------------------------------- workers
-def _run_attempt(env: gym.Env, oracle, attempt: int, config: CollectConfig) -> dict[str, Any]:
-    """One oracle episode; if kept, written as a one-episode Minari storage in staging."""
-    from minari.data_collector import EpisodeBuffer
-    from minari.dataset.minari_storage import MinariStorage
+class _Actor:
+    """An env, its oracle and a scratch Minari storage: what one worker needs.
 
-    seed = episode_seed(config.seed, attempt)
-    obs, info = env.reset(seed=seed)
-    oracle.reset(seed=seed)
-    observations, infos, actions, rewards, terms, truncs = [obs], [info], [], [], [], []
-    while True:
-        action = oracle.act(obs, info)
-        obs, reward, terminated, truncated, info = env.step(action)
-        observations.append(obs)
-        infos.append(info)
-        actions.append(action)
-        rewards.append(reward)
-        terms.append(terminated)
-        truncs.append(truncated)
-        if terminated or truncated:
-            break
-    success = bool(info["success"])
-    result = {"attempt": attempt, "seed": seed, "success": success, "steps": len(actions)}
-    if not (success or config.keep_failed):
+    Each kept episode is written into the scratch storage under its attempt number
+    (``DIR/.staging/<name>/<attempt>/``), from where the main process moves it. The scratch
+    storage's own metadata.json is cut down to the totals Minari's writer updates: the full
+    one holds the serialised spaces (megabytes for an image Box) and would be re-read and
+    rewritten twice per episode.
+    """
+
+    def __init__(self, config: CollectConfig, name: str):
+        from minari.dataset.minari_storage import MinariStorage
+
+        import push_env  # noqa: F401  (registers the envs in a fresh process)
+        from push_env.oracle import OracleConfig, PushOracle
+
+        self.config = config
+        self.env = gym.make(config.env, **{**config.env_kwargs, "image_size": config.image_size})
+        self.oracle = PushOracle(self.env, OracleConfig(noise_std=config.noise_std))
+        self.staging = config.out / STAGING_DIR / name
+        shutil.rmtree(self.staging, ignore_errors=True)
+        self.staging.parent.mkdir(parents=True, exist_ok=True)
+        self.storage = MinariStorage.new(
+            self.staging, self.env.observation_space, self.env.action_space,
+            data_format="arrow", jpeg_encoding=not config.lossless)
+        _write_json_atomic(self.staging / "metadata.json", {"total_episodes": 0, "total_steps": 0})
+
+    def run(self, attempt: int) -> dict[str, Any]:
+        """One oracle episode; a kept one is written to the scratch storage."""
+        from minari.data_collector import EpisodeBuffer
+
+        env, oracle, config = self.env, self.oracle, self.config
+        seed = episode_seed(config.seed, attempt)
+        obs, info = env.reset(seed=seed)
+        oracle.reset(seed=seed)
+        observations, infos, actions, rewards, terms, truncs = [obs], [info], [], [], [], []
+        while True:
+            action = oracle.act(obs, info)
+            obs, reward, terminated, truncated, info = env.step(action)
+            observations.append(obs)
+            infos.append(info)
+            actions.append(action)
+            rewards.append(reward)
+            terms.append(terminated)
+            truncs.append(truncated)
+            if terminated or truncated:
+                break
+        success = bool(info["success"])
+        result = {"attempt": attempt, "seed": seed, "success": success, "steps": len(actions)}
+        if not (success or config.keep_failed):
+            return result
+        shutil.rmtree(self.staging / str(attempt), ignore_errors=True)
+        self.storage.update_episodes([EpisodeBuffer(
+            id=attempt, seed=seed,
+            observations={k: np.stack([o[k] for o in observations]) for k in observations[0]},
+            actions=np.stack(actions), rewards=rewards, terminations=terms, truncations=truncs,
+            infos=_step_infos(infos, config.segmentation),
+        )])
+        result["episode_dir"] = str(self.staging / str(attempt))
         return result
-    buffer = EpisodeBuffer(
-        id=0, seed=seed,
-        observations={k: np.stack([o[k] for o in observations]) for k in observations[0]},
-        actions=np.stack(actions), rewards=rewards, terminations=terms, truncations=truncs,
-        infos=_step_infos(infos, config.segmentation),
-    )
-    staging = config.out / STAGING_DIR / f"attempt-{attempt}"
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.parent.mkdir(parents=True, exist_ok=True)
-    storage = MinariStorage.new(staging, env.observation_space, env.action_space,
-                                data_format="arrow", jpeg_encoding=not config.lossless)
-    storage.update_episodes([buffer])
-    result["staging"] = str(staging)
-    return result
+
+    def close(self) -> None:
+        self.env.close()
 
 
 def _step_infos(infos: list[dict[str, Any]], segmentation: bool) -> dict[str, Any]:
@@ -196,22 +225,14 @@ def _png(ids: np.ndarray) -> bytes:
     return buffer.getvalue()
 
 
-def _make_actor(config: CollectConfig):
-    import push_env  # noqa: F401  (registers the envs in a fresh process)
-    from push_env.oracle import OracleConfig, PushOracle
-
-    env = gym.make(config.env, **{**config.env_kwargs, "image_size": config.image_size})
-    return env, PushOracle(env, OracleConfig(noise_std=config.noise_std))
-
-
-def _worker_main(config: CollectConfig, tasks, results) -> None:
-    env, oracle = _make_actor(config)
+def _worker_main(config: CollectConfig, name: str, tasks, results) -> None:
+    actor = _Actor(config, name)
     while (attempt := tasks.get()) is not None:
         try:
-            results.put(_run_attempt(env, oracle, attempt, config))
+            results.put(actor.run(attempt))
         except Exception:  # report, so the main process fails loudly instead of waiting
             results.put({"attempt": attempt, "error": traceback.format_exc()})
-    env.close()
+    actor.close()
 
 
 # --------------------------------------------------------------------------------- dataset
@@ -256,7 +277,7 @@ class _Dataset:
 
         cfg = self.config
         self.root.mkdir(parents=True, exist_ok=True)
-        env, _ = _make_actor(cfg)
+        env = gym.make(cfg.env, **{**cfg.env_kwargs, "image_size": cfg.image_size})
         shutil.rmtree(self.data, ignore_errors=True)
         storage = MinariStorage.new(self.data, env.observation_space, env.action_space,
                                     env_spec=env.spec, data_format="arrow",
@@ -303,11 +324,10 @@ class _Dataset:
         state = self.state
         if result["attempt"] != state.next_attempt:
             raise RuntimeError(f"attempt {result['attempt']} out of order ({state.next_attempt})")
-        kept = "staging" in result
+        kept = "episode_dir" in result
         if kept:
             episode_id = state.episodes
-            staging = Path(result["staging"])
-            source = staging / "0"
+            source = Path(result["episode_dir"])
             meta_path = source / "metadata.json"
             meta = json.loads(meta_path.read_text())
             meta.update(id=episode_id, success=result["success"], attempt=result["attempt"])
@@ -315,7 +335,6 @@ class _Dataset:
             target = self.data / str(episode_id)
             shutil.rmtree(target, ignore_errors=True)
             os.rename(source, target)
-            shutil.rmtree(staging, ignore_errors=True)
             state.episodes += 1
             state.total_steps += result["steps"]
             state.episode_seeds.append(result["seed"])
@@ -323,7 +342,8 @@ class _Dataset:
         if not result["success"]:
             state.failures += 1
         state.next_attempt += 1
-        self._write_minari_metadata(state, final=False)
+        if kept and state.episodes % METADATA_EVERY == 0:
+            self._write_minari_metadata(state, final=False)  # megabytes: not every episode
         _write_json_atomic(self.state_path, asdict(state))
         return kept
 
@@ -359,11 +379,11 @@ def collect(config: CollectConfig,
     report()
     if state.episodes < config.episodes:
         if config.workers == 1:
-            env, oracle = _make_actor(config)
+            actor = _Actor(config, "main")
             while state.episodes < config.episodes:
-                dataset.take(_run_attempt(env, oracle, state.next_attempt, config))
+                dataset.take(actor.run(state.next_attempt))
                 report()
-            env.close()
+            actor.close()
         else:
             _collect_parallel(config, dataset, report)
     dataset.finish()
@@ -388,8 +408,8 @@ def _collect_parallel(config: CollectConfig, dataset: _Dataset,
     state = dataset.state
     ctx = mp.get_context("spawn")  # no simulator state or threads inherited by workers
     tasks, results = ctx.Queue(), ctx.Queue()
-    workers = [ctx.Process(target=_worker_main, args=(config, tasks, results), daemon=True)
-               for _ in range(config.workers)]
+    workers = [ctx.Process(target=_worker_main, args=(config, f"worker-{k}", tasks, results),
+                           daemon=True) for k in range(config.workers)]
     for w in workers:
         w.start()
     dispatched = state.next_attempt

@@ -8,7 +8,10 @@ collector's resumable state. Minari reads it without this project::
 
 This module adds what the experiments need: subsets by episode count or fraction, transitions
 with a frame history, all frames at once, the ground truth arrays and GT segmentation. It
-imports neither PyBullet nor torch, so training machines without the simulator can read data.
+reads Minari's arrow layout with pyarrow directly and decodes JPEG frames on a thread pool
+(about twice Minari's own single-threaded decoding on 2 cores; tests check that both read
+the same arrays). It imports neither PyBullet, torch nor Minari itself, so training machines
+without the simulator need only numpy, pyarrow and Pillow.
 
 Per step (``T + 1`` rows for an episode of ``T`` actions; the last has no action):
 observations ``rgb``, ``target``, ``effector_translation``, ``effector_target_translation``;
@@ -22,7 +25,9 @@ from __future__ import annotations
 import io
 import json
 import logging
+import os
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,22 +49,45 @@ class DatasetError(ValueError):
     """A dataset folder that is missing, corrupt, truncated or not ours."""
 
 
-def _import_minari():
+def _import_pyarrow():
     try:
-        import minari
         import pyarrow
+        import pyarrow.dataset
     except ImportError as e:
         raise ImportError(
-            "reading demonstration datasets needs Minari's arrow backend: "
-            "pip install 'push-env[data]' (or 'minari[arrow]' and 'pillow')") from e
-    return minari, pyarrow
+            "demonstration datasets need pyarrow and Pillow: pip install 'push-env[data]'") from e
+    return pyarrow
 
 
-def decode_segmentation(png: bytes) -> np.ndarray:
-    """PNG bytes of a segmentation map to ``[H, W]`` uint8 ids."""
+def _import_minari():
+    """Minari, for writing datasets (reading needs only pyarrow)."""
+    try:
+        import minari
+    except ImportError as e:
+        raise ImportError(
+            "collecting demonstration datasets needs Minari's arrow backend: "
+            "pip install 'push-env[data]'") from e
+    _import_pyarrow()
+    return minari
+
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _decode_images(blobs: list[bytes]) -> np.ndarray:
+    """JPEG/PNG bytes to one stacked array, decoded in parallel (Pillow releases the GIL)."""
     from PIL import Image
 
-    return np.asarray(Image.open(io.BytesIO(png)))
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=os.cpu_count() or 1,
+                                   thread_name_prefix="push_env-decode")
+    return np.stack(list(_POOL.map(lambda b: np.asarray(Image.open(io.BytesIO(b))), blobs)))
+
+
+def _fixed(array, shape: tuple[int, ...]) -> np.ndarray:
+    """A pyarrow FixedSizeListArray of N rows to an ``[N, *shape]`` numpy array."""
+    return array.flatten().to_numpy(zero_copy_only=False).reshape(len(array), *shape)
 
 
 @dataclass(frozen=True)
@@ -103,26 +131,26 @@ class DemoDataset:
         path = Path(path)
         data_path = path if (path / "metadata.json").exists() else path / DATA_DIR
         self.path = data_path.parent
-        minari, _ = _import_minari()
+        _import_pyarrow()
         metadata_file = data_path / "metadata.json"
         if not metadata_file.exists():
             raise DatasetError(f"{path} is not a dataset: {metadata_file} does not exist")
         try:
-            json.loads(metadata_file.read_text())
-            self._minari = minari.MinariDataset(data_path)
-        except (ValueError, KeyError, OSError) as e:
+            metadata = json.loads(metadata_file.read_text())
+        except (ValueError, OSError) as e:
             raise DatasetError(f"{metadata_file} is corrupt or truncated: {e}") from e
-        meta = self._minari.storage.metadata.get(METADATA_KEY)
-        if not isinstance(meta, dict):
+        meta = metadata.get(METADATA_KEY)
+        if not isinstance(meta, dict) or metadata.get("data_format") != "arrow":
             raise DatasetError(
-                f"{metadata_file} has no '{METADATA_KEY}' block: not a push_env dataset")
+                f"{metadata_file} is not a push_env dataset in Minari's arrow format")
         self.info: dict[str, Any] = meta
-        total = self._minari.total_episodes
+        self._jpeg = bool(metadata.get("jpeg_encoding", True))
+        total = int(metadata["total_episodes"])
         self._indices = np.arange(total) if episode_indices is None else np.asarray(
             episode_indices, dtype=np.int64)
         if len(self._indices) and (self._indices.min() < 0 or self._indices.max() >= total):
             raise ValueError(f"episode indices must be in [0, {total}), got {self._indices}")
-        self._episode_meta = self._read_episode_metadata()
+        self._episode_meta = [self._read_episode_metadata(int(i)) for i in self._indices]
 
     # ----------------------------------------------------------------------------- facts
     @property
@@ -257,46 +285,59 @@ class DemoDataset:
         return np.concatenate([ep.segmentation for ep in self.episodes()])
 
     # ----------------------------------------------------------------------------- internals
-    def _read_episode_metadata(self) -> list[dict[str, Any]]:
-        storage = self._minari.storage
-        metas = []
-        for i in self._indices:
-            try:
-                metas.append(next(iter(storage.get_episode_metadata([int(i)]))))
-            except (OSError, ValueError, StopIteration) as e:
-                raise DatasetError(
-                    f"{self.data_path / str(i) / 'metadata.json'} is missing or corrupt: {e}"
-                ) from e
-        return metas
+    def _read_episode_metadata(self, index: int) -> dict[str, Any]:
+        path = self.data_path / str(index) / "metadata.json"
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError) as e:
+            raise DatasetError(f"{path} is missing or corrupt: {e}") from e
 
     def _iterate(self, positions) -> Iterator[Episode]:
-        _, pa = _import_minari()
         for k in positions:
-            index = int(self._indices[k])
-            try:
-                data = next(iter(self._minari.iterate_episodes([index])))
-            except (OSError, ValueError, pa.ArrowException) as e:
-                raise DatasetError(
-                    f"{self.data_path / str(index)}: the episode's data file is corrupt or "
-                    f"truncated ({e})") from e
-            meta = self._episode_meta[k]
-            obs, infos = data.observations, data.infos
+            yield self._read_episode(k)
+
+    def _read_episode(self, k: int) -> Episode:
+        pa = _import_pyarrow()
+        index = int(self._indices[k])
+        folder = self.data_path / str(index)
+        try:
+            table = pa.dataset.dataset(folder, format="arrow",
+                                       ignore_prefixes=["_", ".", "metadata.json"]).to_table()
+            obs = table.column("observations").combine_chunks()
+            infos = table.column("infos").combine_chunks()
+            rows = len(table)
+            h, w = self.image_size
+            rgb = obs.field("rgb")
+            rgb = (_decode_images(rgb.to_pylist()) if self._jpeg else _fixed(rgb, (h, w, 3)))
+            ground_truth = {}
+            for field in infos.type:
+                if field.name in GT_KEYS:
+                    shape = tuple(int(d) for d in field.metadata[b"shape"].split(b","))
+                    ground_truth[field.name] = _fixed(infos.field(field.name), shape)
             segmentation = None
-            if SEGMENTATION_KEY in infos:
-                segmentation = np.stack([decode_segmentation(b) for b in infos[SEGMENTATION_KEY]])
-            yield Episode(
+            if infos.type.get_field_index(SEGMENTATION_KEY) >= 0:
+                segmentation = _decode_images(infos.field(SEGMENTATION_KEY).to_pylist())
+            episode = Episode(
                 index=index,
-                seed=int(meta["seed"]),
-                success=bool(meta["success"]),
-                rgb=np.asarray(obs["rgb"]),
-                target=int(obs["target"][0]),
-                effector_translation=np.asarray(obs["effector_translation"]),
-                effector_target_translation=np.asarray(obs["effector_target_translation"]),
-                actions=np.asarray(data.actions),
-                rewards=np.asarray(data.rewards),
-                ground_truth={key: np.asarray(infos[key]) for key in GT_KEYS},
+                seed=int(self._episode_meta[k]["seed"]),
+                success=bool(self._episode_meta[k]["success"]),
+                rgb=rgb,
+                target=int(obs.field("target")[0].as_py()),
+                effector_translation=_fixed(obs.field("effector_translation"), (2,)),
+                effector_target_translation=_fixed(obs.field("effector_target_translation"),
+                                                   (2,)),
+                actions=_fixed(table.column("actions").combine_chunks(), (2,))[:rows - 1],
+                rewards=table.column("rewards").to_numpy()[:rows - 1],
+                ground_truth=ground_truth,
                 segmentation=segmentation,
             )
+        except (OSError, ValueError, KeyError, pa.ArrowException) as e:
+            raise DatasetError(
+                f"{folder}: the episode's data file is corrupt or truncated ({e})") from e
+        if set(ground_truth) != set(GT_KEYS):
+            raise DatasetError(f"{folder}: ground truth {sorted(ground_truth)} lacks "
+                               f"{sorted(set(GT_KEYS) - set(ground_truth))}")
+        return episode
 
 
 def open_demos(path: str | Path) -> DemoDataset:

@@ -1,0 +1,72 @@
+"""Demonstration data throughput: collection with 1 and 2 workers, size on disk, decoding.
+
+    uv run benchmarks/data_throughput.py [--env BlockPush8-v0] [--episodes 24]
+
+Prints, measured in this run: episodes/s and frames/s of collection for 1 and W workers and
+their ratio, bytes per frame on disk (JPEG and lossless), and decoded frames/s of the loader
+(``frames()``, and ``transitions(history=2)``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from push_env.collect import CollectConfig, collect
+from push_env.data import open_demos
+
+
+def _disk_bytes(path: Path) -> int:
+    return sum(f.stat().st_size for f in (path / "data").rglob("*.arrow"))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--env", default="BlockPush8-v0")
+    parser.add_argument("--episodes", type=int, default=24)
+    parser.add_argument("--image-size", type=int, nargs=2, default=(180, 320))
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    size = tuple(args.image_size)
+    with tempfile.TemporaryDirectory() as tmp:
+        rates = {}
+        for workers in (1, args.workers):
+            out = Path(tmp) / f"w{workers}"
+            start = time.perf_counter()
+            collect(CollectConfig(env=args.env, episodes=args.episodes, image_size=size,
+                                  workers=workers, out=out))
+            elapsed = time.perf_counter() - start
+            frames = open_demos(out).num_frames
+            rates[workers] = args.episodes / elapsed
+            print(f"collect {args.env} {size[0]}x{size[1]}, {workers} worker(s): "
+                  f"{args.episodes / elapsed:.2f} episodes/s, {frames / elapsed:.0f} frames/s "
+                  f"({elapsed:.1f} s, startup included)")
+        print(f"speed-up with {args.workers} workers: {rates[args.workers] / rates[1]:.2f}x")
+
+        ds = open_demos(Path(tmp) / "w1")
+        print(f"on disk (JPEG): {_disk_bytes(ds.path) / ds.num_frames / 1e3:.1f} KB per frame "
+              f"(raw {size[0] * size[1] * 3 / 1e3:.1f} KB)")
+        start = time.perf_counter()
+        frames = ds.frames()
+        elapsed = time.perf_counter() - start
+        print(f"decode frames(): {len(frames) / elapsed:.0f} frames/s")
+        start = time.perf_counter()
+        n = sum(1 for _ in ds.transitions(history=2))
+        print(f"transitions(history=2): {n / (time.perf_counter() - start):.0f} transitions/s")
+
+        lossless = Path(tmp) / "lossless"
+        collect(CollectConfig(env=args.env, episodes=2, image_size=size, out=lossless,
+                              lossless=True))
+        lds = open_demos(lossless)
+        print(f"on disk (lossless): {_disk_bytes(lossless) / lds.num_frames / 1e3:.1f} KB per "
+              "frame")
+        start = time.perf_counter()
+        frames = lds.frames()
+        print(f"decode frames() lossless: {len(frames) / (time.perf_counter() - start):.0f} "
+              "frames/s")
+
+
+if __name__ == "__main__":
+    main()
