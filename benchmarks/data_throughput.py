@@ -14,6 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from push_env.collect import CollectConfig, collect
 from push_env.data import open_demos
 
@@ -66,6 +68,12 @@ def main() -> None:
         frames = lds.frames()
         print(f"decode frames() lossless: {len(frames) / (time.perf_counter() - start):.0f} "
               "frames/s")
+        # The same seeds, so the same episodes: what JPEG changes in a frame.
+        raw = lds.episode(0).rgb.astype(np.float64)
+        jpeg = ds.episode(0).rgb.astype(np.float64)
+        mse = np.mean((raw - jpeg) ** 2)
+        print(f"JPEG vs lossless, episode 0: mean |error| {np.abs(raw - jpeg).mean():.2f} / 255,"
+              f" PSNR {10 * np.log10(255**2 / mse):.1f} dB")
 
 
 if __name__ == "__main__":

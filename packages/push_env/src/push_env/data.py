@@ -74,15 +74,25 @@ def _import_minari():
 _POOL: ThreadPoolExecutor | None = None
 
 
-def _decode_images(blobs: list[bytes]) -> np.ndarray:
-    """JPEG/PNG bytes to one stacked array, decoded in parallel (Pillow releases the GIL)."""
+def _decode_images(blobs: list[bytes], out: np.ndarray | None = None) -> np.ndarray:
+    """JPEG/PNG bytes to one stacked array, decoded in parallel (Pillow releases the GIL).
+
+    With ``out`` the frames are decoded straight into it (no second copy).
+    """
     from PIL import Image
 
     global _POOL
     if _POOL is None:
         _POOL = ThreadPoolExecutor(max_workers=os.cpu_count() or 1,
                                    thread_name_prefix="push_env-decode")
-    return np.stack(list(_POOL.map(lambda b: np.asarray(Image.open(io.BytesIO(b))), blobs)))
+    if out is None:
+        return np.stack(list(_POOL.map(lambda b: np.asarray(Image.open(io.BytesIO(b))), blobs)))
+
+    def decode_into(i: int) -> None:
+        out[i] = np.asarray(Image.open(io.BytesIO(blobs[i])))
+
+    list(_POOL.map(decode_into, range(len(blobs))))
+    return out
 
 
 def _fixed(array, shape: tuple[int, ...]) -> np.ndarray:
@@ -259,9 +269,10 @@ class DemoDataset:
         """All observation frames of the selected episodes, ``[num_frames, H, W, 3]`` uint8."""
         out = np.empty((self.num_frames, *self.image_size, 3), dtype=np.uint8)
         start = 0
-        for ep in self.episodes():
-            out[start:start + len(ep.rgb)] = ep.rgb
-            start += len(ep.rgb)
+        for k, meta in enumerate(self._episode_meta):
+            rows = meta["total_steps"] + 1
+            self._read_episode(k, rgb_out=out[start:start + rows], with_segmentation=False)
+            start += rows
         return out
 
     def ground_truth(self) -> dict[str, np.ndarray]:
@@ -296,7 +307,8 @@ class DemoDataset:
         for k in positions:
             yield self._read_episode(k)
 
-    def _read_episode(self, k: int) -> Episode:
+    def _read_episode(self, k: int, rgb_out: np.ndarray | None = None,
+                      with_segmentation: bool = True) -> Episode:
         pa = _import_pyarrow()
         index = int(self._indices[k])
         folder = self.data_path / str(index)
@@ -308,14 +320,19 @@ class DemoDataset:
             rows = len(table)
             h, w = self.image_size
             rgb = obs.field("rgb")
-            rgb = (_decode_images(rgb.to_pylist()) if self._jpeg else _fixed(rgb, (h, w, 3)))
+            if self._jpeg:
+                rgb = _decode_images(rgb.to_pylist(), rgb_out)
+            else:
+                rgb = _fixed(rgb, (h, w, 3))
+                if rgb_out is not None:
+                    rgb_out[...] = rgb
             ground_truth = {}
             for field in infos.type:
                 if field.name in GT_KEYS:
                     shape = tuple(int(d) for d in field.metadata[b"shape"].split(b","))
                     ground_truth[field.name] = _fixed(infos.field(field.name), shape)
             segmentation = None
-            if infos.type.get_field_index(SEGMENTATION_KEY) >= 0:
+            if with_segmentation and infos.type.get_field_index(SEGMENTATION_KEY) >= 0:
                 segmentation = _decode_images(infos.field(SEGMENTATION_KEY).to_pylist())
             episode = Episode(
                 index=index,
