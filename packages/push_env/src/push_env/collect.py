@@ -144,7 +144,8 @@ class _Actor:
     """An env, its oracle and a scratch Minari storage: what one worker needs.
 
     Each kept episode is written into the scratch storage under its attempt number
-    (``DIR/.staging/<name>/<attempt>/``), from where the main process moves it. The scratch
+    (``DIR/.staging/<name>/<attempt>/``) and then moved to ``DIR/.staging/ready/``, from where
+    the main process moves it into the dataset. The scratch
     storage's own metadata.json is cut down to the totals Minari's writer updates: the full
     one holds the serialised spaces (megabytes for an image Box) and would be re-read and
     rewritten twice per episode.
@@ -198,7 +199,13 @@ class _Actor:
             actions=np.stack(actions), rewards=rewards, terminations=terms, truncations=truncs,
             infos=_step_infos(infos, config.segmentation),
         )])
-        result["episode_dir"] = str(self.staging / str(attempt))
+        # Hand the episode over outside the scratch storage: Minari's writer lists that folder
+        # (for its size) while the main process moves episodes away.
+        ready = self.staging.parent / "ready" / f"attempt-{attempt}"
+        ready.parent.mkdir(exist_ok=True)
+        shutil.rmtree(ready, ignore_errors=True)
+        os.rename(self.staging / str(attempt), ready)
+        result["episode_dir"] = str(ready)
         return result
 
     def close(self) -> None:

@@ -1,0 +1,68 @@
+"""Segmentation metrics, in float64 (ARI's sums of pair counts overflow float32 precision)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def adjusted_rand_index(true_ids: np.ndarray, pred_ids: np.ndarray) -> float:
+    """ARI of two labelings of the same pixels (1-D integer arrays).
+
+    1 for identical partitions (up to relabelling), about 0 for chance. When both are a single
+    cluster the index is undefined; 1.0 is returned (they agree).
+    """
+    true_ids, pred_ids = np.asarray(true_ids).ravel(), np.asarray(pred_ids).ravel()
+    if true_ids.shape != pred_ids.shape:
+        raise ValueError(f"labelings differ in size: {true_ids.shape} vs {pred_ids.shape}")
+    n = true_ids.size
+    if n < 2:
+        return 1.0
+    _, t = np.unique(true_ids, return_inverse=True)
+    _, p = np.unique(pred_ids, return_inverse=True)
+    table = np.zeros((t.max() + 1, p.max() + 1), dtype=np.float64)
+    np.add.at(table, (t, p), 1.0)
+
+    def pairs(x: np.ndarray) -> float:
+        return float((x * (x - 1) / 2).sum())
+
+    index = pairs(table)
+    a, b = pairs(table.sum(axis=1)), pairs(table.sum(axis=0))
+    expected = a * b / (n * (n - 1) / 2)
+    maximum = (a + b) / 2
+    if maximum == expected:
+        return 1.0
+    return (index - expected) / (maximum - expected)
+
+
+def fg_ari(true_segmentation: np.ndarray, masks: np.ndarray, background: int = 0,
+           min_objects: int = 2, object_ids: np.ndarray | None = None) -> np.ndarray:
+    """Foreground ARI per frame of predicted soft masks against GT instance ids.
+
+    Args:
+        true_segmentation: ``[B, H, W]`` integer ids; ``background`` pixels are left out.
+        masks: ``[B, K, H, W]`` predicted masks (each pixel goes to its argmax slot).
+        min_objects: frames with fewer distinct ``object_ids`` in view are skipped (on one
+            object FG-ARI is trivially 0 or 1).
+        object_ids: the ids that count as objects for ``min_objects`` (default: every
+            non-background id).
+
+    Returns:
+        ``[M]`` float64 FG-ARI of the M frames kept.
+    """
+    true_segmentation = np.asarray(true_segmentation)
+    masks = np.asarray(masks)
+    if masks.ndim != 4 or masks.shape[0] != true_segmentation.shape[0] \
+            or masks.shape[2:] != true_segmentation.shape[1:]:
+        raise ValueError(f"masks {masks.shape} do not match segmentation "
+                         f"{true_segmentation.shape}: expected [B, K, H, W] and [B, H, W]")
+    pred = masks.argmax(axis=1)
+    scores = []
+    for truth, guess in zip(true_segmentation, pred, strict=True):
+        present = np.unique(truth)
+        objects = present[present != background] if object_ids is None else \
+            np.intersect1d(present, object_ids)
+        if len(objects) < min_objects:
+            continue
+        fg = truth != background
+        scores.append(adjusted_rand_index(truth[fg], guess[fg]))
+    return np.array(scores, dtype=np.float64)

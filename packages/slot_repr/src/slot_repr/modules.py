@@ -1,0 +1,114 @@
+"""Building blocks shared by the encoders: CNN, soft position embedding, broadcast decoder."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def position_grid(height: int, width: int, device=None) -> torch.Tensor:
+    """``[H, W, 4]`` grid of (y, x, 1 - y, 1 - x), each in [0, 1]."""
+    ys = torch.linspace(0.0, 1.0, height, device=device)
+    xs = torch.linspace(0.0, 1.0, width, device=device)
+    y, x = torch.meshgrid(ys, xs, indexing="ij")
+    return torch.stack([y, x, 1.0 - y, 1.0 - x], dim=-1)
+
+
+class SoftPositionEmbed(nn.Module):
+    """Adds a learned linear map of the position grid to a ``[B, C, H, W]`` feature map."""
+
+    def __init__(self, channels: int):
+        super().__init__()
+        self.proj = nn.Linear(4, channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        grid = position_grid(x.shape[-2], x.shape[-1], device=x.device).to(x.dtype)
+        return x + self.proj(grid).permute(2, 0, 1).unsqueeze(0)
+
+
+class CNNEncoder(nn.Module):
+    """phi: ``layers`` 5x5 stride-1 convolutions with ReLU; the map keeps the image size.
+
+    Input ``[B, 3, H, W]`` in [-1, 1]; output ``[B, C, H, W]`` (the map the wrappers expose).
+    """
+
+    def __init__(self, channels: int = 64, layers: int = 4, kernel: int = 5):
+        super().__init__()
+        convs: list[nn.Module] = []
+        for i in range(layers):
+            convs += [nn.Conv2d(3 if i == 0 else channels, channels, kernel, padding=kernel // 2),
+                      nn.ReLU(inplace=True)]
+        self.net = nn.Sequential(*convs)
+        self.channels = channels
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        return self.net(image)
+
+
+class BroadcastDecoder(nn.Module):
+    """Spatial broadcast decoder made of upsampling and convolutions (no transposed convs).
+
+    Each latent vector ``[N, D]`` is tiled on a small ``grid`` with its own position
+    embedding, then doubled in size ``log2(H / grid_h)`` times (nearest upsampling followed by
+    a 5x5 conv and ReLU), and mapped to ``out_channels`` by 5x5 and 3x3 convs.
+    """
+
+    def __init__(self, latent_dim: int, image_size: tuple[int, int], grid: tuple[int, int],
+                 channels: int = 64, out_channels: int = 4, output_stride: int = 1):
+        super().__init__()
+        if output_stride < 1 or image_size[0] % output_stride or image_size[1] % output_stride:
+            raise ValueError(f"output_stride {output_stride} must divide image size {image_size}")
+        self.image_size = tuple(image_size)
+        self.output_stride = output_stride
+        (h, w), (gh, gw) = (image_size[0] // output_stride, image_size[1] // output_stride), grid
+        ups = math.log2(h / gh) if gh > 0 else -1
+        if h % gh or w % gw or h // gh != w // gw or ups != int(ups) or ups < 0:
+            raise ValueError(
+                f"decoder grid {grid} must divide the decoded size {(h, w)} by one power of 2 "
+                f"in both directions (e.g. (8, 16) for (64, 128), (10, 20) for (160, 320))")
+        self.grid = (gh, gw)
+        self.pos = SoftPositionEmbed(latent_dim)
+        stages: list[nn.Module] = []
+        in_ch = latent_dim
+        for _ in range(int(ups)):
+            stages += [nn.Upsample(scale_factor=2, mode="nearest"),
+                       nn.Conv2d(in_ch, channels, 5, padding=2), nn.ReLU(inplace=True)]
+            in_ch = channels
+        stages += [nn.Conv2d(in_ch, channels, 5, padding=2), nn.ReLU(inplace=True),
+                   nn.Conv2d(channels, out_channels, 3, padding=1)]
+        self.net = nn.Sequential(*stages)
+
+    def forward(self, latents: torch.Tensor) -> torch.Tensor:
+        """``[N, D]`` -> ``[N, out_channels, H, W]``.
+
+        With ``output_stride`` s > 1 the convolutions stop at ``H/s x W/s`` and the output is
+        upsampled bilinearly: the full-resolution convolutions, run once per slot, are most of
+        a training step, and this is the knob that makes CPU-sized runs affordable.
+        """
+        x = latents[:, :, None, None].expand(-1, -1, *self.grid)
+        y = self.net(self.pos(x))
+        if self.output_stride > 1:
+            y = F.interpolate(y, size=self.image_size, mode="bilinear", align_corners=False)
+        return y
+
+
+class FeatureMLP(nn.Module):
+    """LayerNorm then a two-layer MLP over the flattened positions: ``[B, N, C]`` -> same."""
+
+    def __init__(self, channels: int, hidden: int):
+        super().__init__()
+        self.net = nn.Sequential(nn.LayerNorm(channels), nn.Linear(channels, hidden),
+                                 nn.ReLU(inplace=True), nn.Linear(hidden, hidden))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+def to_model_input(rgb: torch.Tensor) -> torch.Tensor:
+    """uint8 ``[B, H, W, 3]`` frames to float ``[B, 3, H, W]`` in [-1, 1]."""
+    if rgb.dtype != torch.uint8:
+        raise TypeError(f"frames must be uint8 [B, H, W, 3], got {rgb.dtype}")
+    return rgb.permute(0, 3, 1, 2).float().div_(127.5).sub_(1.0)

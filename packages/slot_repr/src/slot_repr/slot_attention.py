@@ -1,0 +1,83 @@
+"""Slot Attention (Locatello et al. 2020) with learnable fixed slot initialisation."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class SlotAttention(nn.Module):
+    """Iterative attention that binds ``K`` slots to a set of ``N`` input features.
+
+    Faithful to the paper: LayerNorm on inputs and slots, q/k/v without bias, q scaled by
+    ``D^-0.5``, softmax over the *slot* axis, plus ``eps`` and renormalised over the inputs
+    (a weighted mean), GRUCell update, then a residual MLP with a pre-LayerNorm.
+
+    Args:
+        input_dim: ``C`` of the inputs.
+        slot_dim: ``D``.
+        iters: attention iterations (3).
+        mlp_hidden: hidden width of the residual MLP (128).
+        implicit: implicit differentiation (Chang et al. 2022): the last iteration starts from
+            detached slots, with a straight-through term that keeps ``slots_init`` trainable.
+    """
+
+    def __init__(self, input_dim: int, slot_dim: int = 64, iters: int = 3,
+                 mlp_hidden: int = 128, eps: float = 1e-8, implicit: bool = False):
+        super().__init__()
+        if iters < 1:
+            raise ValueError(f"iters must be >= 1, got {iters}")
+        self.iters, self.eps, self.implicit = iters, eps, implicit
+        self.scale = slot_dim ** -0.5
+        self.norm_inputs = nn.LayerNorm(input_dim)
+        self.norm_slots = nn.LayerNorm(slot_dim)
+        self.norm_mlp = nn.LayerNorm(slot_dim)
+        self.to_q = nn.Linear(slot_dim, slot_dim, bias=False)
+        self.to_k = nn.Linear(input_dim, slot_dim, bias=False)
+        self.to_v = nn.Linear(input_dim, slot_dim, bias=False)
+        self.gru = nn.GRUCell(slot_dim, slot_dim)
+        self.mlp = nn.Sequential(nn.Linear(slot_dim, mlp_hidden), nn.ReLU(inplace=True),
+                                 nn.Linear(mlp_hidden, slot_dim))
+
+    def forward(self, inputs: torch.Tensor, slots_init: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Bind slots to inputs.
+
+        Args:
+            inputs: ``[B, N, C]``.
+            slots_init: ``[B, K, D]``.
+
+        Returns:
+            slots ``[B, K, D]`` and the last iteration's attention ``[B, K, N]`` (softmax over
+            slots, so it sums to 1 over K at every input position).
+        """
+        b, k, d = slots_init.shape
+        inputs = self.norm_inputs(inputs)
+        keys, values = self.to_k(inputs), self.to_v(inputs)
+        slots = slots_init
+        attn = None
+        for i in range(self.iters):
+            if self.implicit and i == self.iters - 1:
+                slots = slots.detach() + slots_init - slots_init.detach()
+            previous = slots
+            queries = self.to_q(self.norm_slots(slots)) * self.scale
+            attn = torch.einsum("bkd,bnd->bkn", queries, keys).softmax(dim=1)
+            weights = (attn + self.eps) / (attn + self.eps).sum(dim=-1, keepdim=True)
+            updates = torch.einsum("bkn,bnd->bkd", weights, values)
+            slots = self.gru(updates.reshape(-1, d), previous.reshape(-1, d)).reshape(b, k, d)
+            slots = slots + self.mlp(self.norm_mlp(slots))
+        return slots, attn
+
+
+class LearnedSlots(nn.Module):
+    """K learnable fixed slot vectors, one parameter each (the paper's initialisation)."""
+
+    def __init__(self, num_slots: int, slot_dim: int):
+        super().__init__()
+        if num_slots < 1:
+            raise ValueError(f"num_slots must be >= 1, got {num_slots}")
+        self.slots = nn.Parameter(torch.empty(num_slots, slot_dim))
+        nn.init.xavier_uniform_(self.slots)
+
+    def forward(self, batch_size: int) -> torch.Tensor:
+        return self.slots.unsqueeze(0).expand(batch_size, -1, -1)

@@ -1,0 +1,315 @@
+"""Self-supervised training of the representations, resumable, on one device or under DDP.
+
+Reads frames as uint8 arrays (the tools load them from a demonstration dataset), so this
+module knows nothing of the simulator or of dataset files.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+
+from slot_repr.checkpoint import (
+    CheckpointError,
+    load_model,
+    load_optimizer_state,
+    read_config,
+    resolve_checkpoint,
+    save_checkpoint,
+)
+from slot_repr.metrics import fg_ari
+from slot_repr.modules import to_model_input
+from slot_repr.registry import build, config_to_dict, model_name
+
+logger = logging.getLogger(__name__)
+
+METRICS_FILE = "metrics.jsonl"
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation and bookkeeping (the model's sizes live in its own config)."""
+
+    steps: int = 2000
+    batch_size: int = 32
+    lr: float = 4e-4
+    warmup_steps: int = 500
+    """Linear warm-up of the learning rate from 0."""
+    decay_rate: float = 0.5
+    decay_steps: int = 100_000
+    """The rate is multiplied by decay_rate every decay_steps (official: 0.5 per 100k)."""
+    grad_clip: float | None = None
+    """Clip the gradient norm to this (None: no clipping, as the official code)."""
+    seed: int = 0
+    checkpoint_every: int = 200
+    eval_every: int = 200
+    image_every: int = 500
+    """Write a PNG of inputs, reconstructions and masks every this many steps (0: never)."""
+    eval_frames: int = 256
+    """Held-out frames scored at each evaluation."""
+    device: str = "auto"
+    """"auto" (CUDA when present), "cpu", "cuda", "cuda:1", ..."""
+    amp: bool | None = None
+    """bfloat16 autocast; None: on CUDA only."""
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "checkpoint_every", "eval_every", "eval_frames"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.lr <= 0 or self.warmup_steps < 0 or not 0 < self.decay_rate <= 1:
+            raise ValueError(f"bad schedule: lr={self.lr}, warmup_steps={self.warmup_steps}, "
+                             f"decay_rate={self.decay_rate}")
+
+
+def learning_rate_factor(step: int, config: TrainConfig) -> float:
+    """Linear warm-up, then exponential decay from step 0 (the official schedule)."""
+    warm = min(1.0, (step + 1) / config.warmup_steps) if config.warmup_steps else 1.0
+    return warm * config.decay_rate ** (step / config.decay_steps)
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+class _Objective(nn.Module):
+    """forward() = the model's loss, so DistributedDataParallel sees a forward call."""
+
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        self.model = model
+
+    def forward(self, batch: torch.Tensor, generator: torch.Generator):
+        if model_name(self.model) == "moco":
+            return self.model.loss(batch, generator)
+        return self.model.loss(batch)
+
+
+@dataclass
+class _Distributed:
+    rank: int = 0
+    world: int = 1
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def _init_distributed(device: torch.device) -> _Distributed:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return _Distributed()
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    return _Distributed(dist.get_rank(), dist.get_world_size())
+
+
+def train(model_name_: str, model_config, config: TrainConfig, out: str | Path,
+          train_frames: np.ndarray, eval_frames: np.ndarray,
+          eval_segmentation: np.ndarray | None = None, object_ids: np.ndarray | None = None,
+          resume: bool = False, progress: Callable[[int, dict[str, float]], None] | None = None
+          ) -> nn.Module:
+    """Train a representation on ``train_frames`` ``[N, H, W, 3]`` uint8.
+
+    Checkpoints go to ``out`` every ``checkpoint_every`` steps and at the end; with
+    ``resume`` the latest one is continued exactly (weights, optimiser, schedule, RNG), so an
+    interruption loses at most ``checkpoint_every`` steps. Metrics go to ``out/metrics.jsonl``
+    (and TensorBoard when installed). Under ``torchrun`` each process trains on its own
+    batches and gradients are averaged; only rank 0 writes.
+
+    Returns:
+        The trained model (unwrapped), in eval mode.
+    """
+    out = Path(out)
+    device = pick_device(config.device)
+    world = _init_distributed(device)
+    if world.world > 1 and device.type == "cuda":
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    amp = device.type == "cuda" if config.amp is None else config.amp
+    _check_frames(train_frames, eval_frames, model_config.image_size)
+
+    torch.manual_seed(config.seed)  # parameter initialisation, the same on every rank
+    start_step = 0
+    if resume and _has_checkpoint(out):
+        model, saved = load_model(out)
+        if saved["model"] != model_name_ or saved["model_config"] != config_to_dict(model_config):
+            raise CheckpointError(f"{out} holds a {saved['model']} model with another config: "
+                                  "resume with the same model settings or choose another out")
+        start_step = int(saved["step"])
+    else:
+        model = build(model_name_, model_config)
+    model.to(device)
+    objective: nn.Module = _Objective(model)
+    if world.world > 1:
+        objective = nn.parallel.DistributedDataParallel(
+            objective, device_ids=[device.index] if device.type == "cuda" else None)
+    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=config.lr)
+    sampler = torch.Generator().manual_seed(config.seed * 1000 + world.rank)
+    augment = torch.Generator(device=device).manual_seed(config.seed * 1000 + 500 + world.rank)
+    if start_step:
+        extra = load_optimizer_state(out, optimizer)
+        sampler.set_state(extra[f"sampler.{world.rank}"])
+        augment.set_state(extra[f"augment.{world.rank}"].to(torch.uint8))
+        _truncate_metrics(out / METRICS_FILE, start_step)
+    for group in optimizer.param_groups:
+        group["lr"] = config.lr * learning_rate_factor(start_step, config)
+
+    writer = _open_tensorboard(out) if world.main else None
+    eval_idx = np.linspace(0, len(eval_frames) - 1, min(config.eval_frames, len(eval_frames)))
+    eval_idx = eval_idx.astype(int)
+    model.train()
+    for step in range(start_step, config.steps):
+        idx = torch.randint(len(train_frames), (config.batch_size,), generator=sampler)
+        batch = to_model_input(torch.from_numpy(train_frames[idx.numpy()])).to(device)
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
+            loss, _ = objective(batch, augment)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if config.grad_clip is not None:
+            nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+        optimizer.step()
+        done = step + 1
+        for group in optimizer.param_groups:
+            group["lr"] = config.lr * learning_rate_factor(done, config)
+        record: dict[str, float] = {}
+        if world.main and (done % config.eval_every == 0 or done == config.steps):
+            record = {"train/loss": float(loss.detach()), "train/lr": optimizer.param_groups[0]["lr"],
+                      **evaluate(model, eval_frames[eval_idx],
+                                 None if eval_segmentation is None else eval_segmentation[eval_idx],
+                                 object_ids, device, augment)}
+            _log(out, writer, done, record)
+            model.train()
+        if world.main and config.image_every and done % config.image_every == 0 \
+                and model_name(model) == "slot":
+            write_mask_grid(model, eval_frames[eval_idx[:4]], out / f"masks_{done:08d}.png",
+                            device)
+            model.train()
+        if done % config.checkpoint_every == 0 or done == config.steps:
+            _checkpoint(out, model, done, optimizer, sampler, augment, config, world)
+        if progress is not None and world.main:
+            progress(done, record or {"train/loss": float(loss.detach())})
+    if writer is not None:
+        writer.close()
+    return model.eval()
+
+
+def _checkpoint(out: Path, model: nn.Module, step: int, optimizer, sampler, augment,
+                config: TrainConfig, world: _Distributed) -> None:
+    states = {f"sampler.{world.rank}": sampler.get_state(),
+              f"augment.{world.rank}": augment.get_state().cpu()}
+    if world.world > 1:  # every rank's generators go into rank 0's checkpoint
+        gathered: list[Any] = [None] * world.world
+        dist.all_gather_object(gathered, states)
+        states = {k: v for part in gathered for k, v in part.items()}
+    if world.main:
+        save_checkpoint(out, model, step, optimizer, extra={"train": _jsonable(asdict(config))},
+                        extra_tensors=states)
+    if world.world > 1:
+        dist.barrier()
+
+
+def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
+    return json.loads(json.dumps(d, default=str))
+
+
+def _has_checkpoint(out: Path) -> bool:
+    try:
+        resolve_checkpoint(out)
+        read_config(out)
+    except CheckpointError:
+        return False
+    return True
+
+
+def _check_frames(train_frames: np.ndarray, eval_frames: np.ndarray, size: tuple[int, int]
+                  ) -> None:
+    for name, frames in (("train_frames", train_frames), ("eval_frames", eval_frames)):
+        if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[1:] != (*size, 3):
+            raise ValueError(f"{name} must be uint8 [N, {size[0]}, {size[1]}, 3] to match the "
+                             f"model's image_size, got {frames.dtype} {frames.shape}")
+        if len(frames) == 0:
+            raise ValueError(f"{name} is empty")
+
+
+@torch.no_grad()
+def evaluate(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray | None,
+             object_ids: np.ndarray | None, device: torch.device,
+             generator: torch.Generator | None = None, batch_size: int = 32) -> dict[str, float]:
+    """Held-out loss (and FG-ARI of the slot masks when GT segmentation is given)."""
+    model.eval()
+    losses, scores = [], []
+    name = model_name(model)
+    for start in range(0, len(frames), batch_size):
+        batch = to_model_input(torch.from_numpy(frames[start:start + batch_size])).to(device)
+        if name == "moco":
+            loss, out = model.loss(batch, generator, update=False)
+        else:
+            loss, out = model.loss(batch)
+        losses.append(float(loss) * len(batch))
+        if name == "slot" and segmentation is not None:
+            masks = out["masks"].float().cpu().numpy()
+            scores.append(fg_ari(segmentation[start:start + batch_size], masks,
+                                 object_ids=object_ids))
+    record = {"eval/loss": float(np.sum(losses) / len(frames))}
+    if scores:
+        ari = np.concatenate(scores)
+        record["eval/fg_ari"] = float(ari.mean()) if len(ari) else math.nan
+    return record
+
+
+def write_mask_grid(model: nn.Module, frames: np.ndarray, path: Path,
+                    device: torch.device) -> None:
+    """PNG: per row, the input, its reconstruction and each slot's mask (as grey)."""
+    from PIL import Image
+
+    model.eval()
+    with torch.no_grad():
+        out = model(to_model_input(torch.from_numpy(frames)).to(device))
+    recon = ((out["recon"].float().clamp(-1, 1) + 1) * 127.5).byte().permute(0, 2, 3, 1).cpu()
+    masks = (out["masks"].float() * 255).byte().cpu()
+    rows = []
+    for i in range(len(frames)):
+        tiles = [frames[i], recon[i].numpy()]
+        tiles += [np.repeat(m.numpy()[..., None], 3, axis=2) for m in masks[i]]
+        rows.append(np.concatenate(tiles, axis=1))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.concatenate(rows, axis=0)).save(path)
+
+
+def _open_tensorboard(out: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # optional: metrics.jsonl is always written
+        return None
+    return SummaryWriter(str(out / "tensorboard"))
+
+
+def _log(out: Path, writer, step: int, record: dict[str, float]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / METRICS_FILE, "a") as f:
+        f.write(json.dumps({"step": step, **record}) + "\n")
+    if writer is not None:
+        for key, value in record.items():
+            writer.add_scalar(key, value, step)
+    logger.info("step %d %s", step, record)
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """Drop metrics logged after the checkpoint being resumed (they will be redone)."""
+    if not path.exists():
+        return
+    lines = [line for line in path.read_text().splitlines()
+             if line.strip() and json.loads(line)["step"] <= step]
+    path.write_text("".join(line + "\n" for line in lines))

@@ -1,0 +1,64 @@
+import pytest
+import torch
+
+from slot_repr.slot_attention import LearnedSlots, SlotAttention
+from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder, SlotAttentionConfig
+
+
+def _tiny(**kwargs):
+    kwargs.setdefault("image_size", (16, 32))
+    kwargs.setdefault("decoder_grid", (4, 8))
+    return SlotAttentionConfig(num_slots=kwargs.pop("num_slots", 4), channels=8, slot_dim=8,
+                               mlp_hidden=16, decoder_channels=8, **kwargs)
+
+
+@pytest.mark.parametrize("num_slots", [1, 5, 24])
+def test_shapes_masks_and_attention_sum_to_one(num_slots):
+    torch.manual_seed(0)
+    model = SlotAttentionAutoEncoder(_tiny(num_slots=num_slots))
+    out = model(torch.rand(2, 3, 16, 32) * 2 - 1)
+    assert out["recon"].shape == (2, 3, 16, 32)
+    assert out["masks"].shape == (2, num_slots, 16, 32)
+    assert out["slot_rgb"].shape == (2, num_slots, 3, 16, 32)
+    assert out["slots"].shape == (2, num_slots, 8)
+    assert out["attn"].shape == (2, num_slots, 16 * 32)
+    torch.testing.assert_close(out["masks"].sum(1), torch.ones(2, 16, 32))
+    torch.testing.assert_close(out["attn"].sum(1), torch.ones(2, 16 * 32))
+
+
+@pytest.mark.parametrize(("size", "grid", "stride"), [((16, 32), (4, 8), 1), ((32, 16), (4, 2), 2),
+                                                      ((24, 24), (3, 3), 1)])
+def test_non_square_images_and_decoder_stride(size, grid, stride):
+    model = SlotAttentionAutoEncoder(_tiny(image_size=size, decoder_grid=grid,
+                                           decoder_stride=stride))
+    assert model(torch.zeros(1, 3, *size))["recon"].shape == (1, 3, *size)
+
+
+@pytest.mark.parametrize("implicit", [False, True])
+def test_gradients_reach_the_learned_slot_vectors(implicit):
+    torch.manual_seed(0)
+    model = SlotAttentionAutoEncoder(_tiny(implicit=implicit))
+    loss, _ = model.loss(torch.rand(2, 3, 16, 32) * 2 - 1)
+    loss.backward()
+    grad = model.slots_init.slots.grad
+    assert grad is not None and grad.abs().sum() > 0
+    # Every slot vector gets its own gradient: they are parameters, not samples.
+    assert (grad.abs().sum(dim=1) > 0).all()
+
+
+def test_slot_attention_is_a_weighted_mean_over_inputs():
+    torch.manual_seed(0)
+    sa = SlotAttention(input_dim=6, slot_dim=8, iters=1)
+    inputs = torch.randn(3, 10, 6)
+    slots, attn = sa(inputs, LearnedSlots(4, 8)(3))
+    assert slots.shape == (3, 4, 8) and attn.shape == (3, 4, 10)
+    assert not any(m.bias is not None for m in (sa.to_q, sa.to_k, sa.to_v))
+
+
+def test_bad_configs_raise():
+    with pytest.raises(ValueError, match="num_slots"):
+        SlotAttentionConfig(num_slots=0)
+    with pytest.raises(ValueError, match="decoder grid"):
+        SlotAttentionAutoEncoder(_tiny(decoder_grid=(3, 8)))
+    with pytest.raises(ValueError, match="expected images"):
+        SlotAttentionAutoEncoder(_tiny())(torch.zeros(1, 3, 16, 16))

@@ -1,0 +1,109 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+from conftest import squares
+
+from slot_repr.autoencoder import AutoencoderConfig
+from slot_repr.checkpoint import CheckpointError, load_encoder, load_model
+from slot_repr.moco import MoCoConfig
+from slot_repr.slot_autoencoder import SlotAttentionConfig
+from slot_repr.training import TrainConfig, learning_rate_factor, train
+
+SLOT = SlotAttentionConfig(image_size=(16, 32), num_slots=3, channels=16, slot_dim=16,
+                           mlp_hidden=32, decoder_grid=(4, 8), decoder_channels=16)
+AE = AutoencoderConfig(image_size=(16, 32), channels=16, latent_dim=32, decoder_grid=(4, 8),
+                       decoder_channels=16)
+MOCO = MoCoConfig(image_size=(16, 32), channels=16, hidden_dim=32, embed_dim=16, queue_size=64)
+
+
+def _config(**kwargs):
+    defaults = dict(steps=4, batch_size=8, lr=1e-3, warmup_steps=0, checkpoint_every=2,
+                    eval_every=2, image_every=0, eval_frames=16, device="cpu")
+    return TrainConfig(**{**defaults, **kwargs})
+
+
+def _metrics(run):
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.parametrize(("name", "model_config"), [("slot", SLOT), ("ae", AE)])
+def test_reconstruction_loss_falls(tmp_path, square_frames, name, model_config):
+    frames, ids = square_frames
+    train(name, model_config, _config(steps=60, eval_every=5, checkpoint_every=60), tmp_path,
+          frames[:80], frames[80:], ids[80:] if name == "slot" else None)
+    first, last = _metrics(tmp_path)[0], _metrics(tmp_path)[-1]
+    assert last["eval/loss"] < 0.7 * first["eval/loss"], (first, last)
+    if name == "slot":
+        assert np.isfinite(last["eval/fg_ari"])
+
+
+def test_moco_loss_falls_and_the_queue_fills(tmp_path, square_frames):
+    frames, _ = square_frames
+    model = train("moco", MOCO, _config(steps=60, eval_every=30, checkpoint_every=60), tmp_path,
+                  frames[:80], frames[80:])
+    first, last = _metrics(tmp_path)[0], _metrics(tmp_path)[-1]
+    assert last["train/loss"] < first["train/loss"]
+    assert int(model.queue_ptr) == (60 * 8) % 64
+
+
+def test_checkpoint_round_trip_and_frozen_encoder(tmp_path, square_frames):
+    frames, _ = square_frames
+    model = train("slot", SLOT, _config(), tmp_path, frames[:32], frames[32:48])
+    x = torch.from_numpy(frames[:2]).permute(0, 3, 1, 2).float() / 127.5 - 1
+    encoder = load_encoder(tmp_path)
+    assert not encoder.training and not any(p.requires_grad for p in encoder.parameters())
+    assert encoder.config == SLOT
+    torch.testing.assert_close(encoder(x)["masks"], model(x)["masks"])
+
+
+@pytest.mark.parametrize(("name", "model_config"), [("slot", SLOT), ("moco", MOCO)])
+def test_resume_continues_exactly(tmp_path, square_frames, name, model_config):
+    frames, ids = square_frames
+    straight = train(name, model_config, _config(steps=6), tmp_path / "a", frames[:64],
+                     frames[64:80])
+    train(name, model_config, _config(steps=4), tmp_path / "b", frames[:64], frames[64:80])
+    resumed = train(name, model_config, _config(steps=6), tmp_path / "b", frames[:64],
+                    frames[64:80], resume=True)
+    for (k, a), (_, b) in zip(straight.state_dict().items(), resumed.state_dict().items(),
+                              strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, msg=k)
+    assert [m["step"] for m in _metrics(tmp_path / "b")] == [2, 4, 6]
+
+
+def test_resume_refuses_another_model_config(tmp_path, square_frames):
+    frames, _ = square_frames
+    train("slot", SLOT, _config(steps=2), tmp_path, frames[:32], frames[32:48])
+    other = SlotAttentionConfig(**{**SLOT.__dict__, "num_slots": 5})
+    with pytest.raises(CheckpointError, match="another config"):
+        train("slot", other, _config(steps=4), tmp_path, frames[:32], frames[32:48], resume=True)
+
+
+def test_bad_checkpoints_give_clear_errors(tmp_path, square_frames):
+    frames, _ = square_frames
+    train("ae", AE, _config(steps=2), tmp_path / "run", frames[:32], frames[32:48])
+    ckpt = tmp_path / "run" / "step_00000002"
+    weights = ckpt / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:100])
+    with pytest.raises(CheckpointError, match="model.safetensors"):
+        load_model(tmp_path / "run")
+    with pytest.raises(CheckpointError, match="not a slot_repr checkpoint"):
+        load_encoder(tmp_path)
+    (tmp_path / "foreign").mkdir()
+    (tmp_path / "foreign" / "config.json").write_text(json.dumps({"hello": 1}))
+    with pytest.raises(CheckpointError, match="format"):
+        load_encoder(tmp_path / "foreign")
+
+
+def test_frames_must_match_the_model(tmp_path):
+    frames, _ = squares(8, size=(20, 32))
+    with pytest.raises(ValueError, match="image_size"):
+        train("slot", SLOT, _config(), tmp_path, frames, frames)
+
+
+def test_schedule_warms_up_then_decays():
+    config = TrainConfig(warmup_steps=10, decay_rate=0.5, decay_steps=100)
+    assert learning_rate_factor(0, config) == pytest.approx(0.1)
+    assert learning_rate_factor(9, config) == pytest.approx(0.5 ** 0.09)
+    assert learning_rate_factor(100, config) == pytest.approx(0.5)

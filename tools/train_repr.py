@@ -1,0 +1,101 @@
+"""Train a representation (Slot Attention, autoencoder or MoCo) on demonstration frames.
+
+    uv run tools/train_repr.py --data data/bp4-64x128 --model slot --out runs/slot-bp4 \
+        --train.steps 3000 --slot.num-slots 7
+    uv run tools/train_repr.py ... --resume        # continue the latest checkpoint exactly
+    torchrun --nproc-per-node 2 tools/train_repr.py ...   # DDP (gloo on CPU, NCCL on GPU)
+
+The last --heldout fraction of the episodes is held out: its loss, and for Slot Attention the
+FG-ARI of its masks against GT segmentation (when the dataset has it), are logged to
+OUT/metrics.jsonl; OUT/masks_*.png shows inputs, reconstructions and masks.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+import tyro
+from tqdm import tqdm
+
+from push_env.data import open_demos
+from slot_repr.autoencoder import AutoencoderConfig
+from slot_repr.moco import MoCoConfig
+from slot_repr.slot_autoencoder import SlotAttentionConfig
+from slot_repr.training import TrainConfig, train
+
+
+@dataclass
+class Args:
+    data: Path
+    """Demonstration dataset folder (tools/collect_demos.py)."""
+    model: Literal["slot", "ae", "moco"] = "slot"
+    out: Path = Path("runs/repr")
+    """Run folder: checkpoints, metrics.jsonl, mask pictures."""
+    episodes: int | None = None
+    """Use only the first this many episodes (before the held-out split)."""
+    heldout: float = 0.1
+    """Fraction of the episodes (the last ones) held out for evaluation."""
+    resume: bool = False
+    train: TrainConfig = field(default_factory=TrainConfig)
+    slot: SlotAttentionConfig = field(default_factory=SlotAttentionConfig)
+    ae: AutoencoderConfig = field(default_factory=AutoencoderConfig)
+    moco: MoCoConfig = field(default_factory=MoCoConfig)
+
+
+def _resize(frames: np.ndarray, size: tuple[int, int], nearest: bool = False) -> np.ndarray:
+    if frames.shape[1:3] == size:
+        return frames
+    x = torch.from_numpy(frames)
+    x = x.unsqueeze(1).float() if nearest else x.permute(0, 3, 1, 2).float()
+    y = F.interpolate(x, size=size, mode="nearest" if nearest else "area")
+    y = y[:, 0] if nearest else y.permute(0, 2, 3, 1)
+    return y.round().clamp(0, 255).to(torch.uint8).numpy()
+
+
+def main(args: Args):
+    if not 0.0 < args.heldout < 1.0:
+        raise ValueError(f"--heldout must be in (0, 1), got {args.heldout}")
+    ds = open_demos(args.data)
+    if args.episodes is not None:
+        ds = ds.select(first=args.episodes)
+    n_eval = max(1, round(args.heldout * ds.num_episodes))
+    if n_eval >= ds.num_episodes:
+        raise ValueError(f"{args.data} has {ds.num_episodes} episodes: too few to hold out "
+                         f"{args.heldout:.0%} and train on the rest")
+    indices = np.arange(ds.num_episodes)
+    train_ds = ds.select(first=ds.num_episodes - n_eval)
+    eval_ds = type(ds)(ds.data_path, ds.episode_indices[indices[-n_eval:]])
+    model_config = {"slot": args.slot, "ae": args.ae, "moco": args.moco}[args.model]
+    size = model_config.image_size
+    train_frames = _resize(train_ds.frames(), size)
+    eval_frames = _resize(eval_ds.frames(), size)
+    segmentation = None
+    if eval_ds.has_segmentation:
+        segmentation = _resize(eval_ds.segmentations(), size, nearest=True)
+    object_ids = np.arange(1, len(ds.block_names) + 1)  # frames with >= 2 blocks count
+    print(f"{args.model}: {len(train_frames)} training frames ({train_ds.num_episodes} "
+          f"episodes), {len(eval_frames)} held-out, image {size}")
+    bar = tqdm(total=args.train.steps, desc=f"train {args.model}", unit="step")
+
+    def progress(step: int, record: dict[str, float]) -> None:
+        bar.n = step
+        bar.set_postfix({k.split("/")[-1]: f"{v:.4g}" for k, v in record.items()},
+                        refresh=False)
+        bar.refresh()
+
+    try:
+        return train(args.model, model_config, args.train, args.out, train_frames, eval_frames,
+                     segmentation, object_ids, resume=args.resume, progress=progress)
+    finally:
+        bar.close()
+
+
+if __name__ == "__main__":
+    logging.basicConfig(level=logging.WARNING)
+    main(tyro.cli(Args))
