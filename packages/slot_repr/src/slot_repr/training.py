@@ -185,7 +185,8 @@ def train(model_name_: str, model_config, config: TrainConfig, out: str | Path,
             group["lr"] = config.lr * learning_rate_factor(done, config)
         record: dict[str, float] = {}
         if world.main and (done % config.eval_every == 0 or done == config.steps):
-            record = {"train/loss": float(loss.detach()), "train/lr": optimizer.param_groups[0]["lr"],
+            record = {"train/loss": float(loss.detach()),
+                      "train/lr": optimizer.param_groups[0]["lr"],
                       **evaluate(model, eval_frames[eval_idx],
                                  None if eval_segmentation is None else eval_segmentation[eval_idx],
                                  object_ids, device, augment)}
