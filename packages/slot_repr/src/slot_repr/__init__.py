@@ -1,3 +1,29 @@
-"""slot_repr: planned package of slots4robots (see the project issues); nothing public yet."""
+"""slot_repr: self-supervised object-aware representations for slots4robots.
+
+Slot Attention with learnable fixed slots (:class:`SlotAttentionAutoEncoder`), the
+autoencoder and MoCo v2 baselines, their training (:mod:`slot_repr.training`), FG-ARI
+(:mod:`slot_repr.metrics`), safetensors checkpoints (:func:`load_encoder`) and frozen-encoder
+observation wrappers (:mod:`slot_repr.wrappers`; SB3 extractor in :mod:`slot_repr.sb3`).
+"""
+
+from slot_repr.autoencoder import AutoencoderConfig, ConvAutoencoder
+from slot_repr.checkpoint import CheckpointError, load_encoder, save_checkpoint
+from slot_repr.metrics import adjusted_rand_index, fg_ari
+from slot_repr.moco import MoCo, MoCoConfig
+from slot_repr.slot_attention import SlotAttention
+from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder, SlotAttentionConfig
+from slot_repr.wrappers import (
+    AutoencoderFeatureWrapper,
+    GTSegmentationWrapper,
+    MoCoFeatureWrapper,
+    SlotFeatureWrapper,
+    SlotMaskWrapper,
+)
 
 __version__ = "0.1.0"
+__all__ = [
+    "AutoencoderConfig", "AutoencoderFeatureWrapper", "CheckpointError", "ConvAutoencoder",
+    "GTSegmentationWrapper", "MoCo", "MoCoConfig", "MoCoFeatureWrapper", "SlotAttention",
+    "SlotAttentionAutoEncoder", "SlotAttentionConfig", "SlotFeatureWrapper", "SlotMaskWrapper",
+    "adjusted_rand_index", "fg_ari", "load_encoder", "save_checkpoint", "__version__",
+]
