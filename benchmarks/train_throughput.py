@@ -1,0 +1,92 @@
+"""Training throughput of the representations: images/s of a full Adam step.
+
+    uv run benchmarks/train_throughput.py                 # the CPU size
+    uv run benchmarks/train_throughput.py --paper         # also the paper size (slow on CPUs)
+
+Sizes: "cpu" = 48x96 frames, 32 encoder channels, 16 decoder channels decoding at half
+resolution, K=8 (the preset of the CPU run in results/); "paper" = 160x320 frames, 64
+channels, full-resolution decoding, K=16, batch 8. Forward, backward and optimizer step on
+random frames; CUDA runs in bfloat16 autocast, as training does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from slot_repr.autoencoder import AutoencoderConfig
+from slot_repr.moco import MoCoConfig
+from slot_repr.registry import build
+from slot_repr.slot_autoencoder import SlotAttentionConfig
+from slot_repr.training import pick_device
+
+SIZES = {
+    "cpu": {
+        "batch": 8,
+        "slot": SlotAttentionConfig(image_size=(48, 96), num_slots=8, channels=32,
+                                    decoder_channels=16, decoder_grid=(6, 12), decoder_stride=2),
+        "ae": AutoencoderConfig(image_size=(48, 96), channels=32, decoder_channels=16,
+                                decoder_grid=(6, 12), decoder_stride=2),
+        "moco": MoCoConfig(image_size=(48, 96), channels=32),
+    },
+    "paper": {
+        "batch": 8,
+        "slot": SlotAttentionConfig(image_size=(160, 320), num_slots=16, decoder_grid=(10, 20)),
+        "ae": AutoencoderConfig(image_size=(160, 320), decoder_grid=(10, 20)),
+        "moco": MoCoConfig(image_size=(160, 320)),
+    },
+}
+
+
+def images_per_second(name: str, config, batch: int, device: torch.device, steps: int) -> float:
+    torch.manual_seed(0)
+    model = build(name, config).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=4e-4)
+    generator = torch.Generator(device=device).manual_seed(0)
+    x = torch.rand(batch, 3, *config.image_size, device=device) * 2 - 1
+    amp = device.type == "cuda"
+
+    def step():
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
+            loss, _ = model.loss(x, generator) if name == "moco" else model.loss(x)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    step()  # warm-up (kernel selection, allocations)
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    start = time.perf_counter()
+    for _ in range(steps):
+        step()
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    return batch * steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--paper", action="store_true", help="also measure the paper size")
+    parser.add_argument("--steps", type=int, default=5, help="timed steps per setting")
+    parser.add_argument("--device", default="auto")
+    args = parser.parse_args()
+    device = pick_device(args.device)
+    sizes = ["cpu", "paper"] if args.paper or device.type == "cuda" else ["cpu"]
+    kind = torch.cuda.get_device_name(device) if device.type == "cuda" else "CPU"
+    print(f"device {device} ({kind}, {torch.get_num_threads()} threads), "
+          f"torch {torch.__version__}")
+    for size in sizes:
+        batch = SIZES[size]["batch"]
+        for name in ("slot", "ae", "moco"):
+            config = SIZES[size][name]
+            steps = args.steps if size == "cpu" or device.type == "cuda" else 1
+            rate = images_per_second(name, config, batch, device, steps)
+            h, w = config.image_size
+            print(f"{size:5s} {name:4s} {h}x{w} batch {batch}: {rate:8.2f} images/s "
+                  f"({batch / rate:.3f} s/step) {config}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
