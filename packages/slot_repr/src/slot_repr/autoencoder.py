@@ -8,17 +8,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from slot_repr.modules import BroadcastDecoder, CNNEncoder, SoftPositionEmbed
-from slot_repr.slot_autoencoder import _check_size
+from slot_repr.modules import BroadcastDecoder, CNNEncoder, EncoderSettings, SoftPositionEmbed
 
 
 @dataclass(frozen=True)
-class AutoencoderConfig:
+class AutoencoderConfig(EncoderSettings):
     """Sizes of :class:`ConvAutoencoder`."""
 
-    image_size: tuple[int, int] = (64, 128)
-    channels: int = 64
-    encoder_layers: int = 4
     latent_dim: int = 128
     """Bottleneck: global-average-pooled features through an MLP to this size."""
     decoder_grid: tuple[int, int] = (8, 16)
@@ -27,7 +23,7 @@ class AutoencoderConfig:
     """Decode at 1/stride of the image size, then upsample bilinearly (cheaper on CPUs)."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "image_size", _check_size(self.image_size))
+        super().__post_init__()
         object.__setattr__(self, "decoder_grid", tuple(int(v) for v in self.decoder_grid))
 
 

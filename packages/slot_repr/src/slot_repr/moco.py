@@ -11,17 +11,13 @@ import torch.nn.functional as F
 from torch import nn
 
 from slot_repr.augment import moco_v2_augment
-from slot_repr.modules import CNNEncoder, SoftPositionEmbed
-from slot_repr.slot_autoencoder import _check_size
+from slot_repr.modules import CNNEncoder, EncoderSettings, SoftPositionEmbed
 
 
 @dataclass(frozen=True)
-class MoCoConfig:
+class MoCoConfig(EncoderSettings):
     """MoCo v2 as the paper's baseline: 128-d, queue 16384, T 0.1, momentum 0.999."""
 
-    image_size: tuple[int, int] = (64, 128)
-    channels: int = 64
-    encoder_layers: int = 4
     hidden_dim: int = 256
     embed_dim: int = 128
     queue_size: int = 16384
@@ -29,7 +25,7 @@ class MoCoConfig:
     temperature: float = 0.1
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "image_size", _check_size(self.image_size))
+        super().__post_init__()
         if not 0.0 <= self.momentum < 1.0:
             raise ValueError(f"momentum must be in [0, 1), got {self.momentum}")
         if self.queue_size < 1 or self.temperature <= 0:

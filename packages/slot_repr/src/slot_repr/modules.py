@@ -3,10 +3,31 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+
+@dataclass(frozen=True)
+class EncoderSettings:
+    """What every model shares: the frame size and the CNN encoder phi."""
+
+    image_size: tuple[int, int] = (64, 128)
+    """(H, W) of the frames the model takes."""
+    channels: int = 64
+    """Channels of phi's convolutions."""
+    encoder_layers: int = 4
+
+    def __post_init__(self) -> None:
+        h, w = (int(v) for v in self.image_size)
+        if h < 4 or w < 4:
+            raise ValueError(f"image_size must be (H, W) with both >= 4, got {self.image_size}")
+        object.__setattr__(self, "image_size", (h, w))
+        for name in ("channels", "encoder_layers"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
 
 def position_grid(height: int, width: int, device=None) -> torch.Tensor:

@@ -8,26 +8,22 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from slot_repr.modules import BroadcastDecoder, CNNEncoder, FeatureMLP, SoftPositionEmbed
+from slot_repr.modules import (
+    BroadcastDecoder,
+    CNNEncoder,
+    EncoderSettings,
+    FeatureMLP,
+    SoftPositionEmbed,
+)
 from slot_repr.slot_attention import LearnedSlots, SlotAttention
 
 
-def _check_size(image_size: tuple[int, int]) -> tuple[int, int]:
-    h, w = (int(v) for v in image_size)
-    if h < 4 or w < 4:
-        raise ValueError(f"image_size must be (H, W) with both >= 4, got {image_size}")
-    return h, w
-
-
 @dataclass(frozen=True)
-class SlotAttentionConfig:
-    """Sizes of :class:`SlotAttentionAutoEncoder` (defaults: the paper's at 64x128)."""
+class SlotAttentionConfig(EncoderSettings):
+    """Sizes of :class:`SlotAttentionAutoEncoder` (defaults: the paper's, at 64x128)."""
 
-    image_size: tuple[int, int] = (64, 128)
     num_slots: int = 7
     """K: the number of objects + 1 (7 / 11 / 11 for 1 / 4 / 8 blocks in the paper)."""
-    channels: int = 64
-    encoder_layers: int = 4
     slot_dim: int = 64
     iters: int = 3
     mlp_hidden: int = 128
@@ -40,9 +36,9 @@ class SlotAttentionConfig:
     """Implicit differentiation through the last iteration (Chang et al. 2022)."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "image_size", _check_size(self.image_size))
+        super().__post_init__()
         object.__setattr__(self, "decoder_grid", tuple(int(v) for v in self.decoder_grid))
-        for name in ("num_slots", "channels", "encoder_layers", "slot_dim", "iters"):
+        for name in ("num_slots", "slot_dim", "iters"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
