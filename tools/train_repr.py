@@ -68,9 +68,8 @@ def main(args: Args):
     if n_eval >= ds.num_episodes:
         raise ValueError(f"{args.data} has {ds.num_episodes} episodes: too few to hold out "
                          f"{args.heldout:.0%} and train on the rest")
-    indices = np.arange(ds.num_episodes)
     train_ds = ds.select(first=ds.num_episodes - n_eval)
-    eval_ds = type(ds)(ds.data_path, ds.episode_indices[indices[-n_eval:]])
+    eval_ds = ds.subset(np.arange(ds.num_episodes - n_eval, ds.num_episodes))
     model_config = {"slot": args.slot, "ae": args.ae, "moco": args.moco}[args.model]
     size = model_config.image_size
     train_frames = _resize(train_ds.frames(), size)

@@ -142,8 +142,8 @@ def test_jpeg_is_small_and_close_lossless_is_exact(dataset_dir, lossless_dir):
     raw = env.reset(seed=episode_seed(0, 0))[0]["rgb"].astype(int)
     env.close()
     assert np.abs(jpeg[0] - raw).mean() < 8  # lossy, but close
-    size = json.loads((lossless_dir / "data" / "metadata.json").read_text())["jpeg_encoding"]
-    assert size is False
+    metadata = json.loads((lossless_dir / "data" / "metadata.json").read_text())
+    assert metadata["jpeg_encoding"] is False
 
 
 def test_parallel_collection_equals_serial(tmp_path, dataset_dir):

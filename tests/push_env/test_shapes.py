@@ -14,14 +14,11 @@ def _polygon_area(poly):
 @pytest.mark.parametrize("shape", SHAPES)
 def test_parts_are_convex_and_centred(shape):
     parts = convex_parts(shape)
-    total, moment = 0.0, np.zeros(2)
     for poly in parts:
         edges = np.roll(poly, -1, axis=0) - poly
         turns = edges[:, 0] * np.roll(edges[:, 1], -1) - edges[:, 1] * np.roll(edges[:, 0], -1)
         assert np.all(turns > 0), "every part is a counter-clockwise convex polygon"
-        area = _polygon_area(poly)
-        total += area
-        moment += area * poly.mean(axis=0) if len(poly) == 3 else 0
+        assert _polygon_area(poly) > 0
     size = max(np.ptp(np.vstack(parts), axis=0))
     assert 0.04 <= size <= 0.055, f"{shape} is {size:.3f} m across"
 

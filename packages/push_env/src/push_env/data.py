@@ -22,9 +22,9 @@ of the ``[H, W]`` uint8 id map).
 
 from __future__ import annotations
 
+import copy
 import io
 import json
-import logging
 import os
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -33,8 +33,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-logger = logging.getLogger(__name__)
 
 DATA_DIR = "data"
 STATE_FILE = "collection.json"
@@ -233,7 +231,17 @@ class DemoDataset:
         if not 0 < first <= self.num_episodes:
             raise ValueError(
                 f"first must be in [1, {self.num_episodes}] for this dataset, got {first}")
-        return DemoDataset(self.data_path, self._indices[:first])
+        return self.subset(np.arange(first))
+
+    def subset(self, positions) -> DemoDataset:
+        """The episodes at ``positions`` of this view, in that order (no files re-read)."""
+        positions = np.asarray(positions, dtype=np.int64)
+        if len(positions) and (positions.min() < 0 or positions.max() >= self.num_episodes):
+            raise IndexError(f"positions must be in [0, {self.num_episodes}), got {positions}")
+        view = copy.copy(self)
+        view._indices = self._indices[positions]
+        view._episode_meta = [self._episode_meta[p] for p in positions]
+        return view
 
     # ----------------------------------------------------------------------------- reading
     def episode(self, i: int) -> Episode:

@@ -18,7 +18,7 @@ except ImportError as e:  # optional dependency
     raise ImportError("slot_repr.sb3 needs stable-baselines3: pip install stable-baselines3") from e
 
 
-def _map_channels_first(space: spaces.Box, key: str) -> tuple[bool, int]:
+def _map_layout(space: spaces.Box, key: str) -> tuple[bool, int]:
     """(channels_last?, channels) of a 3-D map: masks are [K, H, W], features [H, W, C]."""
     if key.endswith("masks"):
         return False, space.shape[0]
@@ -59,7 +59,7 @@ class EncodedObservationExtractor(BaseFeaturesExtractor):
                     # SB3 transposes uint8 images to channels first before the extractor.
                     encoders[key] = _MapEncoder(space.shape[0], False, map_features)
                 else:
-                    last, channels = _map_channels_first(space, key)
+                    last, channels = _map_layout(space, key)
                     encoders[key] = _MapEncoder(channels, last, map_features)
                 total += map_features
             else:
