@@ -18,13 +18,12 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import torch
-import torch.nn.functional as F
 import tyro
 from tqdm import tqdm
 
 from push_env.data import open_demos
 from slot_repr.autoencoder import AutoencoderConfig
+from slot_repr.encoding import resize_frames
 from slot_repr.moco import MoCoConfig
 from slot_repr.slot_autoencoder import SlotAttentionConfig
 from slot_repr.training import TrainConfig, train
@@ -48,16 +47,6 @@ class Args:
     moco: MoCoConfig = field(default_factory=MoCoConfig)
 
 
-def _resize(frames: np.ndarray, size: tuple[int, int], nearest: bool = False) -> np.ndarray:
-    if frames.shape[1:3] == size:
-        return frames
-    x = torch.from_numpy(frames)
-    x = x.unsqueeze(1).float() if nearest else x.permute(0, 3, 1, 2).float()
-    y = F.interpolate(x, size=size, mode="nearest" if nearest else "area")
-    y = y[:, 0] if nearest else y.permute(0, 2, 3, 1)
-    return y.round().clamp(0, 255).to(torch.uint8).numpy()
-
-
 def main(args: Args):
     if not 0.0 < args.heldout < 1.0:
         raise ValueError(f"--heldout must be in (0, 1), got {args.heldout}")
@@ -72,11 +61,11 @@ def main(args: Args):
     eval_ds = ds.subset(np.arange(ds.num_episodes - n_eval, ds.num_episodes))
     model_config = {"slot": args.slot, "ae": args.ae, "moco": args.moco}[args.model]
     size = model_config.image_size
-    train_frames = _resize(train_ds.frames(), size)
-    eval_frames = _resize(eval_ds.frames(), size)
+    train_frames = resize_frames(train_ds.frames(), size)
+    eval_frames = resize_frames(eval_ds.frames(), size)
     segmentation = None
     if eval_ds.has_segmentation:
-        segmentation = _resize(eval_ds.segmentations(), size, nearest=True)
+        segmentation = resize_frames(eval_ds.segmentations(), size, nearest=True)
     object_ids = np.arange(1, len(ds.block_names) + 1)  # frames with >= 2 blocks count
     print(f"{args.model}: {len(train_frames)} training frames ({train_ds.num_episodes} "
           f"episodes), {len(eval_frames)} held-out, image {size}")

@@ -26,9 +26,7 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
-from slot_repr.modules import to_model_input
-from slot_repr.registry import model_name
-from slot_repr.training import pick_device
+from slot_repr.encoding import FrozenEncoding
 
 
 def _rgb_space(space: gym.Space, key: str = "rgb") -> spaces.Box:
@@ -40,29 +38,6 @@ def _rgb_space(space: gym.Space, key: str = "rgb") -> spaces.Box:
             and rgb.shape[-1] == 3):
         raise TypeError(f"observation[{key!r}] must be a uint8 Box [..., H, W, 3], got {rgb}")
     return rgb
-
-
-class _Encoding:
-    """A frozen encoder as a batched function of uint8 frames ``[B, H, W, 3]``."""
-
-    def __init__(self, encoder: nn.Module, expected: str, device: str, batch_size: int):
-        if model_name(encoder) != expected:
-            raise TypeError(f"expected a {expected} encoder, got {model_name(encoder)}")
-        self.device = pick_device(device)
-        self.encoder = encoder.to(self.device).eval().requires_grad_(False)
-        self.size = tuple(encoder.config.image_size)
-        self.batch_size = batch_size
-
-    @torch.no_grad()
-    def __call__(self, rgb: np.ndarray, fn) -> np.ndarray:
-        outputs = []
-        for start in range(0, len(rgb), self.batch_size):
-            x = to_model_input(torch.from_numpy(np.ascontiguousarray(rgb[start:start +
-                                                                         self.batch_size])))
-            if tuple(x.shape[-2:]) != self.size:
-                x = F.interpolate(x, size=self.size, mode="area")
-            outputs.append(fn(self.encoder, x.to(self.device), tuple(rgb.shape[1:3])).cpu())
-        return torch.cat(outputs).numpy()
 
 
 def _feature_map(model: nn.Module, x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -91,7 +66,7 @@ class _EncoderWrapper:
         self._vector = isinstance(env, gym.vector.VectorEnv)
         single = env.single_observation_space if self._vector else env.observation_space
         rgb = _rgb_space(single)
-        self._encoding = _Encoding(encoder, self.model, device, batch_size)
+        self._encoding = FrozenEncoding(encoder, self.model, device, batch_size)
         self._concat = concat_rgb
         h, w = rgb.shape[-3:-1]
         probe = self._encoding(np.zeros((1, h, w, 3), np.uint8), self.fn)[0]

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Frozen encoders for the CPU-scale localization study (results/localization-cpu).
+# Data: uv run tools/collect_demos.py --env BlockPushN-v0 --episodes 600 --image-size 64 128 \
+#           --workers 2 --seed 0 --segmentation --out /work/data/bpN-64x128   (N = 1, 4, 8)
+# The 4-block Slot Attention model is results/slot-bp4-cpu (6000 steps, K=8).
+# Every run resumes where it stopped (--resume on an empty folder starts fresh).
+set -euo pipefail
+DATA=${DATA:-/work/data}
+RUNS=${RUNS:-runs/localization-cpu}
+SMALL=(--train.batch-size 8 --train.eval-every 500 --train.checkpoint-every 250
+       --train.image-every 1000 --train.eval-frames 128)
+GEOM=(--channels 32 --decoder-channels 16 --decoder-grid 6 12 --decoder-stride 2
+      --image-size 48 96)
+train() {  # model blocks steps extra...
+  local model=$1 n=$2 steps=$3; shift 3
+  uv run tools/train_repr.py --data "$DATA/bp$n-64x128" --model "$model" \
+      --out "$RUNS/$model-bp$n" --resume --train.steps "$steps" "${SMALL[@]}" "$@"
+}
+prefixed() { local p=$1; shift; for a in "$@"; do [[ $a == --* ]] && echo "--$p.${a#--}" || echo "$a"; done; }
+mapfile -t SLOT < <(prefixed slot "${GEOM[@]}")
+mapfile -t AE < <(prefixed ae "${GEOM[@]}")
+MOCO=(--moco.channels 32 --moco.image-size 48 96)
+train ae 4 1200 "${AE[@]}"
+train moco 4 1200 "${MOCO[@]}"
+train slot 1 2000 "${SLOT[@]}" --slot.num-slots 6
+train ae 1 1000 "${AE[@]}"
+train moco 1 1000 "${MOCO[@]}"
+train slot 8 2000 "${SLOT[@]}" --slot.num-slots 11
+train ae 8 1000 "${AE[@]}"
+train moco 8 1000 "${MOCO[@]}"
