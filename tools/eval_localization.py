@@ -146,8 +146,12 @@ def load_split(ds: DemoDataset, args: Args) -> Split:
 
 
 def representation_inputs(name: str, split: Split, encoder_path: str | None, ds: DemoDataset,
-                          args: Args) -> tuple[str, np.ndarray]:
-    """(probe kind, inputs) of one representation for every frame of the split."""
+                          args: Args, encoded: dict[str, dict[str, np.ndarray]]
+                          ) -> tuple[str, np.ndarray]:
+    """(probe kind, inputs) of one representation for every frame of the split.
+
+    ``encoded`` keeps each encoder's outputs (slot and slot-matched read the same pass).
+    """
     if name == "pixels":
         return "pixels", resize_frames(split.frames, args.pixel_size)
     if name == "gt-seg":
@@ -155,8 +159,10 @@ def representation_inputs(name: str, split: Split, encoder_path: str | None, ds:
         ids = [seg_names.index(n) for n in split.names]
         com = centres_of_mass(torch.from_numpy(id_masks(split.segmentation, ids)))
         return "mlp", com.numpy()
-    encoder = load_encoder(encoder_path)
-    inputs = probe_inputs(encoder, split.frames, device=args.device)
+    if encoder_path not in encoded:
+        encoder = load_encoder(encoder_path)
+        encoded[encoder_path] = probe_inputs(encoder, split.frames, device=args.device)
+    inputs = encoded[encoder_path]
     key = {"moco": "embedding", "ae": "pooled", "slot": "centres", "slot-matched": "slot_set"}
     return ("slots" if name == "slot-matched" else "mlp"), inputs[key[name]]
 
@@ -191,11 +197,31 @@ def _encoders(args: Args) -> dict[str, tuple[str | None, ...]]:
 
 
 def settings(args: Args) -> dict[str, object]:
-    """What the results depend on (a rerun with other settings must not mix with them)."""
+    """What every result depends on (a rerun with other settings must not mix with them).
+
+    Datasets and encoders are recorded per block count, so the datasets can be run one at a
+    time into the same OUT.
+    """
     s = asdict(args)
-    for k in ("out", "only", "device", "overwrite"):
+    for k in ("data", "slot", "ae", "moco", "out", "only", "device", "overwrite"):
         s.pop(k)
     return json.loads(json.dumps(s, default=str))
+
+
+def dataset_entry(results: dict, n_blocks: int, source: dict[str, object], overwrite: bool
+                  ) -> dict:
+    """The results of one block count; refused when they came from other data or encoders."""
+    entry = results["datasets"].get(str(n_blocks))
+    if entry is not None and entry["source"] != source:
+        differ = sorted(k for k in source if entry["source"].get(k) != source[k])
+        if not overwrite:
+            raise ValueError(f"the {n_blocks}-block results came from another "
+                             f"{', '.join(differ)} ({entry['source']}); pass --overwrite or "
+                             f"another --out")
+        entry = None
+    if entry is None:
+        entry = results["datasets"][str(n_blocks)] = {"source": source, "representations": {}}
+    return entry
 
 
 def _write_json(path: Path, data: dict) -> None:
@@ -234,8 +260,9 @@ def main(args: Args) -> dict:
     for i, data in enumerate(args.data):
         ds = open_demos(data)
         n = len(ds.block_names)
-        entry = results["datasets"].setdefault(str(n), {"data": str(data), "env_id": ds.env_id,
-                                                        "representations": {}})
+        source = {"data": str(data), "env_id": ds.env_id,
+                  **{name: encoders[name][i] for name in ("slot", "ae", "moco")}}
+        entry = dataset_entry(results, n, source, args.overwrite)
         todo = [r for r in args.only if r not in entry["representations"]]
         available = {"pixels": True, "gt-seg": ds.has_segmentation, "moco": encoders["moco"][i],
                      "ae": encoders["ae"][i], "slot": encoders["slot"][i],
@@ -243,20 +270,21 @@ def main(args: Args) -> dict:
         todo = [r for r in todo if available[r]]
         if not todo:
             continue
-        split = load_split(ds, args)
+        split, encoded = load_split(ds, args), {}
         print(f"{ds.env_id}: {len(split.frames)} frames "
-              f"({', '.join(f'{k} {len(v)}' for k, v in split.parts.items())})")
+              f"({', '.join(f'{k} {len(v)}' for k, v in split.parts.items())})", flush=True)
         for name in todo:
             source = "slot" if name == "slot-matched" else name
             encoder = encoders[source][i] if source in encoders else None
-            kind, inputs = representation_inputs(name, split, encoder, ds, args)
+            kind, inputs = representation_inputs(name, split, encoder, ds, args, encoded)
             config = args.pixel_probe if kind == "pixels" else args.probe
             record = probe_one(kind, inputs, split, config)
             record["encoder"] = encoder
             entry["representations"][name] = record
             _write_json(path, results)
             print(f"  {name:13s} mean PCK {record['pck']['mean']:5.1f}  "
-                  + " ".join(f"{k} {v:.1f}" for k, v in record["pck"].items() if k != "mean"))
+                  + " ".join(f"{k} {v:.1f}" for k, v in record["pck"].items() if k != "mean"),
+                  flush=True)
     (args.out / "tables.md").write_text(format_tables(results))
     plot_pck(results, args.out / "pck_vs_blocks.png")
     print(f"wrote {path}, {args.out / 'tables.md'}, {args.out / 'pck_vs_blocks.png'}")
@@ -277,7 +305,8 @@ def format_tables(results: dict) -> str:
             continue
         objects = [k for k in next(iter(reps.values()))["pck"] if k != "mean"]
         paper = PAPER.get(int(n_key), {})
-        lines += ["", f"### {n_key} block{'s' if n_key != '1' else ''} ({entry['env_id']})", "",
+        title = f"{n_key} block{'s' if n_key != '1' else ''} ({entry['source']['env_id']})"
+        lines += ["", f"### {title}", "",
                   "| representation | mean | " + " | ".join(objects) + " |",
                   "|---|" + "---|" * (len(objects) + 1)]
         for name in REPRESENTATIONS:

@@ -71,9 +71,14 @@ def test_study_writes_tables_plot_and_resumes(load_tool, study, tmp_path, monkey
     # A rerun with the same settings trains nothing and gives the same file.
     monkeypatch.setattr(tool, "fit_probe", lambda *a, **k: pytest.fail("retrained"))
     assert tool.main(_args(tool, root, data, out)) == results
-    # Other settings are refused unless --overwrite, naming what differs.
+    # Other settings or encoders are refused unless --overwrite, naming what differs.
     with pytest.raises(ValueError, match="frame_stride"):
         tool.main(_args(tool, root, data, out, frame_stride=3))
+    with pytest.raises(ValueError, match="another ae"):
+        tool.main(_args(tool, root, data, out, ae=(str(root / "moco"),)))
+    (out / "results.json").write_text("{")
+    with pytest.raises(ValueError, match="not a results file"):
+        tool.main(_args(tool, root, data, out))
 
 
 def test_bad_arguments(load_tool, study, tmp_path):

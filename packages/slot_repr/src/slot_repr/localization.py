@@ -5,10 +5,10 @@ statistics):
 
 - ``"mlp"``: the paper's probe, an MLP of two 256-unit layers over one flat input per frame
   (slot-mask centres of mass ``K x 2``, an embedding, pooled features).
-- ``"slots"``: a slot-matched reader over a set of per-slot features ``[N, K, F]``. For each
-  object a learned query scores every slot and reads an xy from it; the answer is the
-  softmax-weighted mean over slots, so a permutation of the slots cannot change it (the
-  paper's probe fails when same-colour blocks swap slots).
+- ``"slots"``: a slot-matched reader over a set of per-slot features ``[N, K, F]``: each
+  object's learned query attends over the slots and its xy is read from what it attends to,
+  so a permutation of the slots cannot change the answer (the paper's probe fails when
+  same-colour blocks swap slots).
 - ``"pixels"``: a small CNN trained end to end on the frames (the raw-pixel baseline).
 """
 
@@ -129,28 +129,28 @@ class FlatProbe(nn.Module):
 class SlotMatchedProbe(nn.Module):
     """Reads each object's xy from a set of slots ``[B, K, F]``, invariant to slot order.
 
-    For object j and slot k an MLP of ``[f_k, e_j]`` (e_j a learned object query) gives a
-    score and an xy; object j's answer is ``sum_k softmax_k(score) * xy``.
+    Every slot is embedded by an MLP (``h_k``); object j's learned query ``q_j`` attends over
+    the slots (softmax over k of ``q_j . h_k``), and an MLP maps the attended embedding plus
+    ``q_j`` to the object's xy. Slots are embedded once, not once per object, so the cost is
+    ``B (K + J)`` MLP rows rather than ``B K J``.
     """
 
     feature_axes = (0, 1)
 
-    def __init__(self, in_shape: tuple[int, ...], num_objects: int, config: ProbeConfig,
-                 query_dim: int = 32):
+    def __init__(self, in_shape: tuple[int, ...], num_objects: int, config: ProbeConfig):
         super().__init__()
         if len(in_shape) != 2:
             raise ValueError(f"the slot-matched probe needs [K, F] inputs, got {in_shape}")
-        self.queries = nn.Parameter(torch.randn(num_objects, query_dim) * query_dim ** -0.5)
-        self.net = _mlp(in_shape[1] + query_dim, 3, config.hidden, config.layers)
+        h = config.hidden
+        self.embed = _mlp(in_shape[1], h, h, config.layers - 1)
+        self.queries = nn.Parameter(torch.randn(num_objects, h) * h ** -0.5)
+        self.read = _mlp(h, 2, h, config.layers)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        b, k, f = x.shape
-        j, e = self.queries.shape
-        pairs = torch.cat([x[:, None].expand(b, j, k, f),
-                           self.queries[None, :, None].expand(b, j, k, e)], dim=-1)
-        out = self.net(pairs)  # [B, J, K, 3]
-        weights = out[..., 0].softmax(dim=-1)
-        return (weights.unsqueeze(-1) * out[..., 1:]).sum(dim=2).flatten(1)
+        slots = self.embed(x)  # [B, K, H]
+        scores = torch.einsum("jh,bkh->bjk", self.queries, slots) * slots.shape[-1] ** -0.5
+        attended = torch.einsum("bjk,bkh->bjh", scores.softmax(dim=-1), slots)
+        return self.read(attended + self.queries).flatten(1)
 
 
 class PixelProbe(nn.Module):
