@@ -12,7 +12,10 @@ and of every block from each representation, and is scored by PCK@0.1 of the boa
   features, and the slot masks' centres of mass;
 - slot-matched: the slot-order-invariant reader over per-slot mask moments, colour and vector;
 - pixels: a small CNN trained end to end on the frames (raw-pixel baseline);
-- gt-seg: the MLP probe on GT-segmentation centres of mass (the upper bound).
+- gt-seg: the MLP probe on GT-segmentation centres of mass (the upper bound);
+- gt-matched: the slot-matched reader on GT masks of every foreground object in a random
+  order per frame, with moments and colour only (no slot vector): what the reader does with
+  perfect, unordered slots.
 
 Episodes are split by position: the last --test-fraction are the test set (the encoders'
 own held-out episodes when they were trained with the same --heldout), the ones before them
@@ -45,6 +48,7 @@ from slot_repr.localization import (  # noqa: E402
     centres_of_mass,
     fit_probe,
     id_masks,
+    mask_features,
     pck,
 )
 from slot_repr.probe_inputs import probe_inputs  # noqa: E402
@@ -52,7 +56,7 @@ from slot_repr.probe_inputs import probe_inputs  # noqa: E402
 BOARD_DEPTH = 0.45
 """x extent of the board in metres (push_env.scene.BOARD_X); PCK@0.1 is 0.1 of it."""
 
-REPRESENTATIONS = ("moco", "ae", "slot", "slot-matched", "pixels", "gt-seg")
+REPRESENTATIONS = ("moco", "ae", "slot", "slot-matched", "pixels", "gt-seg", "gt-matched")
 
 # The paper's Tables I-III (PCK@0.1, %), by block count; see ../shared/ANCHORS.md.
 PAPER: dict[int, dict[str, dict[str, float]]] = {
@@ -159,12 +163,28 @@ def representation_inputs(name: str, split: Split, encoder_path: str | None, ds:
         ids = [seg_names.index(n) for n in split.names]
         com = centres_of_mass(torch.from_numpy(id_masks(split.segmentation, ids)))
         return "mlp", com.numpy()
+    if name == "gt-matched":
+        return "slots", shuffled_gt_slots(split, ds)
     if encoder_path not in encoded:
         encoder = load_encoder(encoder_path)
         encoded[encoder_path] = probe_inputs(encoder, split.frames, device=args.device)
     inputs = encoded[encoder_path]
     key = {"moco": "embedding", "ae": "pooled", "slot": "centres", "slot-matched": "slot_set"}
     return ("slots" if name == "slot-matched" else "mlp"), inputs[key[name]]
+
+
+def shuffled_gt_slots(split: Split, ds: DemoDataset, seed: int = 0,
+                      chunk: int = 512) -> np.ndarray:
+    """``[N, S, 9]`` mask features of every foreground GT id, in a random order per frame."""
+    ids = np.arange(1, len(ds.info["segmentation_names"]))
+    rng = np.random.default_rng(seed)
+    order = np.argsort(rng.random((len(split.frames), len(ids))), axis=1)
+    parts = []
+    for i in range(0, len(split.frames), chunk):
+        masks = torch.from_numpy(id_masks(split.segmentation[i:i + chunk], ids))
+        image = torch.from_numpy(split.frames[i:i + chunk]).permute(0, 3, 1, 2) / 127.5 - 1
+        parts.append(mask_features(masks, image).numpy())
+    return np.take_along_axis(np.concatenate(parts), order[..., None], axis=1)
 
 
 def probe_one(kind: str, inputs: np.ndarray, split: Split, config: ProbeConfig
@@ -264,7 +284,8 @@ def main(args: Args) -> dict:
                   **{name: encoders[name][i] for name in ("slot", "ae", "moco")}}
         entry = dataset_entry(results, n, source, args.overwrite)
         todo = [r for r in args.only if r not in entry["representations"]]
-        available = {"pixels": True, "gt-seg": ds.has_segmentation, "moco": encoders["moco"][i],
+        available = {"pixels": True, "gt-seg": ds.has_segmentation,
+                     "gt-matched": ds.has_segmentation, "moco": encoders["moco"][i],
                      "ae": encoders["ae"][i], "slot": encoders["slot"][i],
                      "slot-matched": encoders["slot"][i]}
         todo = [r for r in todo if available[r]]

@@ -22,9 +22,9 @@ mapfile -t AE < <(prefixed ae "${GEOM[@]}")
 MOCO=(--moco.channels 32 --moco.image-size 48 96)
 train ae 4 1200 "${AE[@]}"
 train moco 4 1200 "${MOCO[@]}"
-train slot 1 1500 "${SLOT[@]}" --slot.num-slots 6
-train ae 1 600 "${AE[@]}"
-train moco 1 600 "${MOCO[@]}"
-train slot 8 1500 "${SLOT[@]}" --slot.num-slots 11
-train ae 8 600 "${AE[@]}"
-train moco 8 600 "${MOCO[@]}"
+train slot 1 800 "${SLOT[@]}" --slot.num-slots 6
+train ae 1 400 "${AE[@]}"
+train moco 1 400 "${MOCO[@]}"
+train slot 8 600 "${SLOT[@]}" --slot.num-slots 11
+train ae 8 300 "${AE[@]}"
+train moco 8 300 "${MOCO[@]}"

@@ -51,6 +51,15 @@ def mask_moments(masks: torch.Tensor) -> torch.Tensor:
                        dim=-1)
 
 
+def mask_features(masks: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+    """Per-mask moments and mean colour: masks ``[B, K, H, W]``, image ``[B, 3, H, W]`` ->
+    ``[B, K, 6 + 3]`` (what the slot-matched probe reads besides a slot vector)."""
+    masks, image = masks.float(), image.float()
+    weight = masks.sum(dim=(-2, -1)).clamp_min(1e-8)
+    colour = torch.einsum("bkhw,bchw->bkc", masks, image) / weight.unsqueeze(-1)
+    return torch.cat([mask_moments(masks), colour], dim=-1)
+
+
 def centres_of_mass(masks: torch.Tensor) -> torch.Tensor:
     """Centres of mass ``[..., K, 2]`` (y, x in [0, 1]) of masks ``[..., K, H, W]``."""
     return mask_moments(masks)[..., 1:3]

@@ -15,17 +15,13 @@ import torch
 from torch import nn
 
 from slot_repr.encoding import FrozenEncoding
-from slot_repr.localization import mask_moments
+from slot_repr.localization import mask_features
 from slot_repr.registry import model_name
 
 
 def _slot_set(model: nn.Module, x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-    out = model(x)
-    masks = out["masks"].float()  # [B, K, h, w], at the model's size
-    moments = mask_moments(masks)
-    weight = masks.sum(dim=(-2, -1)).clamp_min(1e-8)
-    colour = torch.einsum("bkhw,bchw->bkc", masks, x.float()) / weight.unsqueeze(-1)
-    return torch.cat([moments, colour, out["slots"].float()], dim=-1)
+    out = model(x)  # masks at the model's size
+    return torch.cat([mask_features(out["masks"], x), out["slots"].float()], dim=-1)
 
 
 def _pooled(model: nn.Module, x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
