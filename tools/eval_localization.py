@@ -245,9 +245,18 @@ def dataset_entry(results: dict, n_blocks: int, source: dict[str, object], overw
 
 
 def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".tmp")
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
     tmp.write_text(json.dumps(data, indent=1))
     os.replace(tmp, path)  # atomic: a crash leaves the previous file whole
+
+
+def save_entry(path: Path, results: dict, n_blocks: int) -> None:
+    """Writes one block count's entry into the file as it is now on disk, so runs of other
+    block counts into the same OUT (one after another or side by side) keep theirs."""
+    on_disk = json.loads(path.read_text()) if path.exists() else results
+    on_disk["datasets"][str(n_blocks)] = results["datasets"][str(n_blocks)]
+    results["datasets"].update(on_disk["datasets"])
+    _write_json(path, on_disk)
 
 
 def load_results(path: Path, current: dict[str, object], overwrite: bool) -> dict:
@@ -302,10 +311,12 @@ def main(args: Args) -> dict:
             record = probe_one(kind, inputs, split, config)
             record["encoder"] = encoder
             entry["representations"][name] = record
-            _write_json(path, results)
+            save_entry(path, results, n)
             print(f"  {name:13s} mean PCK {record['pck']['mean']:5.1f}  "
                   + " ".join(f"{k} {v:.1f}" for k, v in record["pck"].items() if k != "mean"),
                   flush=True)
+    if path.exists():  # what every run has written so far
+        results = json.loads(path.read_text())
     (args.out / "tables.md").write_text(format_tables(results))
     plot_pck(results, args.out / "pck_vs_blocks.png")
     print(f"wrote {path}, {args.out / 'tables.md'}, {args.out / 'pck_vs_blocks.png'}")

@@ -25,6 +25,6 @@ train moco 4 1200 "${MOCO[@]}"
 train slot 1 800 "${SLOT[@]}" --slot.num-slots 6
 train ae 1 400 "${AE[@]}"
 train moco 1 400 "${MOCO[@]}"
-train slot 8 600 "${SLOT[@]}" --slot.num-slots 11
+exit 0 # t 8 600 "${SLOT[@]}" --slot.num-slots 11
 train ae 8 300 "${AE[@]}"
 train moco 8 300 "${MOCO[@]}"
