@@ -27,7 +27,6 @@ paper's numbers) and OUT/pck_vs_blocks.png.
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -41,7 +40,7 @@ import torch  # noqa: E402
 import tyro  # noqa: E402
 
 from push_env.data import DemoDataset, open_demos  # noqa: E402
-from slot_repr.checkpoint import load_encoder  # noqa: E402
+from slot_repr.checkpoint import load_encoder, write_json  # noqa: E402
 from slot_repr.encoding import resize_frames  # noqa: E402
 from slot_repr.localization import (  # noqa: E402
     ProbeConfig,
@@ -57,6 +56,8 @@ BOARD_DEPTH = 0.45
 """x extent of the board in metres (push_env.scene.BOARD_X); PCK@0.1 is 0.1 of it."""
 
 REPRESENTATIONS = ("moco", "ae", "slot", "slot-matched", "pixels", "gt-seg", "gt-matched")
+ENCODER_OF = {"moco": "moco", "ae": "ae", "slot": "slot", "slot-matched": "slot"}
+"""The encoder each learned representation reads; the others need only the dataset."""
 
 # The paper's Tables I-III (PCK@0.1, %), by block count; see ../shared/ANCHORS.md.
 PAPER: dict[int, dict[str, dict[str, float]]] = {
@@ -244,19 +245,13 @@ def dataset_entry(results: dict, n_blocks: int, source: dict[str, object], overw
     return entry
 
 
-def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(f".{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)  # atomic: a crash leaves the previous file whole
-
-
 def save_entry(path: Path, results: dict, n_blocks: int) -> None:
     """Writes one block count's entry into the file as it is now on disk, so runs of other
     block counts into the same OUT (one after another or side by side) keep theirs."""
     on_disk = json.loads(path.read_text()) if path.exists() else results
     on_disk["datasets"][str(n_blocks)] = results["datasets"][str(n_blocks)]
     results["datasets"].update(on_disk["datasets"])
-    _write_json(path, on_disk)
+    write_json(path, on_disk)
 
 
 def load_results(path: Path, current: dict[str, object], overwrite: bool) -> dict:
@@ -292,20 +287,17 @@ def main(args: Args) -> dict:
         source = {"data": str(data), "env_id": ds.env_id,
                   **{name: encoders[name][i] for name in ("slot", "ae", "moco")}}
         entry = dataset_entry(results, n, source, args.overwrite)
-        todo = [r for r in args.only if r not in entry["representations"]]
-        available = {"pixels": True, "gt-seg": ds.has_segmentation,
-                     "gt-matched": ds.has_segmentation, "moco": encoders["moco"][i],
-                     "ae": encoders["ae"][i], "slot": encoders["slot"][i],
-                     "slot-matched": encoders["slot"][i]}
-        todo = [r for r in todo if available[r]]
+        encoder_of = {r: encoders[e][i] for r, e in ENCODER_OF.items()}
+        available = {**encoder_of, "pixels": True, "gt-seg": ds.has_segmentation,
+                     "gt-matched": ds.has_segmentation}
+        todo = [r for r in args.only if r not in entry["representations"] and available[r]]
         if not todo:
             continue
         split, encoded = load_split(ds, args), {}
         print(f"{ds.env_id}: {len(split.frames)} frames "
               f"({', '.join(f'{k} {len(v)}' for k, v in split.parts.items())})", flush=True)
         for name in todo:
-            source = "slot" if name == "slot-matched" else name
-            encoder = encoders[source][i] if source in encoders else None
+            encoder = encoder_of.get(name)
             kind, inputs = representation_inputs(name, split, encoder, ds, args, encoded)
             config = args.pixel_probe if kind == "pixels" else args.probe
             record = probe_one(kind, inputs, split, config)

@@ -10,7 +10,7 @@ from slot_repr.checkpoint import load_model
 SCRIPT = textwrap.dedent("""
     import sys, torch
     sys.path.insert(0, {tests!r})
-    from conftest import squares
+    from synthetic import squares
     from slot_repr.slot_autoencoder import SlotAttentionConfig
     from slot_repr.training import TrainConfig, train
     torch.set_num_threads(1)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import torch
-from conftest import squares
+from synthetic import squares
 
 from slot_repr import SlotAttentionAutoEncoder, SlotAttentionConfig
 from slot_repr.autoencoder import AutoencoderConfig, ConvAutoencoder

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import squares
+from synthetic import squares
 
 from slot_repr.autoencoder import AutoencoderConfig
 from slot_repr.checkpoint import CheckpointError, load_encoder, load_model

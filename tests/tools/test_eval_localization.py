@@ -65,7 +65,7 @@ def test_study_writes_tables_plot_and_resumes(load_tool, study, tmp_path, monkey
     assert reps["gt-seg"]["error_cm"]["effector"] < reps["slot"]["error_cm"]["effector"]
     assert json.loads((out / "results.json").read_text()) == results
     table = (out / "tables.md").read_text()
-    assert "| slot (paper)* | *95.8* | *97.2* | *94.4* |" in table.replace("| *slot", "| slot")
+    assert "| *slot (paper)* | *95.8* | *97.2* | *94.4* |" in table.splitlines()
     assert (out / "pck_vs_blocks.png").stat().st_size > 1000
 
     # A rerun with the same settings trains nothing and gives the same file.

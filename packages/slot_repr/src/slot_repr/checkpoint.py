@@ -31,8 +31,9 @@ class CheckpointError(ValueError):
     """A checkpoint that is missing, truncated, foreign or of another format version."""
 
 
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write JSON atomically: a crash (or a second process) never leaves a half file."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(data, indent=1))
     os.replace(tmp, path)
 
@@ -81,10 +82,10 @@ def save_checkpoint(run_dir: str | Path, model: nn.Module, step: int,
         tensors.update({f"extra.{k}": v for k, v in (extra_tensors or {}).items()})
         save_file(tensors, str(tmp / OPTIMIZER_FILE))
         config["optimizer"] = groups
-    _write_json(tmp / CONFIG_FILE, config)
+    write_json(tmp / CONFIG_FILE, config)
     shutil.rmtree(final, ignore_errors=True)
     os.rename(tmp, final)
-    _write_json(run_dir / LATEST_FILE, {"checkpoint": final.name, "step": step})
+    write_json(run_dir / LATEST_FILE, {"checkpoint": final.name, "step": step})
     old = sorted(p for p in run_dir.glob("step_*") if p.is_dir() and p != final)
     for p in old[:max(0, len(old) - (keep - 1))]:
         shutil.rmtree(p, ignore_errors=True)
