@@ -24,7 +24,6 @@ train ae 4 1200 "${AE[@]}"
 train moco 4 1200 "${MOCO[@]}"
 train slot 1 800 "${SLOT[@]}" --slot.num-slots 6
 train ae 1 400 "${AE[@]}"
-# Not run yet (next session; everything below resumes):
 train moco 1 400 "${MOCO[@]}"
 train slot 8 600 "${SLOT[@]}" --slot.num-slots 11
 train ae 8 300 "${AE[@]}"
