@@ -220,8 +220,8 @@ def _encoders(args: Args) -> dict[str, tuple[str | None, ...]]:
 def settings(args: Args) -> dict[str, object]:
     """What every result depends on (a rerun with other settings must not mix with them).
 
-    Datasets and encoders are recorded per block count, so the datasets can be run one at a
-    time into the same OUT.
+    Datasets are recorded per block count and encoders per result, so the datasets can be run
+    one at a time into the same OUT, and a new encoder redoes only the results it feeds.
     """
     s = asdict(args)
     for k in ("data", "slot", "ae", "moco", "out", "only", "device", "overwrite"):
@@ -231,7 +231,7 @@ def settings(args: Args) -> dict[str, object]:
 
 def dataset_entry(results: dict, n_blocks: int, source: dict[str, object], overwrite: bool
                   ) -> dict:
-    """The results of one block count; refused when they came from other data or encoders."""
+    """The results of one block count; refused when they came from another dataset."""
     entry = results["datasets"].get(str(n_blocks))
     if entry is not None and entry["source"] != source:
         differ = sorted(k for k in source if entry["source"].get(k) != source[k])
@@ -243,6 +243,22 @@ def dataset_entry(results: dict, n_blocks: int, source: dict[str, object], overw
     if entry is None:
         entry = results["datasets"][str(n_blocks)] = {"source": source, "representations": {}}
     return entry
+
+
+def stale(entry: dict, encoder_of: dict[str, str | None], n_blocks: int, overwrite: bool
+          ) -> list[str]:
+    """Representations whose results came from another encoder than the one given now: they
+    are refused, naming both, or with ``overwrite`` redone (the others are kept)."""
+    old = [r for r, record in entry["representations"].items()
+           if encoder_of.get(r) is not None and record["encoder"] != encoder_of[r]]
+    if old and not overwrite:
+        changes = "; ".join(f"{r}: {entry['representations'][r]['encoder']} -> {encoder_of[r]}"
+                            for r in old)
+        raise ValueError(f"the {n_blocks}-block results of {', '.join(old)} came from another "
+                         f"encoder ({changes}); pass --overwrite to redo them or another --out")
+    for r in old:
+        del entry["representations"][r]
+    return old
 
 
 def save_entry(path: Path, results: dict, n_blocks: int) -> None:
@@ -284,10 +300,10 @@ def main(args: Args) -> dict:
     for i, data in enumerate(args.data):
         ds = open_demos(data)
         n = len(ds.block_names)
-        source = {"data": str(data), "env_id": ds.env_id,
-                  **{name: encoders[name][i] for name in ("slot", "ae", "moco")}}
+        source = {"data": str(data), "env_id": ds.env_id}
         entry = dataset_entry(results, n, source, args.overwrite)
         encoder_of = {r: encoders[e][i] for r, e in ENCODER_OF.items()}
+        stale(entry, encoder_of, n, args.overwrite)
         available = {**encoder_of, "pixels": True, "gt-seg": ds.has_segmentation,
                      "gt-matched": ds.has_segmentation}
         todo = [r for r in args.only if r not in entry["representations"] and available[r]]

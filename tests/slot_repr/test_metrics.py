@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from slot_repr.metrics import adjusted_rand_index, fg_ari
+from slot_repr.metrics import adjusted_rand_index, best_overlap, fg_ari
 
 
 def test_ari_hand_cases():
@@ -41,3 +41,20 @@ def test_fg_ari_ignores_background_and_skips_single_object_frames():
 def test_fg_ari_checks_shapes():
     with pytest.raises(ValueError, match="do not match"):
         fg_ari(np.zeros((2, 4, 4)), np.zeros((2, 3, 4, 5)))
+    with pytest.raises(ValueError, match="do not match"):
+        best_overlap(np.zeros((2, 4, 4)), np.zeros((2, 3, 4, 5)), [1])
+
+
+def test_best_overlap_hand_cases():
+    seg = np.zeros((2, 4, 4), dtype=int)
+    seg[:, :2, :2] = 1  # object 1: 4 pixels, in both frames
+    seg[0, 2:, :] = 2  # object 2: 8 pixels, frame 0 only
+    masks = np.zeros((2, 2, 4, 4))
+    masks[:, 0] = 1.0  # slot 0 everywhere ...
+    masks[0, 1, :2, :] = 2.0  # ... frame 0: slot 1 on the top half (object 1 + 4 board)
+    overlap = best_overlap(seg, masks, [1, 2])
+    assert overlap.shape == (2, 2)
+    # Frame 0: object 1 in slot 1 (4 of 8 pixels) -> 0.5; object 2 in slot 0 (8 of 8) -> 1.
+    assert overlap[0].tolist() == [0.5, 1.0]
+    # Frame 1: one slot holds all 16 pixels -> 4 / 16; object 2 is not in view.
+    assert overlap[1, 0] == 0.25 and np.isnan(overlap[1, 1])

@@ -1,6 +1,9 @@
+import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
+from slot_repr.modules import to_model_input
 from slot_repr.slot_attention import LearnedSlots, SlotAttention
 from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder, SlotAttentionConfig
 
@@ -62,3 +65,31 @@ def test_bad_configs_raise():
         SlotAttentionAutoEncoder(_tiny(decoder_grid=(3, 8)))
     with pytest.raises(ValueError, match="expected images"):
         SlotAttentionAutoEncoder(_tiny())(torch.zeros(1, 3, 16, 16))
+    with pytest.raises(ValueError, match="foreground_weight must be >= 0.*-1"):
+        SlotAttentionConfig(foreground_weight=-1)
+
+
+def test_foreground_weighted_loss_counts_pixels_unlike_the_median_more():
+    config = SlotAttentionConfig(image_size=(8, 16), num_slots=2, channels=8, slot_dim=8,
+                                 mlp_hidden=16, decoder_grid=(4, 8), decoder_channels=8,
+                                 foreground_weight=9.0, foreground_scale=0.5)
+    model = SlotAttentionAutoEncoder(config)
+    frames = np.full((5, 8, 16, 3), 64, np.uint8)
+    frames[0, :2, :2] = 255  # one frame of five differs: the median is the plain board
+    model.fit_background(frames)
+    assert torch.allclose(model.background, to_model_input(torch.from_numpy(frames[1:2]))[0])
+    image = to_model_input(torch.from_numpy(frames[:1]))
+    loss, out = model.loss(image)
+    # Distance 1.5 > scale: the 4 bright pixels weigh 1 + 9, the other 124 weigh 1.
+    weight = torch.ones(1, 1, 8, 16)
+    weight[..., :2, :2] = 10.0
+    expected = ((out["recon"] - image) ** 2 * weight).sum() / (weight.sum() * 3)
+    assert torch.allclose(loss, expected)
+    assert not torch.allclose(loss, F.mse_loss(out["recon"], image))
+    # On frames equal to the median every weight is 1: the plain MSE.
+    board = to_model_input(torch.from_numpy(frames[1:2]))
+    loss, out = model.loss(board)
+    assert torch.allclose(loss, F.mse_loss(out["recon"], board))
+    # The paper's loss keeps no background (checkpoints of plain models are unchanged).
+    plain = SlotAttentionAutoEncoder(SlotAttentionConfig(image_size=(8, 16), decoder_grid=(4, 8)))
+    assert "background" not in plain.state_dict()

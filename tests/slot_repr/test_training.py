@@ -8,6 +8,7 @@ from synthetic import squares
 from slot_repr.autoencoder import AutoencoderConfig
 from slot_repr.checkpoint import CheckpointError, load_encoder, load_model
 from slot_repr.moco import MoCoConfig
+from slot_repr.modules import to_model_input
 from slot_repr.slot_autoencoder import SlotAttentionConfig
 from slot_repr.training import TrainConfig, learning_rate_factor, train
 
@@ -46,6 +47,18 @@ def test_moco_loss_falls_and_the_queue_fills(tmp_path, square_frames):
     first, last = _metrics(tmp_path)[0], _metrics(tmp_path)[-1]
     assert last["train/loss"] < first["train/loss"]
     assert int(model.queue_ptr) == (60 * 8) % 64
+
+
+def test_foreground_weighted_training_saves_its_median_frame(tmp_path, square_frames):
+    frames, ids = square_frames
+    config = SlotAttentionConfig(**{**SLOT.__dict__, "foreground_weight": 5.0})
+    train("slot", config, _config(steps=2), tmp_path, frames[:80], frames[80:], ids[80:],
+          np.array([1, 2]))
+    model, _ = load_model(tmp_path)  # strict load: the buffer is in the checkpoint
+    board = to_model_input(torch.full((1, 16, 32, 3), 60, dtype=torch.uint8))[0]  # squares' grey
+    assert torch.allclose(model.background, board)
+    record = _metrics(tmp_path)[-1]
+    assert 0.0 <= record["eval/object_iou"] <= 1.0
 
 
 def test_checkpoint_round_trip_and_frozen_encoder(tmp_path, square_frames):

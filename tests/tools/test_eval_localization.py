@@ -10,7 +10,7 @@ from push_env.collect import CollectConfig, collect
 from push_env.scene import BOARD_X
 from slot_repr import SlotAttentionAutoEncoder, SlotAttentionConfig, save_checkpoint
 from slot_repr.autoencoder import AutoencoderConfig, ConvAutoencoder
-from slot_repr.localization import ProbeConfig
+from slot_repr.localization import ProbeConfig, fit_probe
 from slot_repr.moco import MoCo, MoCoConfig
 
 SIZE = (32, 48)
@@ -33,6 +33,7 @@ def study(tmp_path_factory):
     }
     for name, model in models.items():
         save_checkpoint(root / name, model, step=0)
+    save_checkpoint(root / "slot2", models["slot"], step=1)
     return root, data
 
 
@@ -74,8 +75,17 @@ def test_study_writes_tables_plot_and_resumes(load_tool, study, tmp_path, monkey
     # Other settings or encoders are refused unless --overwrite, naming what differs.
     with pytest.raises(ValueError, match="frame_stride"):
         tool.main(_args(tool, root, data, out, frame_stride=3))
-    with pytest.raises(ValueError, match="another ae"):
+    with pytest.raises(ValueError, match="results of ae came from another encoder"):
         tool.main(_args(tool, root, data, out, ae=(str(root / "moco"),)))
+    # With --overwrite a new encoder redoes only the results it feeds.
+    retrained = []
+    monkeypatch.setattr(tool, "fit_probe", lambda kind, *a, **k: retrained.append(kind)
+                        or fit_probe(kind, *a, **k))
+    tool.main(_args(tool, root, data, out, slot=(str(root / "slot2"),), overwrite=True))
+    assert retrained == ["mlp", "slots"]
+    redone = json.loads((out / "results.json").read_text())["datasets"]["1"]["representations"]
+    assert redone["slot"]["encoder"] == redone["slot-matched"]["encoder"] == str(root / "slot2")
+    assert redone["ae"] == reps["ae"] and redone["gt-matched"] == reps["gt-matched"]
     (out / "results.json").write_text("{")
     with pytest.raises(ValueError, match="not a results file"):
         tool.main(_args(tool, root, data, out))

@@ -66,3 +66,29 @@ def fg_ari(true_segmentation: np.ndarray, masks: np.ndarray, background: int = 0
         fg = truth != background
         scores.append(adjusted_rand_index(truth[fg], guess[fg]))
     return np.array(scores, dtype=np.float64)
+
+
+def best_overlap(true_segmentation: np.ndarray, masks: np.ndarray, ids) -> np.ndarray:
+    """Per frame and GT id, the IoU of the id's pixels with the slot that overlaps it best.
+
+    Where FG-ARI can be high from splitting two large regions (arm and board), this says
+    whether each object has a slot of its own. Masks go to their argmax slot.
+
+    Returns:
+        ``[B, len(ids)]`` float64, NaN where the id is not in view.
+    """
+    true_segmentation = np.asarray(true_segmentation)
+    masks = np.asarray(masks)
+    if masks.ndim != 4 or masks.shape[0] != true_segmentation.shape[0] \
+            or masks.shape[2:] != true_segmentation.shape[1:]:
+        raise ValueError(f"masks {masks.shape} do not match segmentation "
+                         f"{true_segmentation.shape}: expected [B, K, H, W] and [B, H, W]")
+    slots = masks.argmax(axis=1)[:, None] == np.arange(masks.shape[1])[None, :, None, None]
+    out = np.full((len(masks), len(ids)), np.nan)
+    for j, object_id in enumerate(ids):
+        truth = (true_segmentation == object_id)[:, None]  # [B, 1, H, W]
+        inter = (truth & slots).sum(axis=(2, 3))
+        union = (truth | slots).sum(axis=(2, 3))
+        present = truth.any(axis=(1, 2, 3))
+        out[present, j] = (inter / np.maximum(union, 1)).max(axis=1)[present]
+    return out

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -14,6 +15,7 @@ from slot_repr.modules import (
     EncoderSettings,
     FeatureMLP,
     SoftPositionEmbed,
+    to_model_input,
 )
 from slot_repr.slot_attention import LearnedSlots, SlotAttention
 
@@ -34,6 +36,13 @@ class SlotAttentionConfig(EncoderSettings):
     """Decode at 1/stride of the image size, then upsample bilinearly (cheaper on CPUs)."""
     implicit: bool = False
     """Implicit differentiation through the last iteration (Chang et al. 2022)."""
+    foreground_weight: float = 0.0
+    """Extra reconstruction weight of the pixels that differ from the training frames' median
+    (0: plain MSE, the paper's). The blocks are ~1% of a frame: a short run paints them as
+    board unless their pixels count more. Needs :meth:`SlotAttentionAutoEncoder.fit_background`."""
+    foreground_scale: float = 0.25
+    """Colour distance from the median (max over RGB, in [-1, 1] units) at which a pixel gets
+    the full ``foreground_weight``; the weight ramps linearly up to it."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -41,13 +50,17 @@ class SlotAttentionConfig(EncoderSettings):
         for name in ("num_slots", "slot_dim", "iters"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.foreground_weight < 0 or self.foreground_scale <= 0:
+            raise ValueError(f"foreground_weight must be >= 0 and foreground_scale > 0, got "
+                             f"{self.foreground_weight} and {self.foreground_scale}")
 
 
 class SlotAttentionAutoEncoder(nn.Module):
     """Decomposes a frame into K slots, each decoded to RGB and a mask logit.
 
     Input ``[B, 3, H, W]`` in [-1, 1]. The masks are a softmax over slots and the
-    reconstruction is the mask-weighted sum of the slots' RGB; the loss is its MSE.
+    reconstruction is the mask-weighted sum of the slots' RGB; the loss is its MSE, with
+    foreground pixels weighted up when ``config.foreground_weight`` > 0.
     """
 
     def __init__(self, config: SlotAttentionConfig):
@@ -62,6 +75,17 @@ class SlotAttentionAutoEncoder(nn.Module):
         self.decoder = BroadcastDecoder(c.slot_dim, c.image_size, c.decoder_grid,
                                         c.decoder_channels, out_channels=4,
                                         output_stride=c.decoder_stride)
+        if c.foreground_weight > 0:  # the median frame, in model input units; saved with it
+            self.register_buffer("background", torch.zeros(3, *c.image_size))
+
+    @torch.no_grad()
+    def fit_background(self, frames: np.ndarray, max_frames: int = 2000) -> None:
+        """Set the median frame from uint8 frames ``[N, H, W, 3]`` (evenly spaced subset)."""
+        if self.config.foreground_weight <= 0:
+            return
+        idx = np.linspace(0, len(frames) - 1, min(max_frames, len(frames))).astype(int)
+        median = torch.from_numpy(np.median(frames[idx], axis=0).astype(np.uint8))
+        self.background.copy_(to_model_input(median[None])[0])
 
     def features(self, image: torch.Tensor) -> torch.Tensor:
         """phi(I): the CNN map before the position embedding, ``[B, C, H, W]``."""
@@ -85,4 +109,10 @@ class SlotAttentionAutoEncoder(nn.Module):
 
     def loss(self, image: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         out = self(image)
-        return F.mse_loss(out["recon"], image), out
+        c = self.config
+        if c.foreground_weight <= 0:
+            return F.mse_loss(out["recon"], image), out
+        distance = (image - self.background).abs().amax(dim=1, keepdim=True)
+        weight = 1.0 + c.foreground_weight * (distance / c.foreground_scale).clamp(max=1.0)
+        error = (out["recon"] - image).pow(2) * weight  # normalised: the scale of an MSE
+        return error.sum() / (weight.sum() * image.shape[1]), out

@@ -28,7 +28,7 @@ from slot_repr.checkpoint import (
     resolve_checkpoint,
     save_checkpoint,
 )
-from slot_repr.metrics import fg_ari
+from slot_repr.metrics import best_overlap, fg_ari
 from slot_repr.modules import to_model_input
 from slot_repr.registry import build, config_to_dict, model_name
 
@@ -150,6 +150,8 @@ def train(model_name_: str, model_config, config: TrainConfig, out: str | Path,
         start_step = int(saved["step"])
     else:
         model = build(model_name_, model_config)
+        if hasattr(model, "fit_background"):  # data statistics the loss needs, saved with it
+            model.fit_background(train_frames)
     model.to(device)
     objective: nn.Module = _Objective(model)
     if world.world > 1:
@@ -248,9 +250,10 @@ def _check_frames(train_frames: np.ndarray, eval_frames: np.ndarray, size: tuple
 def evaluate(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray | None,
              object_ids: np.ndarray | None, device: torch.device,
              generator: torch.Generator | None = None, batch_size: int = 32) -> dict[str, float]:
-    """Held-out loss (and FG-ARI of the slot masks when GT segmentation is given)."""
+    """Held-out loss; for slot masks and GT segmentation also FG-ARI and the objects' best
+    overlap (mean over the ``object_ids`` in view of the best slot's IoU)."""
     model.eval()
-    losses, scores = [], []
+    losses, scores, overlaps = [], [], []
     name = model_name(model)
     for start in range(0, len(frames), batch_size):
         batch = to_model_input(torch.from_numpy(frames[start:start + batch_size])).to(device)
@@ -261,12 +264,18 @@ def evaluate(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray | No
         losses.append(float(loss) * len(batch))
         if name == "slot" and segmentation is not None:
             masks = out["masks"].float().cpu().numpy()
-            scores.append(fg_ari(segmentation[start:start + batch_size], masks,
-                                 object_ids=object_ids))
+            truth = segmentation[start:start + batch_size]
+            scores.append(fg_ari(truth, masks, object_ids=object_ids))
+            if object_ids is not None:
+                overlaps.append(best_overlap(truth, masks, object_ids))
     record = {"eval/loss": float(np.sum(losses) / len(frames))}
     if scores:
         ari = np.concatenate(scores)
         record["eval/fg_ari"] = float(ari.mean()) if len(ari) else math.nan
+    if overlaps:
+        overlap = np.concatenate(overlaps)
+        seen = ~np.isnan(overlap)
+        record["eval/object_iou"] = float(overlap[seen].mean()) if seen.any() else math.nan
     return record
 
 
