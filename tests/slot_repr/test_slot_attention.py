@@ -3,7 +3,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from slot_repr.modules import to_model_input
+from slot_repr.modules import CNNEncoder, to_model_input
 from slot_repr.slot_attention import LearnedSlots, SlotAttention
 from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder, SlotAttentionConfig
 
@@ -67,6 +67,21 @@ def test_bad_configs_raise():
         SlotAttentionAutoEncoder(_tiny())(torch.zeros(1, 3, 16, 16))
     with pytest.raises(ValueError, match="foreground_weight must be >= 0.*-1"):
         SlotAttentionConfig(foreground_weight=-1)
+    with pytest.raises(ValueError, match="encoder_kernel must be odd.*4"):
+        SlotAttentionConfig(encoder_kernel=4)
+
+
+def test_encoder_kernel_sets_the_receptive_field():
+    # A one-pixel impulse reaches layers x (kernel - 1) / 2 pixels to each side.
+    image = torch.zeros(1, 3, 32, 32)
+    image[..., 16, 16] = 1.0
+    for kernel, reach in ((3, 4), (5, 8)):
+        model = SlotAttentionAutoEncoder(_tiny(image_size=(32, 32), decoder_grid=(4, 4),
+                                               encoder_kernel=kernel))
+        with torch.no_grad():
+            diff = (model.features(image) - model.features(torch.zeros_like(image))).abs()
+        cols = diff.sum(dim=(0, 1, 2)).nonzero().ravel()
+        assert (cols.min().item(), cols.max().item()) == (16 - reach, 16 + reach)
 
 
 def test_foreground_weighted_loss_counts_pixels_unlike_the_median_more():
@@ -93,3 +108,11 @@ def test_foreground_weighted_loss_counts_pixels_unlike_the_median_more():
     # The paper's loss keeps no background (checkpoints of plain models are unchanged).
     plain = SlotAttentionAutoEncoder(SlotAttentionConfig(image_size=(8, 16), decoder_grid=(4, 8)))
     assert "background" not in plain.state_dict()
+
+
+def test_encoder_features_keep_the_input_scale():
+    # Slot Attention adds a position embedding of ~unit scale to these features: if they
+    # shrank layer by layer (PyTorch's default init), grouping would start from position only.
+    torch.manual_seed(0)
+    features = CNNEncoder(channels=32, layers=4)(torch.randn(4, 3, 32, 32))
+    assert 0.3 < features.pow(2).mean().sqrt().item() < 3.0

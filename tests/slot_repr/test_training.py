@@ -40,12 +40,14 @@ def test_reconstruction_loss_falls(tmp_path, square_frames, name, model_config):
         assert np.isfinite(last["eval/fg_ari"])
 
 
-def test_moco_loss_falls_and_the_queue_fills(tmp_path, square_frames):
+def test_moco_loss_falls_below_chance_and_the_queue_fills(tmp_path, square_frames):
     frames, _ = square_frames
-    model = train("moco", MOCO, _config(steps=60, eval_every=30, checkpoint_every=60), tmp_path,
-                  frames[:80], frames[80:])
-    first, last = _metrics(tmp_path)[0], _metrics(tmp_path)[-1]
-    assert last["train/loss"] < first["train/loss"]
+    config = MoCoConfig(**{**MOCO.__dict__, "momentum": 0.99})  # keys that move in 60 steps
+    model = train("moco", config, _config(steps=60, eval_every=10, checkpoint_every=60),
+                  tmp_path, frames[:80], frames[80:])
+    # Chance: the positive is one of queue + 1 keys, a loss of log(65) = 4.17.
+    held_out = [r["eval/loss"] for r in _metrics(tmp_path)[-3:]]
+    assert np.mean(held_out) < np.log(65) - 0.15, held_out
     assert int(model.queue_ptr) == (60 * 8) % 64
 
 

@@ -37,7 +37,7 @@ class ConvAutoencoder(nn.Module):
     def __init__(self, config: AutoencoderConfig):
         super().__init__()
         self.config = c = config
-        self.encoder = CNNEncoder(c.channels, c.encoder_layers)
+        self.encoder = CNNEncoder.from_settings(c)
         self.encoder_pos = SoftPositionEmbed(c.channels)
         self.to_latent = nn.Sequential(nn.Linear(c.channels, c.latent_dim), nn.ReLU(inplace=True),
                                        nn.Linear(c.latent_dim, c.latent_dim))

@@ -38,7 +38,7 @@ class _QueryEncoder(nn.Module):
 
     def __init__(self, c: MoCoConfig):
         super().__init__()
-        self.encoder = CNNEncoder(c.channels, c.encoder_layers)
+        self.encoder = CNNEncoder.from_settings(c)
         self.encoder_pos = SoftPositionEmbed(c.channels)
         self.head = nn.Sequential(nn.Linear(c.channels, c.hidden_dim), nn.ReLU(inplace=True),
                                   nn.Linear(c.hidden_dim, c.embed_dim))

@@ -19,6 +19,9 @@ class EncoderSettings:
     channels: int = 64
     """Channels of phi's convolutions."""
     encoder_layers: int = 4
+    encoder_kernel: int = 5
+    """Odd kernel size of phi's convolutions (5, the official). Objects much smaller than the
+    receptive field, layers x (kernel - 1) + 1 pixels, blur into the board and do not bind."""
 
     def __post_init__(self) -> None:
         h, w = (int(v) for v in self.image_size)
@@ -28,6 +31,8 @@ class EncoderSettings:
         for name in ("channels", "encoder_layers"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.encoder_kernel < 1 or self.encoder_kernel % 2 == 0:
+            raise ValueError(f"encoder_kernel must be odd and >= 1, got {self.encoder_kernel}")
 
 
 def position_grid(height: int, width: int, device=None) -> torch.Tensor:
@@ -50,6 +55,19 @@ class SoftPositionEmbed(nn.Module):
         return x + self.proj(grid).permute(2, 0, 1).unsqueeze(0)
 
 
+def relu_conv(in_channels: int, out_channels: int, kernel: int) -> nn.Conv2d:
+    """A "same" convolution initialised for a ReLU after it (He, zero bias).
+
+    PyTorch's default init shrinks the signal by ~2x per layer: after phi's four layers the
+    features are ~40x smaller than the position embedding added to them, so Slot Attention
+    starts out grouping by position alone and settles on stripes of the board, not objects.
+    """
+    conv = nn.Conv2d(in_channels, out_channels, kernel, padding=kernel // 2)
+    nn.init.kaiming_uniform_(conv.weight, nonlinearity="relu")
+    nn.init.zeros_(conv.bias)
+    return conv
+
+
 class CNNEncoder(nn.Module):
     """phi: ``layers`` 5x5 stride-1 convolutions with ReLU; the map keeps the image size.
 
@@ -60,10 +78,14 @@ class CNNEncoder(nn.Module):
         super().__init__()
         convs: list[nn.Module] = []
         for i in range(layers):
-            convs += [nn.Conv2d(3 if i == 0 else channels, channels, kernel, padding=kernel // 2),
+            convs += [relu_conv(3 if i == 0 else channels, channels, kernel),
                       nn.ReLU(inplace=True)]
         self.net = nn.Sequential(*convs)
         self.channels = channels
+
+    @classmethod
+    def from_settings(cls, settings: EncoderSettings) -> CNNEncoder:
+        return cls(settings.channels, settings.encoder_layers, settings.encoder_kernel)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         return self.net(image)
@@ -96,9 +118,9 @@ class BroadcastDecoder(nn.Module):
         in_ch = latent_dim
         for _ in range(int(ups)):
             stages += [nn.Upsample(scale_factor=2, mode="nearest"),
-                       nn.Conv2d(in_ch, channels, 5, padding=2), nn.ReLU(inplace=True)]
+                       relu_conv(in_ch, channels, 5), nn.ReLU(inplace=True)]
             in_ch = channels
-        stages += [nn.Conv2d(in_ch, channels, 5, padding=2), nn.ReLU(inplace=True),
+        stages += [relu_conv(in_ch, channels, 5), nn.ReLU(inplace=True),
                    nn.Conv2d(channels, out_channels, 3, padding=1)]
         self.net = nn.Sequential(*stages)
 

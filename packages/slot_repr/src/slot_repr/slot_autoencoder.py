@@ -66,7 +66,7 @@ class SlotAttentionAutoEncoder(nn.Module):
     def __init__(self, config: SlotAttentionConfig):
         super().__init__()
         self.config = c = config
-        self.encoder = CNNEncoder(c.channels, c.encoder_layers)
+        self.encoder = CNNEncoder.from_settings(c)
         self.encoder_pos = SoftPositionEmbed(c.channels)
         self.encoder_mlp = FeatureMLP(c.channels, c.channels)
         self.slots_init = LearnedSlots(c.num_slots, c.slot_dim)
