@@ -10,10 +10,10 @@ train() {  # blocks slots steps
       --resume --train.steps "$3" --train.batch-size 8 --train.eval-every 250 \
       --train.checkpoint-every 250 --train.image-every 500 --train.eval-frames 128 \
       --slot.channels 32 --slot.decoder-channels 16 --slot.decoder-grid 6 12 \
-      --slot.decoder-stride 2 --slot.image-size 48 96 --slot.foreground-weight 10 \
-      --slot.encoder-kernel 3 \
+      --slot.decoder-stride 1 --slot.image-size 48 96 --slot.foreground-weight 10 \
+      --slot.encoder-kernel 3 --slot.no-position-keys \
       --slot.num-slots "$2"
 }
-train 4 8 4000
-train 8 11 4000
+train 4 8 3000
 train 1 6 1500
+train 8 11 4000

@@ -116,3 +116,20 @@ def test_encoder_features_keep_the_input_scale():
     torch.manual_seed(0)
     features = CNNEncoder(channels=32, layers=4)(torch.randn(4, 3, 32, 32))
     assert 0.3 < features.pow(2).mean().sqrt().item() < 3.0
+
+
+@pytest.mark.parametrize("position_keys", [True, False])
+def test_keys_without_position_attend_by_appearance(position_keys):
+    model = SlotAttentionAutoEncoder(_tiny(encoder_kernel=3, position_keys=position_keys))
+    with torch.no_grad():
+        attn = model(torch.full((1, 3, 16, 32), 0.5))["attn"].reshape(1, -1, 16, 32)
+    # Pixels beyond the receptive field's reach (4) of the border look the same.
+    interior = attn[0, :, 4:12, 4:28].flatten(1)
+    same = torch.allclose(interior, interior[:, :1].expand_as(interior), atol=1e-6)
+    assert same is not position_keys
+    # The values keep the position: a square moved along the board changes the slots.
+    left, right = torch.full((2, 3, 16, 32), -0.5), None
+    left[0, :, 6:10, 6:10], left[1, :, 6:10, 22:26] = 1.0, 1.0
+    with torch.no_grad():
+        left, right = model(left)["slots"]
+    assert not torch.allclose(left, right, atol=1e-3)

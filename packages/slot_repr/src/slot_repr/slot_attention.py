@@ -39,13 +39,15 @@ class SlotAttention(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(slot_dim, mlp_hidden), nn.ReLU(inplace=True),
                                  nn.Linear(mlp_hidden, slot_dim))
 
-    def forward(self, inputs: torch.Tensor, slots_init: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, inputs: torch.Tensor, slots_init: torch.Tensor,
+                key_inputs: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Bind slots to inputs.
 
         Args:
             inputs: ``[B, N, C]``.
             slots_init: ``[B, K, D]``.
+            key_inputs: ``[B, N, C]`` to compute the keys from instead of ``inputs`` (the
+                values always come from ``inputs``).
 
         Returns:
             slots ``[B, K, D]`` and the last iteration's attention ``[B, K, N]`` (softmax over
@@ -53,7 +55,8 @@ class SlotAttention(nn.Module):
         """
         b, k, d = slots_init.shape
         inputs = self.norm_inputs(inputs)
-        keys, values = self.to_k(inputs), self.to_v(inputs)
+        values = self.to_v(inputs)
+        keys = self.to_k(inputs if key_inputs is None else self.norm_inputs(key_inputs))
         slots = slots_init
         attn = None
         for i in range(self.iters):

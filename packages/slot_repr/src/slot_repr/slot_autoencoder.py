@@ -36,6 +36,11 @@ class SlotAttentionConfig(EncoderSettings):
     """Decode at 1/stride of the image size, then upsample bilinearly (cheaper on CPUs)."""
     implicit: bool = False
     """Implicit differentiation through the last iteration (Chang et al. 2022)."""
+    position_keys: bool = True
+    """Keys see the position embedding (the official). False: the slots attend by appearance
+    alone and the values still carry position, so each slot learns where its object is. With
+    learned fixed slots and positional keys a short run settles on a fixed split of the board
+    into regions, the slots never moving to objects."""
     foreground_weight: float = 0.0
     """Extra reconstruction weight of the pixels that differ from the training frames' median
     (0: plain MSE, the paper's). The blocks are ~1% of a frame: a short run paints them as
@@ -97,8 +102,11 @@ class SlotAttentionAutoEncoder(nn.Module):
         b, _, h, w = image.shape
         if (h, w) != self.config.image_size:
             raise ValueError(f"expected images of {self.config.image_size}, got {(h, w)}")
-        x = self.encoder_pos(self.features(image)).flatten(2).transpose(1, 2)  # [B, N, C]
-        slots, attn = self.slot_attention(self.encoder_mlp(x), self.slots_init(b))
+        features = self.features(image)
+        x = self.encoder_pos(features).flatten(2).transpose(1, 2)  # [B, N, C]
+        keys = None if self.config.position_keys else \
+            self.encoder_mlp(features.flatten(2).transpose(1, 2))
+        slots, attn = self.slot_attention(self.encoder_mlp(x), self.slots_init(b), keys)
         k = slots.shape[1]
         decoded = self.decoder(slots.reshape(b * k, -1)).reshape(b, k, 4, h, w)
         slot_rgb, logits = decoded[:, :, :3], decoded[:, :, 3]
