@@ -48,17 +48,10 @@ class Args:
 
 
 def main(args: Args):
-    if not 0.0 < args.heldout < 1.0:
-        raise ValueError(f"--heldout must be in (0, 1), got {args.heldout}")
     ds = open_demos(args.data)
     if args.episodes is not None:
         ds = ds.select(first=args.episodes)
-    n_eval = max(1, round(args.heldout * ds.num_episodes))
-    if n_eval >= ds.num_episodes:
-        raise ValueError(f"{args.data} has {ds.num_episodes} episodes: too few to hold out "
-                         f"{args.heldout:.0%} and train on the rest")
-    train_ds = ds.select(first=ds.num_episodes - n_eval)
-    eval_ds = ds.subset(np.arange(ds.num_episodes - n_eval, ds.num_episodes))
+    train_ds, eval_ds = ds.split_last(args.heldout)
     model_config = {"slot": args.slot, "ae": args.ae, "moco": args.moco}[args.model]
     size = model_config.image_size
     train_frames = resize_frames(train_ds.frames(), size)

@@ -233,6 +233,18 @@ class DemoDataset:
                 f"first must be in [1, {self.num_episodes}] for this dataset, got {first}")
         return self.subset(np.arange(first))
 
+    def split_last(self, fraction: float) -> tuple[DemoDataset, DemoDataset]:
+        """(the first episodes, the last ``round(fraction * n)``, at least one): a held-out
+        split that stays the same as long as the dataset is."""
+        if not 0.0 < fraction < 1.0:
+            raise ValueError(f"fraction must be in (0, 1), got {fraction}")
+        n_last = max(1, round(fraction * self.num_episodes))
+        if n_last >= self.num_episodes:
+            raise ValueError(f"{self.num_episodes} episodes are too few to hold out "
+                             f"{fraction:.0%} and keep the rest")
+        n_first = self.num_episodes - n_last
+        return self.subset(np.arange(n_first)), self.subset(np.arange(n_first, self.num_episodes))
+
     def subset(self, positions) -> DemoDataset:
         """The episodes at ``positions`` of this view, in that order (no files re-read)."""
         positions = np.asarray(positions, dtype=np.int64)

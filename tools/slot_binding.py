@@ -1,0 +1,105 @@
+"""Which objects a Slot Attention model gives a slot of their own: best-slot IoU per object.
+
+    uv run tools/slot_binding.py --data data/bp4-64x128 --run runs/slot-bp4 runs/slot-bp4-b
+
+On the held-out episodes (the last --heldout fraction, as tools/train_repr.py holds out), for
+every GT id (background, each block, rod, effector, arm): the IoU of its pixels with the slot
+that overlaps it best, averaged over the frames where it is in view, from the decoder's masks
+and from the last attention map. FG-ARI can be high from splitting the arm from the board
+alone; this shows which objects are bound. Prints a table; --out also writes it as JSON.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import tyro
+
+from push_env.data import open_demos
+from slot_repr.checkpoint import load_encoder, write_json
+from slot_repr.encoding import resize_frames
+from slot_repr.metrics import best_overlap
+from slot_repr.modules import to_model_input
+from slot_repr.registry import model_name
+
+
+@dataclass
+class Args:
+    data: Path
+    """Demonstration dataset with GT segmentation (tools/collect_demos.py --segmentation)."""
+    run: tuple[Path, ...]
+    """Slot Attention run folders or checkpoints (tools/train_repr.py --model slot)."""
+    heldout: float = 0.1
+    frames: int = 256
+    """Evenly spaced held-out frames scored."""
+    out: Path | None = None
+    device: str = "cpu"
+
+
+@torch.no_grad()
+def binding(model: torch.nn.Module, frames: np.ndarray, segmentation: np.ndarray,
+            ids: list[int], device: str = "cpu", batch_size: int = 32
+            ) -> dict[str, np.ndarray]:
+    """Mean best-slot IoU per id ``[len(ids)]`` of the ``masks`` and of the ``attention``
+    (NaN for an id in none of the frames)."""
+    h, w = model.config.image_size
+    scores: dict[str, list[np.ndarray]] = {"masks": [], "attention": []}
+    for start in range(0, len(frames), batch_size):
+        x = to_model_input(torch.from_numpy(frames[start:start + batch_size])).to(device)
+        out = model(x)
+        truth = segmentation[start:start + batch_size]
+        attention = out["attn"].reshape(len(x), -1, h, w)  # phi keeps the image size
+        scores["masks"].append(best_overlap(truth, out["masks"].float().cpu().numpy(), ids))
+        scores["attention"].append(best_overlap(truth, attention.float().cpu().numpy(), ids))
+    out = {}
+    for source, parts in scores.items():
+        iou = np.concatenate(parts)
+        seen = (~np.isnan(iou)).sum(axis=0)
+        out[source] = np.where(seen > 0, np.nansum(iou, axis=0) / np.maximum(seen, 1), np.nan)
+    return out
+
+
+def main(args: Args) -> dict:
+    ds = open_demos(args.data)
+    if not ds.has_segmentation:
+        raise ValueError(f"{args.data} has no GT segmentation: collect with --segmentation")
+    _, heldout = ds.split_last(args.heldout)
+    all_frames, all_ids = heldout.frames(), heldout.segmentations()
+    pick = np.linspace(0, len(all_frames) - 1, min(args.frames, len(all_frames))).astype(int)
+    names = ds.info["segmentation_names"]
+    report = {"data": str(args.data), "frames": len(pick), "objects": names, "runs": {}}
+    for run in args.run:
+        model = load_encoder(run, args.device)
+        if model_name(model) != "slot":
+            raise ValueError(f"{run} holds a {model_name(model)} model, not Slot Attention")
+        size = model.config.image_size
+        scores = binding(model, resize_frames(all_frames[pick], size),
+                         resize_frames(all_ids[pick], size, nearest=True),
+                         list(range(len(names))), args.device)
+        report["runs"][str(run)] = {  # None: never in view
+            k: {n: None if np.isnan(x) else float(x) for n, x in zip(names, v, strict=True)}
+            for k, v in scores.items()}
+    print(format_table(report))
+    if args.out is not None:
+        write_json(args.out, report)
+    return report
+
+
+def format_table(report: dict) -> str:
+    names = report["objects"]
+    lines = [f"best-slot IoU on {report['frames']} held-out frames of {report['data']}",
+             "| run | from | " + " | ".join(names) + " |",
+             "|---|---|" + "---|" * len(names)]
+    for run, scores in report["runs"].items():
+        for source, per_object in scores.items():
+            lines.append(f"| {run} | {source} | "
+                         + " | ".join("-" if per_object[n] is None else f"{per_object[n]:.2f}"
+                                      for n in names) + " |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
