@@ -5,8 +5,9 @@
 On the held-out episodes (the last --heldout fraction, as tools/train_repr.py holds out), for
 every GT id (background, each block, rod, effector, arm): the IoU of its pixels with the slot
 that overlaps it best, averaged over the frames where it is in view, from the decoder's masks
-and from the last attention map. FG-ARI can be high from splitting the arm from the board
-alone; this shows which objects are bound. Prints a table; --out also writes it as JSON.
+and from the last attention map; and the reconstruction's squared error on its pixels (inputs in
+[-1, 1]). FG-ARI can be high from splitting the arm from the board alone; this shows which
+objects are bound, and whether they are drawn at all. Prints a table; --out writes JSON.
 """
 
 from __future__ import annotations
@@ -43,10 +44,11 @@ class Args:
 def binding(model: torch.nn.Module, frames: np.ndarray, segmentation: np.ndarray,
             ids: list[int], device: str = "cpu", batch_size: int = 32
             ) -> dict[str, np.ndarray]:
-    """Mean best-slot IoU per id ``[len(ids)]`` of the ``masks`` and of the ``attention``
-    (NaN for an id in none of the frames)."""
+    """Mean best-slot IoU per id ``[len(ids)]`` of the ``masks`` and of the ``attention``, and
+    the reconstruction's squared error on the id's pixels, ``recon_mse`` (NaN: never seen)."""
     h, w = model.config.image_size
     scores: dict[str, list[np.ndarray]] = {"masks": [], "attention": []}
+    error_sum, pixels = np.zeros(len(ids)), np.zeros(len(ids))
     for start in range(0, len(frames), batch_size):
         x = to_model_input(torch.from_numpy(frames[start:start + batch_size])).to(device)
         out = model(x)
@@ -54,11 +56,16 @@ def binding(model: torch.nn.Module, frames: np.ndarray, segmentation: np.ndarray
         attention = out["attn"].reshape(len(x), -1, h, w)  # phi keeps the image size
         scores["masks"].append(best_overlap(truth, out["masks"].float().cpu().numpy(), ids))
         scores["attention"].append(best_overlap(truth, attention.float().cpu().numpy(), ids))
+        error = (out["recon"].float() - x).pow(2).mean(dim=1).cpu().numpy()  # [B, H, W]
+        for j, object_id in enumerate(ids):
+            error_sum[j] += error[truth == object_id].sum()
+            pixels[j] += (truth == object_id).sum()
     out = {}
     for source, parts in scores.items():
         iou = np.concatenate(parts)
         seen = (~np.isnan(iou)).sum(axis=0)
         out[source] = np.where(seen > 0, np.nansum(iou, axis=0) / np.maximum(seen, 1), np.nan)
+    out["recon_mse"] = np.where(pixels > 0, error_sum / np.maximum(pixels, 1), np.nan)
     return out
 
 
@@ -90,7 +97,8 @@ def main(args: Args) -> dict:
 
 def format_table(report: dict) -> str:
     names = report["objects"]
-    lines = [f"best-slot IoU on {report['frames']} held-out frames of {report['data']}",
+    lines = [f"best-slot IoU (masks, attention) and reconstruction MSE on {report['frames']} "
+             f"held-out frames of {report['data']}",
              "| run | from | " + " | ".join(names) + " |",
              "|---|---|" + "---|" * len(names)]
     for run, scores in report["runs"].items():

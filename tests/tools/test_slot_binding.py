@@ -28,7 +28,9 @@ class _OracleSlots(nn.Module):
         masks = nn.functional.one_hot(ids, self.num_ids).permute(0, 3, 1, 2).float()
         attn = torch.zeros_like(masks)
         attn[:, 0] = 1.0
-        return {"masks": masks, "attn": attn.flatten(2)}
+        recon = x.clone()
+        recon[:, :, 0, 0] += 1.0  # off by 1 on the first pixel (id 1) only
+        return {"masks": masks, "attn": attn.flatten(2), "recon": recon}
 
 
 def test_perfect_masks_score_one_and_a_single_slot_scores_the_area(load_tool):
@@ -41,6 +43,7 @@ def test_perfect_masks_score_one_and_a_single_slot_scores_the_area(load_tool):
     np.testing.assert_allclose(scores["masks"], [1.0, 1.0, 1.0])
     # One slot holds every pixel: IoU = the object's share of the frame.
     np.testing.assert_allclose(scores["attention"], [(11 + 12 + 12) / 48, 0.25, 1 / 16])
+    np.testing.assert_allclose(scores["recon_mse"], [0.0, 3 / 12, 0.0])  # 1 of 4 id-1 pixels
     assert np.isnan(tool.binding(_OracleSlots(seg, 4), frames, seg, [3])["masks"][0])
 
 
@@ -58,7 +61,7 @@ def test_reports_every_object_of_a_dataset(load_tool, tmp_path):
     report = tool.main(tool.Args(data=data, run=(tmp_path / "slot",), heldout=0.34, out=out))
     scores = report["runs"][str(tmp_path / "slot")]
     assert report["objects"] == ["background", "blue_cube", "rod", "effector", "arm"]
-    for source in ("masks", "attention"):
+    for source in ("masks", "attention", "recon_mse"):
         assert list(scores[source]) == report["objects"]
         present = {k: v for k, v in scores[source].items() if v is not None}
         assert {"background", "blue_cube", "effector"} <= set(present), scores  # thin rod: None
