@@ -16,4 +16,4 @@ train() {  # blocks slots steps
 }
 train 4 8 3000
 train 1 6 1500
-train 8 11 4000
+train 8 11 1000
