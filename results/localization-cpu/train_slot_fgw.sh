@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Slot Attention encoders with the foreground-weighted loss (--slot.foreground-weight 10):
-# the study's slot models, one after another (two jobs side by side thrash the 2 cores).
-# Data as in train_encoders.sh. Every run resumes where it stopped.
+# The 4-block Slot Attention model with every change of this round (foreground-weighted loss,
+# 3x3 encoder, appearance-only keys, full-resolution decoder; He init is the default), 3000
+# steps, 39 minutes on 2 cores. Data as in train_encoders.sh. Resumes where it stopped.
+# results/slot-binding-cpu compares it with the other variants tried.
 set -euo pipefail
 DATA=${DATA:-/work/data}
 RUNS=${RUNS:-runs/fgw}
@@ -11,9 +12,6 @@ train() {  # blocks slots steps
       --train.checkpoint-every 250 --train.image-every 500 --train.eval-frames 128 \
       --slot.channels 32 --slot.decoder-channels 16 --slot.decoder-grid 6 12 \
       --slot.decoder-stride 1 --slot.image-size 48 96 --slot.foreground-weight 10 \
-      --slot.encoder-kernel 3 --slot.no-position-keys \
-      --slot.num-slots "$2"
+      --slot.encoder-kernel 3 --slot.no-position-keys --slot.num-slots "$2"
 }
 train 4 8 3000
-train 1 6 1500
-train 8 11 1000
