@@ -78,10 +78,11 @@ def main(args: Args) -> dict:
     pick = np.linspace(0, len(all_frames) - 1, min(args.frames, len(all_frames))).astype(int)
     names = ds.info["segmentation_names"]
     report = {"data": str(args.data), "frames": len(pick), "objects": names, "runs": {}}
-    for run in args.run:
-        model = load_encoder(run, args.device)
+    models = {run: load_encoder(run, args.device) for run in args.run}  # bad paths fail first
+    for run, model in models.items():
         if model_name(model) != "slot":
             raise ValueError(f"{run} holds a {model_name(model)} model, not Slot Attention")
+    for run, model in models.items():
         size = model.config.image_size
         scores = binding(model, resize_frames(all_frames[pick], size),
                          resize_frames(all_ids[pick], size, nearest=True),

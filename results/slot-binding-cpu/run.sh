@@ -24,4 +24,4 @@ run fg-he-k3-content 2000 --slot.decoder-stride 2 --slot.foreground-weight 10 \
 uv run tools/slot_binding.py --data "$DATA/bp4-64x128" --out results/slot-binding-cpu/binding.json \
     --run results/slot-bp4-cpu "$RUNS/fg-torchinit/step_00002000" "$RUNS/fg-he/step_00001500" \
           "$RUNS/fg-he-k3/step_00002000" "$RUNS/fg-he-k3-content/step_00002000" \
-          runs/fgw/slot-bp4/step_00002000 runs/fgw/slot-bp4
+          runs/fgw/slot-bp4
