@@ -40,7 +40,7 @@ import torch  # noqa: E402
 import tyro  # noqa: E402
 
 from push_env.data import DemoDataset, open_demos  # noqa: E402
-from slot_repr.checkpoint import load_encoder, write_json  # noqa: E402
+from slot_repr.checkpoint import load_encoder, resolve_checkpoint, write_json  # noqa: E402
 from slot_repr.encoding import resize_frames  # noqa: E402
 from slot_repr.localization import (  # noqa: E402
     ProbeConfig,
@@ -206,14 +206,16 @@ def probe_one(kind: str, inputs: np.ndarray, split: Split, config: ProbeConfig
 
 
 def _encoders(args: Args) -> dict[str, tuple[str | None, ...]]:
+    """Per encoder kind, one checkpoint per --data: a run folder names its latest checkpoint,
+    so a run trained further counts as another encoder."""
     out = {}
     for name in ("slot", "ae", "moco"):
         paths = getattr(args, name)
         if paths and len(paths) != len(args.data):
             raise ValueError(f"--{name} needs one entry per --data ({len(args.data)}), "
                              f"got {len(paths)}: {list(paths)}")
-        out[name] = tuple(None if p in ("-", "") else p for p in paths) or (None,) * len(
-            args.data)
+        out[name] = tuple(None if p in ("-", "") else str(resolve_checkpoint(p))
+                          for p in paths) or (None,) * len(args.data)
     return out
 
 

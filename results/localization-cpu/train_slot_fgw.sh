@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The 4-block Slot Attention model with every change of this round (foreground-weighted loss,
-# 3x3 encoder, appearance-only keys, full-resolution decoder; He init is the default), 3000
-# steps, 39 minutes on 2 cores. Data as in train_encoders.sh. Resumes where it stopped.
+# 3x3 encoder, appearance-only keys, full-resolution decoder; He init is the default), 5000
+# steps (3000 in 39 minutes on 2 cores, then resumed to 5000). Data as in train_encoders.sh. Resumes where it stopped.
 # results/slot-binding-cpu compares it with the other variants tried.
 set -euo pipefail
 DATA=${DATA:-/work/data}
@@ -14,4 +14,4 @@ train() {  # blocks slots steps
       --slot.decoder-stride 1 --slot.image-size 48 96 --slot.foreground-weight 10 \
       --slot.encoder-kernel 3 --slot.no-position-keys --slot.num-slots "$2"
 }
-train 4 8 3000
+train 4 8 5000

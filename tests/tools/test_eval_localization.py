@@ -84,7 +84,14 @@ def test_study_writes_tables_plot_and_resumes(load_tool, study, tmp_path, monkey
     tool.main(_args(tool, root, data, out, slot=(str(root / "slot2"),), overwrite=True))
     assert retrained == ["mlp", "slots"]
     redone = json.loads((out / "results.json").read_text())["datasets"]["1"]["representations"]
-    assert redone["slot"]["encoder"] == redone["slot-matched"]["encoder"] == str(root / "slot2")
+    assert redone["slot"]["encoder"] == redone["slot-matched"]["encoder"] == str(
+        root / "slot2" / "step_00000001")
+    # A run folder stands for its latest checkpoint: trained further, it is another encoder.
+    save_checkpoint(root / "slot2", SlotAttentionAutoEncoder(SlotAttentionConfig(
+        image_size=(16, 32), channels=8, num_slots=3, slot_dim=8, mlp_hidden=8,
+        decoder_channels=8, decoder_grid=(4, 8))), step=5)
+    with pytest.raises(ValueError, match="slot: .*slot2/step_00000001 -> .*slot2/step_00000005"):
+        tool.main(_args(tool, root, data, out, slot=(str(root / "slot2"),)))
     assert redone["ae"] == reps["ae"] and redone["gt-matched"] == reps["gt-matched"]
     (out / "results.json").write_text("{")
     with pytest.raises(ValueError, match="not a results file"):
