@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The 4-block Slot Attention model with every change of this round (foreground-weighted loss,
-# 3x3 encoder, appearance-only keys, full-resolution decoder; He init is the default), 5000
-# steps (3000 in 39 minutes on 2 cores, then resumed to 5000). Data as in train_encoders.sh. Resumes where it stopped.
-# results/slot-binding-cpu compares it with the other variants tried.
+# 3x3 encoder, appearance-only keys, full-resolution decoder; He init is the default): 3000
+# steps in 39 minutes on 2 cores, then resumed to 5000. Data as in train_encoders.sh; resumes
+# where it stopped. results/slot-binding-cpu compares it with the other variants tried.
 set -euo pipefail
 DATA=${DATA:-/work/data}
 RUNS=${RUNS:-runs/fgw}
