@@ -247,8 +247,8 @@ def dataset_entry(results: dict, n_blocks: int, source: dict[str, object], overw
     return entry
 
 
-def stale(entry: dict, encoder_of: dict[str, str | None], n_blocks: int, overwrite: bool
-          ) -> list[str]:
+def drop_stale(entry: dict, encoder_of: dict[str, str | None], n_blocks: int,
+               overwrite: bool) -> None:
     """Representations whose results came from another encoder than the one given now: they
     are refused, naming both, or with ``overwrite`` redone (the others are kept)."""
     old = [r for r, record in entry["representations"].items()
@@ -260,7 +260,6 @@ def stale(entry: dict, encoder_of: dict[str, str | None], n_blocks: int, overwri
                          f"encoder ({changes}); pass --overwrite to redo them or another --out")
     for r in old:
         del entry["representations"][r]
-    return old
 
 
 def save_entry(path: Path, results: dict, n_blocks: int) -> None:
@@ -305,7 +304,7 @@ def main(args: Args) -> dict:
         source = {"data": str(data), "env_id": ds.env_id}
         entry = dataset_entry(results, n, source, args.overwrite)
         encoder_of = {r: encoders[e][i] for r, e in ENCODER_OF.items()}
-        stale(entry, encoder_of, n, args.overwrite)
+        drop_stale(entry, encoder_of, n, args.overwrite)
         available = {**encoder_of, "pixels": True, "gt-seg": ds.has_segmentation,
                      "gt-matched": ds.has_segmentation}
         todo = [r for r in args.only if r not in entry["representations"] and available[r]]

@@ -34,6 +34,16 @@ def adjusted_rand_index(true_ids: np.ndarray, pred_ids: np.ndarray) -> float:
     return (index - expected) / (maximum - expected)
 
 
+def _matching(true_segmentation, masks) -> tuple[np.ndarray, np.ndarray]:
+    """The arrays, checked to be ``[B, H, W]`` ids and ``[B, K, H, W]`` masks of one size."""
+    true_segmentation, masks = np.asarray(true_segmentation), np.asarray(masks)
+    if masks.ndim != 4 or masks.shape[0] != true_segmentation.shape[0] \
+            or masks.shape[2:] != true_segmentation.shape[1:]:
+        raise ValueError(f"masks {masks.shape} do not match segmentation "
+                         f"{true_segmentation.shape}: expected [B, K, H, W] and [B, H, W]")
+    return true_segmentation, masks
+
+
 def fg_ari(true_segmentation: np.ndarray, masks: np.ndarray, background: int = 0,
            min_objects: int = 2, object_ids: np.ndarray | None = None) -> np.ndarray:
     """Foreground ARI per frame of predicted soft masks against GT instance ids.
@@ -49,12 +59,7 @@ def fg_ari(true_segmentation: np.ndarray, masks: np.ndarray, background: int = 0
     Returns:
         ``[M]`` float64 FG-ARI of the M frames kept.
     """
-    true_segmentation = np.asarray(true_segmentation)
-    masks = np.asarray(masks)
-    if masks.ndim != 4 or masks.shape[0] != true_segmentation.shape[0] \
-            or masks.shape[2:] != true_segmentation.shape[1:]:
-        raise ValueError(f"masks {masks.shape} do not match segmentation "
-                         f"{true_segmentation.shape}: expected [B, K, H, W] and [B, H, W]")
+    true_segmentation, masks = _matching(true_segmentation, masks)
     pred = masks.argmax(axis=1)
     scores = []
     for truth, guess in zip(true_segmentation, pred, strict=True):
@@ -77,12 +82,7 @@ def best_overlap(true_segmentation: np.ndarray, masks: np.ndarray, ids) -> np.nd
     Returns:
         ``[B, len(ids)]`` float64, NaN where the id is not in view.
     """
-    true_segmentation = np.asarray(true_segmentation)
-    masks = np.asarray(masks)
-    if masks.ndim != 4 or masks.shape[0] != true_segmentation.shape[0] \
-            or masks.shape[2:] != true_segmentation.shape[1:]:
-        raise ValueError(f"masks {masks.shape} do not match segmentation "
-                         f"{true_segmentation.shape}: expected [B, K, H, W] and [B, H, W]")
+    true_segmentation, masks = _matching(true_segmentation, masks)
     slots = masks.argmax(axis=1)[:, None] == np.arange(masks.shape[1])[None, :, None, None]
     out = np.full((len(masks), len(ids)), np.nan)
     for j, object_id in enumerate(ids):

@@ -69,7 +69,8 @@ def relu_conv(in_channels: int, out_channels: int, kernel: int) -> nn.Conv2d:
 
 
 class CNNEncoder(nn.Module):
-    """phi: ``layers`` 5x5 stride-1 convolutions with ReLU; the map keeps the image size.
+    """phi: ``layers`` stride-1 convolutions (``kernel`` x ``kernel``) with ReLU; the map keeps
+    the image size.
 
     Input ``[B, 3, H, W]`` in [-1, 1]; output ``[B, C, H, W]`` (the map the wrappers expose).
     """

@@ -38,13 +38,13 @@ class SlotAttentionConfig(EncoderSettings):
     """Implicit differentiation through the last iteration (Chang et al. 2022)."""
     position_keys: bool = True
     """Keys see the position embedding (the official). False: the slots attend by appearance
-    alone and the values still carry position, so each slot learns where its object is. With
-    learned fixed slots and positional keys a short run settles on a fixed split of the board
-    into regions, the slots never moving to objects."""
+    alone and the values still carry position, so each slot learns where its object is; meant
+    to keep learned fixed slots from settling on fixed regions of the board (on the CPU runs
+    of results/slot-binding-cpu it did not make them bind the blocks)."""
     foreground_weight: float = 0.0
     """Extra reconstruction weight of the pixels that differ from the training frames' median
-    (0: plain MSE, the paper's). The blocks are ~1% of a frame: a short run paints them as
-    board unless their pixels count more. Needs :meth:`SlotAttentionAutoEncoder.fit_background`."""
+    (0: plain MSE, the paper's). The blocks are ~1% of a frame, so plain MSE barely counts
+    them. Needs :meth:`SlotAttentionAutoEncoder.fit_background`."""
     foreground_scale: float = 0.25
     """Colour distance from the median (max over RGB, in [-1, 1] units) at which a pixel gets
     the full ``foreground_weight``; the weight ramps linearly up to it."""
