@@ -137,14 +137,15 @@ def test_subsets_are_deterministic_prefixes(dataset_dir):
     for bad in ({"first": 0}, {"first": 5}, {"fraction": 0.0}, {"fraction": 1.5}, {}):
         with pytest.raises(ValueError):
             ds.select(**bad)
-    head, tail = ds.split_last(0.25)  # 4 episodes: 3 + the last one
-    assert head.episode_seeds.tolist() == ds.episode_seeds[:3].tolist()
-    assert tail.episode_seeds.tolist() == ds.episode_seeds[3:].tolist()
-    assert ds.split_last(0.01)[1].num_episodes == 1  # at least one held out
+    split = ds.split(test_fraction=0.25)  # 4 episodes: 3 + the last one
+    assert split.train.episode_seeds.tolist() == ds.episode_seeds[:3].tolist()
+    assert split.test.episode_seeds.tolist() == ds.episode_seeds[3:].tolist()
+    assert split.val.num_episodes == 0
+    assert ds.split(test_fraction=0.01).test.num_episodes == 1  # at least one held out
     with pytest.raises(ValueError, match="too few"):
-        ds.split_last(0.9)
+        ds.split(test_fraction=0.9)
     with pytest.raises(ValueError, match="fraction must be in"):
-        ds.split_last(1.0)
+        ds.split(test_fraction=1.0)
 
 
 def test_frame_history_repeats_the_first_frame(dataset_dir):

@@ -49,6 +49,7 @@ from push_env.data import (
     _import_pyarrow,
 )
 from push_env.env import _check_image_size
+from push_env.io import write_json_atomic
 from push_env.registration import BLOCK_SETS, EnvId
 from push_env.rollout import run_episode
 
@@ -160,15 +161,6 @@ class _State:
     version: int = STATE_VERSION
 
 
-def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as f:
-        json.dump(data, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def _checksum(folder: Path) -> str | None:
     """A digest of an episode folder's file names, sizes and bytes; None if it is missing.
 
@@ -227,7 +219,7 @@ class _Actor:
         self.storage = MinariStorage.new(
             self.staging, self.env.observation_space, self.env.action_space,
             data_format="arrow", jpeg_encoding=not config.lossless)
-        _write_json_atomic(self.staging / "metadata.json", {"total_episodes": 0, "total_steps": 0})
+        write_json_atomic(self.staging / "metadata.json", {"total_episodes": 0, "total_steps": 0})
 
     def run(self, attempt: int) -> dict[str, Any]:
         """One oracle episode; a kept one is written to the scratch storage."""
@@ -383,7 +375,7 @@ class _Dataset:
         env.close()
         template = json.loads((self.data / "metadata.json").read_text())
         state = _State(settings=cfg.settings(), minari_metadata=template)
-        _write_json_atomic(self.state_path, asdict(state))
+        write_json_atomic(self.state_path, asdict(state))
         return state
 
     def _drop_leftovers(self, state: _State) -> None:
@@ -406,7 +398,7 @@ class _Dataset:
                 if self._reads_as_recorded(state, k):
                     state.episode_checksums[k] = _checksum(self.data / str(k))
             state.version = STATE_VERSION
-            _write_json_atomic(self.state_path, asdict(state))
+            write_json_atomic(self.state_path, asdict(state))
         damaged = []
         for k, expected in enumerate(state.episode_checksums):
             found = _checksum(self.data / str(k))
@@ -436,7 +428,7 @@ class _Dataset:
             block.update(episode_seeds=state.episode_seeds, episode_success=state.episode_success,
                          attempts=state.next_attempt, failures=state.failures)
             metadata[METADATA_KEY] = block
-        _write_json_atomic(self.data / "metadata.json", metadata)
+        write_json_atomic(self.data / "metadata.json", metadata)
 
     def _prepare(self, result: dict[str, Any], episode_id: int) -> tuple[Path, str | None]:
         """A finished attempt's episode folder, labelled as episode ``episode_id``, and its
@@ -445,7 +437,7 @@ class _Dataset:
         meta_path = source / "metadata.json"
         meta = json.loads(meta_path.read_text())
         meta.update(id=episode_id, success=result["success"], attempt=result["attempt"])
-        _write_json_atomic(meta_path, meta)
+        write_json_atomic(meta_path, meta)
         return source, _checksum(source)
 
     def _place(self, source: Path, episode_id: int) -> None:
@@ -474,7 +466,7 @@ class _Dataset:
         state.next_attempt += 1
         if kept and state.episodes % METADATA_EVERY == 0:
             self._write_minari_metadata(state, final=False)  # megabytes: not every episode
-        _write_json_atomic(self.state_path, asdict(state))
+        write_json_atomic(self.state_path, asdict(state))
         return kept
 
     def restore(self, episode_id: int, result: dict[str, Any]) -> None:
@@ -493,7 +485,7 @@ class _Dataset:
                 "another --out")
         self._place(source, episode_id)
         state.episode_checksums[episode_id] = checksum
-        _write_json_atomic(self.state_path, asdict(state))
+        write_json_atomic(self.state_path, asdict(state))
         self.repaired += 1
 
     def finish(self) -> None:

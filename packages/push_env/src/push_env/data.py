@@ -6,7 +6,8 @@ A dataset folder (written by ``tools/collect_demos.py``) holds a Minari dataset 
 
     minari.MinariDataset("DIR/data")
 
-This module adds what the experiments need: subsets by episode count or fraction, transitions
+This module adds what the experiments need: subsets by episode count or fraction, the
+project's one train / val / test split (:meth:`DemoDataset.split`), transitions
 with a frame history, all frames at once, the ground truth arrays and GT segmentation. It
 reads Minari's arrow layout with pyarrow directly and decodes JPEG frames on a thread pool
 (about twice Minari's own single-threaded decoding on 2 cores; tests check that both read
@@ -33,6 +34,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from push_env.segmentation import segmentation_ids, segmentation_names
 
 DATA_DIR = "data"
 STATE_FILE = "collection.json"
@@ -132,6 +135,40 @@ class Episode:
         return len(self.actions)
 
 
+def _ranges(indices: np.ndarray) -> list[list[int]]:
+    """Sorted-run compression of episode indices: ``[[start, stop), ...]``."""
+    out: list[list[int]] = []
+    for i in (int(i) for i in indices):
+        if out and out[-1][1] == i:
+            out[-1][1] = i + 1
+        else:
+            out.append([i, i + 1])
+    return out
+
+
+@dataclass(frozen=True)
+class DatasetSplit:
+    """The train / val / test views :meth:`DemoDataset.split` made, and its fractions."""
+
+    val_fraction: float
+    test_fraction: float
+    train: DemoDataset
+    val: DemoDataset
+    test: DemoDataset
+
+    def parts(self) -> dict[str, DemoDataset]:
+        return {"train": self.train, "val": self.val, "test": self.test}
+
+    def record(self) -> dict[str, Any]:
+        """What a run writes down about the split it used: the rule, its fractions and each
+        part's episode count and dataset episode indices (as ``[start, stop)`` ranges)."""
+        return {"rule": "DemoDataset.split: by episode position, the last test_fraction "
+                        "test, the val_fraction before them val, the rest train",
+                "val_fraction": self.val_fraction, "test_fraction": self.test_fraction,
+                "episodes": {k: {"count": v.num_episodes, "ranges": _ranges(v.episode_indices)}
+                             for k, v in self.parts().items()}}
+
+
 class DemoDataset:
     """A read-only view of a demonstration dataset, or of a subset of its episodes.
 
@@ -195,6 +232,14 @@ class DemoDataset:
         return bool(self.info["env_kwargs"].get("segmentation", False))
 
     @property
+    def segmentation_ids(self) -> dict[str, int]:
+        """``{object name: id}`` of the GT segmentation maps (background, blocks, rod,
+        effector, arm), as the collector stored them; a dataset collected before they were
+        stored gets the env's layout for its block names."""
+        names = self.info.get("segmentation_names") or segmentation_names(self.block_names)
+        return segmentation_ids(names)
+
+    @property
     def episode_indices(self) -> np.ndarray:
         return self._indices.copy()
 
@@ -241,17 +286,31 @@ class DemoDataset:
                 f"first must be in [1, {self.num_episodes}] for this dataset, got {first}")
         return self.subset(np.arange(first))
 
-    def split_last(self, fraction: float) -> tuple[DemoDataset, DemoDataset]:
-        """(the first episodes, the last ``round(fraction * n)``, at least one): a held-out
-        split that stays the same as long as the dataset is."""
-        if not 0.0 < fraction < 1.0:
-            raise ValueError(f"fraction must be in (0, 1), got {fraction}")
-        n_last = max(1, round(fraction * self.num_episodes))
-        if n_last >= self.num_episodes:
-            raise ValueError(f"{self.num_episodes} episodes are too few to hold out "
-                             f"{fraction:.0%} and keep the rest")
-        n_first = self.num_episodes - n_last
-        return self.subset(np.arange(n_first)), self.subset(np.arange(n_first, self.num_episodes))
+    def split(self, val_fraction: float = 0.0, test_fraction: float = 0.1) -> DatasetSplit:
+        """The project's one held-out rule, by episode position: the last
+        ``round(test_fraction * n)`` episodes (at least one) are ``test``, the
+        ``round(val_fraction * n)`` before them (at least one, none for a fraction of 0)
+        ``val``, the rest ``train``. It depends on the episode count alone, so it stays the
+        same as long as the dataset does; training holds out ``split(test_fraction=h).test``,
+        which are the probes' test episodes when they use the same fraction.
+        """
+        for name, f in (("val_fraction", val_fraction), ("test_fraction", test_fraction)):
+            if not 0.0 <= f < 1.0:
+                raise ValueError(f"{name} must be in [0, 1), got {f}")
+        if test_fraction == 0.0:
+            raise ValueError("test_fraction must be > 0: the rule always holds episodes out")
+        n = self.num_episodes
+        n_test = max(1, round(test_fraction * n))
+        n_val = max(1, round(val_fraction * n)) if val_fraction > 0 else 0
+        if n_test + n_val >= n:
+            raise ValueError(
+                f"{n} episodes are too few to hold out {test_fraction:.0%} for test"
+                + (f" and {val_fraction:.0%} for validation" if val_fraction else "")
+                + " and keep the rest for training")
+        n_train = n - n_val - n_test
+        return DatasetSplit(val_fraction, test_fraction, self.subset(np.arange(n_train)),
+                            self.subset(np.arange(n_train, n_train + n_val)),
+                            self.subset(np.arange(n_train + n_val, n)))
 
     def subset(self, positions) -> DemoDataset:
         """The episodes at ``positions`` of this view, in that order (no files re-read)."""

@@ -155,6 +155,8 @@ class BlockPushEnv(gym.Env[dict[str, Any], np.ndarray]):
         self.scene = Scene(specs, gui=gui)
         self.camera = Camera.for_size(self.image_size)
         self.segmentation_names: tuple[str, ...] = self.scene.segmentation_names
+        self.segmentation_ids: dict[str, int] = dict(self.scene.segmentation_ids)
+        """``{name: id}`` of :attr:`segmentation_names` (see :mod:`push_env.segmentation`)."""
         self._layout: SceneLayout | None = None
         self._setpoint = np.zeros(2)
         self._target = 0

@@ -37,6 +37,7 @@ from push_env.geometry import (
     SUBSTEPS,
     TIME_STEP,
 )
+from push_env.segmentation import segmentation_ids, segmentation_names
 from push_env.shapes import (
     BLOCK_FRICTION,
     BLOCK_HEIGHT,
@@ -196,8 +197,8 @@ class Scene:
                 "not set: use render_mode='rgb_array' on a headless machine")
         self.client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self._gui = gui
-        self.segmentation_names = (
-            "background", *(b.name for b in blocks), "rod", "effector", "arm")
+        self.segmentation_names = segmentation_names([b.name for b in blocks])
+        self.segmentation_ids = segmentation_ids(self.segmentation_names)
         self.reset_world()
 
     def reset_world(self) -> None:
@@ -237,7 +238,7 @@ class Scene:
         self.rod_id = self._load_rod()
         self.block_ids = tuple(self._load_block(spec) for spec in self.blocks)
         # Segmentation ids: 0 background (board, floor), 1..n blocks, then rod, effector, arm.
-        self._seg_lut = self._segmentation_lookup(len(self.blocks))
+        self._seg_lut = self._segmentation_lookup()
 
     # ----------------------------------------------------------------------------- building
     def _load_board(self) -> int:
@@ -272,9 +273,12 @@ class Scene:
                          activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING)
         return block
 
-    def _segmentation_lookup(self, n_blocks: int) -> dict[int, int]:
-        lut = {self.block_ids[i]: i + 1 for i in range(n_blocks)}
-        lut[self.rod_id] = n_blocks + 1
+    def _segmentation_lookup(self) -> dict[int, int]:
+        """PyBullet body id -> segmentation id, for the bodies that are one object each."""
+        ids = self.segmentation_ids
+        lut = {body: ids[spec.name] for body, spec in zip(self.block_ids, self.blocks,
+                                                           strict=True)}
+        lut[self.rod_id] = ids["rod"]
         return lut
 
     # ----------------------------------------------------------------------------- state
@@ -383,10 +387,9 @@ class Scene:
         ids = np.zeros(raw.shape, dtype=np.int32)
         for uid, sid in self._seg_lut.items():
             ids[body == uid] = sid
-        n = len(self.block_ids)
         on_arm = body == self.arm_id
-        ids[on_arm & (link == EFFECTOR_LINK)] = n + 2
-        ids[on_arm & (link != EFFECTOR_LINK)] = n + 3
+        ids[on_arm & (link == EFFECTOR_LINK)] = self.segmentation_ids["effector"]
+        ids[on_arm & (link != EFFECTOR_LINK)] = self.segmentation_ids["arm"]
         return ids
 
     def close(self) -> None:
