@@ -39,7 +39,7 @@ def test_every_import_is_declared():
     required = {_requirement_name(d) for d in project["dependencies"]}
     extras = {_requirement_name(d) for deps in project.get("optional-dependencies", {}).values()
               for d in deps}
-    for source in sorted((PACKAGE / "src" / "slot_repr").glob("*.py")):
+    for source in sorted((PACKAGE / "src" / "slot_repr").rglob("*.py")):
         # slot_repr.sb3 is the one module of an extra; everything else needs the core only.
         declared = required | extras if source.stem == "sb3" else required
         missing = _imported_distributions(source) - declared

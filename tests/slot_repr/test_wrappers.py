@@ -1,7 +1,10 @@
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
@@ -19,7 +22,9 @@ from slot_repr import (
     SlotMaskWrapper,
     load_encoder,
     save_checkpoint,
+    wrappers,
 )
+from slot_repr.modules import to_model_input
 
 SIZE = (16, 32)
 
@@ -60,10 +65,10 @@ def _encoder(kind, tmp_path):
 
 
 @pytest.mark.parametrize(("wrapper", "kind", "key", "shape"), [
-    (SlotFeatureWrapper, "slot", "slot_features", (24, 48, 8)),
+    (SlotFeatureWrapper, "slot", "slot_features", (8, 24, 48)),
     (SlotMaskWrapper, "slot", "slot_masks", (3, 24, 48)),
-    (AutoencoderFeatureWrapper, "ae", "ae_features", (24, 48, 8)),
-    (MoCoFeatureWrapper, "moco", "moco_features", (24, 48, 8)),
+    (AutoencoderFeatureWrapper, "ae", "ae_features", (8, 24, 48)),
+    (MoCoFeatureWrapper, "moco", "moco_features", (8, 24, 48)),
 ])
 def test_wrapper_adds_a_key_and_keeps_the_others(tmp_path, wrapper, kind, key, shape):
     env = wrapper(FakeEnv(), _encoder(kind, tmp_path), device="cpu")
@@ -78,25 +83,81 @@ def test_wrapper_adds_a_key_and_keeps_the_others(tmp_path, wrapper, kind, key, s
         np.testing.assert_allclose(obs[key].sum(0), 1.0, atol=1e-5)
 
 
-def test_concat_rgb_prepends_the_scaled_frame(tmp_path):
-    env = SlotFeatureWrapper(FakeEnv(), _encoder("slot", tmp_path), concat_rgb=True,
-                             device="cpu")
-    obs, _ = env.reset(seed=0)
-    assert obs["slot_features"].shape == (24, 48, 11)
-    np.testing.assert_allclose(obs["slot_features"][..., :3], obs["rgb"] / 255.0, atol=1e-6)
+def _expected(encoder, rgb, read, size):
+    """What a wrapper should add for uint8 frames ``[N, H, W, 3]``, computed from the encoder
+    directly: the frames area-resized to the model, ``read``, bilinear to ``size``."""
+    x = F.interpolate(to_model_input(torch.from_numpy(rgb)), size=SIZE, mode="area")
+    with torch.no_grad():
+        maps = read(encoder, x)
+    if size is not None:
+        maps = F.interpolate(maps, size=size, mode="bilinear", align_corners=False)
+    return maps.numpy()
 
 
-def test_vector_env_is_encoded_in_one_batch(tmp_path):
+READ = {"slot_features": lambda model, x: model.features(x),
+        "slot_masks": lambda model, x: model.masks(x)}
+
+
+@pytest.mark.parametrize("key", ["slot_features", "slot_masks"])
+@pytest.mark.parametrize(("feature_size", "size"), [(None, (24, 48)), ("native", None),
+                                                    ((8, 12), (8, 12))])
+def test_wrapper_values_are_the_encoders_output(tmp_path, key, feature_size, size):
     encoder = _encoder("slot", tmp_path)
-    envs = gym.vector.SyncVectorEnv([FakeEnv for _ in range(3)])
-    wrapped = SlotFeatureWrapper(envs, encoder, device="cpu")
+    single = {"slot_features": SlotFeatureWrapper, "slot_masks": SlotMaskWrapper}[key]
+    env = single(FakeEnv(), encoder, feature_size=feature_size, device="cpu")
+    obs, _ = env.reset(seed=0)
+    expected = _expected(encoder, obs["rgb"][None], READ[key], size)[0]
+    assert expected.shape[-2:] == (size or SIZE)  # "native": the model's own 16 x 32 map
+    assert env.observation_space[key].shape == expected.shape
+    np.testing.assert_allclose(obs[key], expected, atol=1e-5)
+
+    # The vector twin, encoding 3 frames in calls of 2: the same values as one env at a time.
+    envs = getattr(wrappers.vector, single.__name__)(
+        gym.vector.SyncVectorEnv([FakeEnv] * 3), encoder, feature_size=feature_size,
+        device="cpu", batch_size=2)
+    batch, _ = envs.reset(seed=1)
+    assert envs.observation_space[key].shape == (3, *expected.shape)
+    assert envs.observation_space.contains(batch)
+    np.testing.assert_allclose(batch[key], _expected(encoder, batch["rgb"], READ[key], size),
+                               atol=1e-5)
+    for i in range(3):
+        one = env.observation({"rgb": batch["rgb"][i], "target": batch["target"][i]})
+        np.testing.assert_allclose(batch[key][i], one[key], atol=1e-5)
+
+
+@pytest.mark.parametrize("bad", [(0, 12), (8,), (8.0, 12), "frame", 16, (True, 4)])
+def test_a_bad_feature_size_is_refused_by_name(tmp_path, bad):
+    with pytest.raises(ValueError, match=rf"feature_size .*got {re.escape(repr(bad))}"):
+        SlotFeatureWrapper(FakeEnv(), _encoder("slot", tmp_path), feature_size=bad,
+                           device="cpu")
+
+
+@pytest.mark.parametrize(("feature_size", "size"), [(None, (24, 48)), ("native", SIZE)])
+def test_concat_rgb_prepends_the_scaled_frame(tmp_path, feature_size, size):
+    env = SlotFeatureWrapper(FakeEnv(), _encoder("slot", tmp_path), concat_rgb=True,
+                             feature_size=feature_size, device="cpu")
+    obs, _ = env.reset(seed=0)
+    assert obs["slot_features"].shape == (11, *size)
+    rgb = torch.from_numpy(obs["rgb"]).permute(2, 0, 1)[None].float() / 255.0
+    rgb = F.interpolate(rgb, size=size, mode="area")[0].numpy()  # the identity at (24, 48)
+    np.testing.assert_allclose(obs["slot_features"][:3], rgb, atol=1e-6)
+
+
+def test_vector_wrappers_are_their_own_named_classes(tmp_path):
+    encoder = _encoder("slot", tmp_path)
+    envs = gym.vector.SyncVectorEnv([FakeEnv for _ in range(2)])
+    wrapped = wrappers.vector.SlotFeatureWrapper(envs, encoder, device="cpu")
+    assert isinstance(wrapped, wrappers.vector.SlotFeatureWrapper)
     assert isinstance(wrapped, gym.vector.VectorObservationWrapper)
-    assert wrapped.single_observation_space["slot_features"].shape == (24, 48, 8)
+    assert wrapped.single_observation_space["slot_features"].shape == (8, 24, 48)
     obs, _ = wrapped.reset(seed=0)
-    assert obs["slot_features"].shape == (3, 24, 48, 8)
+    assert obs["slot_features"].shape == (2, 8, 24, 48)
     single = SlotFeatureWrapper(FakeEnv(), encoder, device="cpu")
-    expected = single.observation({"rgb": obs["rgb"][1], "target": np.int64(1)})
-    np.testing.assert_allclose(obs["slot_features"][1], expected["slot_features"], atol=1e-5)
+    assert isinstance(single, SlotFeatureWrapper) and isinstance(single, gym.ObservationWrapper)
+    with pytest.raises(TypeError, match=r"use slot_repr\.wrappers\.vector\.SlotMaskWrapper"):
+        SlotMaskWrapper(envs, encoder)
+    with pytest.raises(TypeError, match=r"use slot_repr\.wrappers\.SlotFeatureWrapper"):
+        wrappers.vector.SlotFeatureWrapper(FakeEnv(), encoder)
 
 
 def test_wrong_encoder_or_space_is_refused(tmp_path):
@@ -120,6 +181,22 @@ def test_gt_segmentation_wrapper_on_blockpush():
     obs, *_ = env.step(np.zeros(2, np.float32))
     assert env.observation_space.contains(obs)
     env.close()
+
+
+def test_sb3_extractor_reads_every_map_channels_first():
+    pytest.importorskip("stable_baselines3")
+    from slot_repr.sb3 import EncodedObservationExtractor
+
+    space = spaces.Dict({  # no key name says what the layout is
+        "features": spaces.Box(-np.inf, np.inf, (5, 6, 7), np.float32),
+        "gt_masks": spaces.Box(0, 1, (4, 6, 7), np.uint8),
+        "effector": spaces.Box(-1, 1, (2,), np.float32)})
+    extractor = EncodedObservationExtractor(space, map_features=16)
+    assert extractor.extractors["features"].net[0].in_channels == 5
+    assert extractor.extractors["gt_masks"].net[0].in_channels == 4
+    assert extractor.features_dim == 16 + 16 + 2
+    sample = {k: torch.as_tensor(np.stack([s.sample(), s.sample()])) for k, s in space.items()}
+    assert extractor(sample).shape == (2, 34)
 
 
 def test_ppo_runs_on_slot_features_of_blockpush(tmp_path):
