@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -102,3 +103,11 @@ def test_fewer_episodes_than_collected_are_refused(copy, clean):
         collect(_config(copy, episodes=2))
     assert_same_files(copy, clean)
     assert open_demos(copy).select(first=2).num_episodes == 2  # what the message suggests
+
+
+def test_a_relative_out_collects_like_an_absolute_one(tmp_path, monkeypatch, clean):
+    # Minari counts a storage's size by joining a relative path to itself; the collector
+    # must hand it absolute paths.
+    monkeypatch.chdir(tmp_path)
+    collect(_config(Path("relative")))
+    assert_same_files(tmp_path / "relative", clean)

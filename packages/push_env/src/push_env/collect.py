@@ -213,7 +213,8 @@ class _Actor:
         self.config = config
         self.env = gym.make(config.env, **{**config.env_kwargs, "image_size": config.image_size})
         self.oracle = PushOracle(self.env, OracleConfig(noise_std=config.noise_std))
-        self.staging = config.out / STAGING_DIR / name
+        # Absolute: Minari's size count joins a relative storage path to itself.
+        self.staging = (config.out / STAGING_DIR / name).absolute()
         shutil.rmtree(self.staging, ignore_errors=True)
         self.staging.parent.mkdir(parents=True, exist_ok=True)
         self.storage = MinariStorage.new(
