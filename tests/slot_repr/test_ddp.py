@@ -30,8 +30,10 @@ def test_two_gloo_processes_train_in_lockstep(tmp_path):
     out = tmp_path / "run"
     script.write_text(SCRIPT.format(tests=str(__import__("pathlib").Path(__file__).parent),
                                     out=str(out)))
-    subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2",
-                    "--master-port", "29533", str(script)], check=True, timeout=300,
+    # --standalone: a rendezvous on localhost at a port the OS picks free, so two runs (or
+    # anything else on the machine) never collide on a fixed port.
+    subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone",
+                    "--nproc-per-node", "2", str(script)], check=True, timeout=300,
                    capture_output=True)
     import torch
 

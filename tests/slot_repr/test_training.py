@@ -7,6 +7,7 @@ from synthetic import squares
 
 from slot_repr.autoencoder import AutoencoderConfig
 from slot_repr.checkpoint import CheckpointError, load_encoder, load_model
+from slot_repr.metrics import best_overlap, fg_ari
 from slot_repr.moco import MoCoConfig
 from slot_repr.modules import to_model_input
 from slot_repr.slot_autoencoder import SlotAttentionConfig
@@ -29,6 +30,11 @@ def _metrics(run):
     return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
 
 
+def _masks(model, frames):
+    with torch.no_grad():
+        return model.eval()(to_model_input(torch.from_numpy(frames)))["masks"].numpy()
+
+
 @pytest.mark.parametrize(("name", "model_config"), [("slot", SLOT), ("ae", AE)])
 def test_reconstruction_loss_falls(tmp_path, square_frames, name, model_config):
     frames, ids = square_frames
@@ -36,8 +42,10 @@ def test_reconstruction_loss_falls(tmp_path, square_frames, name, model_config):
           frames[:80], frames[80:], ids[80:] if name == "slot" else None)
     first, last = _metrics(tmp_path)[0], _metrics(tmp_path)[-1]
     assert last["eval/loss"] < 0.7 * first["eval/loss"], (first, last)
-    if name == "slot":
-        assert np.isfinite(last["eval/fg_ari"])
+    if name == "slot":  # the last FG-ARI logged is the trained model's on the held-out frames
+        model, _ = load_model(tmp_path)
+        expected = fg_ari(ids[80:], _masks(model, frames[80:])).mean()
+        assert last["eval/fg_ari"] == pytest.approx(expected, abs=1e-9)
 
 
 def test_moco_loss_falls_below_chance_and_the_queue_fills(tmp_path, square_frames):
@@ -59,8 +67,9 @@ def test_foreground_weighted_training_saves_its_median_frame(tmp_path, square_fr
     model, _ = load_model(tmp_path)  # strict load: the buffer is in the checkpoint
     board = to_model_input(torch.full((1, 16, 32, 3), 60, dtype=torch.uint8))[0]  # squares' grey
     assert torch.allclose(model.background, board)
-    record = _metrics(tmp_path)[-1]
-    assert 0.0 <= record["eval/object_iou"] <= 1.0
+    record = _metrics(tmp_path)[-1]  # the blocks' best IoU of the model saved at that step
+    expected = np.nanmean(best_overlap(ids[80:], _masks(model, frames[80:]), [1, 2]))
+    assert record["eval/object_iou"] == pytest.approx(expected, abs=1e-9)
 
 
 def test_checkpoint_round_trip_and_frozen_encoder(tmp_path, square_frames):

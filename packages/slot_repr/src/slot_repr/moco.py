@@ -83,7 +83,7 @@ class MoCo(nn.Module):
             keys = torch.cat(gathered)
         n = self.queue.shape[0]
         index = (self.queue_ptr + torch.arange(len(keys), device=keys.device)) % n
-        self.queue[index] = keys
+        self.queue[index] = keys.to(self.queue.dtype)  # bfloat16 keys under autocast
         self.queue_ptr.copy_((self.queue_ptr + len(keys)) % n)
 
     def probe_inputs(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
