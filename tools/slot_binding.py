@@ -2,12 +2,14 @@
 
     uv run tools/slot_binding.py --data data/bp4-64x128 --run runs/slot-bp4 runs/slot-bp4-b
 
-On the held-out episodes (the last --heldout fraction, as tools/train_repr.py holds out), for
-every GT id (background, each block, rod, effector, arm): the IoU of its pixels with the slot
-that overlaps it best, averaged over the frames where it is in view, from the decoder's masks
-and from the last attention map; and the reconstruction's squared error on its pixels (inputs in
-[-1, 1]). FG-ARI can be high from splitting the arm from the board alone; this shows which
-objects are bound, and whether they are drawn at all. Prints a table; --out writes JSON.
+On the held-out episodes (DemoDataset.split's test part: the last --heldout fraction, as
+tools/train_repr.py holds out; the report records the split), for every GT id of the
+dataset's layout (background, each block, rod, effector, arm): the IoU of its pixels with
+the slot that overlaps it best, averaged over the frames where it is in view, from the
+decoder's masks and from the last attention map; and the reconstruction's squared error on
+its pixels (inputs in [-1, 1]). FG-ARI can be high from splitting the arm from the board
+alone; this shows which objects are bound, and whether they are drawn at all. Prints a
+table; --out writes JSON.
 """
 
 from __future__ import annotations
@@ -16,7 +18,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 from _cli import run_tool
 
 from push_env.data import open_demos
@@ -24,8 +25,7 @@ from slot_repr.checkpoint import load_encoder, write_json
 from slot_repr.device import pick_device
 from slot_repr.encoding import resize_frames
 from slot_repr.interface import ObjectCentricEncoder
-from slot_repr.metrics import best_overlap
-from slot_repr.modules import to_model_input
+from slot_repr.metrics import binding
 from slot_repr.registry import model_name
 
 
@@ -45,46 +45,19 @@ class Args:
     """Where the encoder runs: auto (CUDA when present), cpu, cuda, cuda:N."""
 
 
-@torch.no_grad()
-def binding(model: torch.nn.Module, frames: np.ndarray, segmentation: np.ndarray,
-            ids: list[int], device: str = "cpu", batch_size: int = 32
-            ) -> dict[str, np.ndarray]:
-    """Mean best-slot IoU per id ``[len(ids)]`` of the ``masks`` and of the ``attention``, and
-    the reconstruction's squared error on the id's pixels, ``recon_mse`` (NaN: never seen)."""
-    h, w = model.config.image_size
-    scores: dict[str, list[np.ndarray]] = {"masks": [], "attention": []}
-    error_sum, pixels = np.zeros(len(ids)), np.zeros(len(ids))
-    for start in range(0, len(frames), batch_size):
-        x = to_model_input(torch.from_numpy(frames[start:start + batch_size])).to(device)
-        out = model(x)
-        truth = segmentation[start:start + batch_size]
-        attention = out["attn"].reshape(len(x), -1, h, w)  # phi keeps the image size
-        scores["masks"].append(best_overlap(truth, out["masks"].float().cpu().numpy(), ids))
-        scores["attention"].append(best_overlap(truth, attention.float().cpu().numpy(), ids))
-        error = (out["recon"].float() - x).pow(2).mean(dim=1).cpu().numpy()  # [B, H, W]
-        for j, object_id in enumerate(ids):
-            error_sum[j] += error[truth == object_id].sum()
-            pixels[j] += (truth == object_id).sum()
-    out = {}
-    for source, parts in scores.items():
-        iou = np.concatenate(parts)
-        seen = (~np.isnan(iou)).sum(axis=0)
-        out[source] = np.where(seen > 0, np.nansum(iou, axis=0) / np.maximum(seen, 1), np.nan)
-    out["recon_mse"] = np.where(pixels > 0, error_sum / np.maximum(pixels, 1), np.nan)
-    return out
-
-
 def main(args: Args) -> dict:
     if not args.run:
         raise ValueError("--run: give at least one Slot Attention run")
     ds = open_demos(args.data)
     if not ds.has_segmentation:
         raise ValueError(f"{args.data} has no GT segmentation: collect with --segmentation")
-    _, heldout = ds.split_last(args.heldout)
-    all_frames, all_ids = heldout.frames(), heldout.segmentations()
+    split = ds.split(test_fraction=args.heldout)
+    all_frames, all_ids = split.test.frames(), split.test.segmentations()
     pick = np.linspace(0, len(all_frames) - 1, min(args.frames, len(all_frames))).astype(int)
-    names = ds.info["segmentation_names"]
-    report = {"data": str(args.data), "frames": len(pick), "objects": names, "runs": {}}
+    layout = ds.segmentation_ids
+    names = list(layout)
+    report = {"data": str(args.data), "split": split.record(), "frames": len(pick),
+              "objects": names, "runs": {}}
     device = pick_device(args.device)
     models = {run: load_encoder(run, device) for run in args.run}  # bad paths fail first
     for run, model in models.items():
@@ -94,7 +67,7 @@ def main(args: Args) -> dict:
         size = model.config.image_size
         scores = binding(model, resize_frames(all_frames[pick], size),
                          resize_frames(all_ids[pick], size, nearest=True),
-                         list(range(len(names))), device)
+                         list(layout.values()), device)
         report["runs"][str(run)] = {  # None: never in view
             k: {n: None if np.isnan(x) else float(x) for n, x in zip(names, v, strict=True)}
             for k, v in scores.items()}

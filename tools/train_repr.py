@@ -12,7 +12,8 @@ checkpoint; nothing there to resume: a new run) or --overwrite (remove that run'
 latest.json, metrics and pictures, then start over; other files in --out stay).
 
 The model is a subcommand (slot, ae, moco) followed by its options, so an option of another
-model is refused rather than ignored. The last --heldout fraction of the episodes is held out:
+model is refused rather than ignored. The last --heldout fraction of the episodes is held out
+(DemoDataset.split; every checkpoint's config.json records the split under "data"):
 its loss, and for Slot Attention the FG-ARI of its masks against GT segmentation (when the
 dataset has it), are logged to OUT/metrics.jsonl; OUT/masks_*.png shows inputs,
 reconstructions and masks.
@@ -68,7 +69,8 @@ def main(args: Args):
     ds = open_demos(args.data)
     if args.episodes is not None:
         ds = ds.select(first=args.episodes)
-    train_ds, eval_ds = ds.split_last(args.heldout)
+    split = ds.split(test_fraction=args.heldout)  # the probes' test episodes, same fraction
+    train_ds, eval_ds = split.train, split.test
     model_config = args.model
     name = config_name(model_config)
     size = model_config.image_size
@@ -77,7 +79,8 @@ def main(args: Args):
     segmentation = None
     if eval_ds.has_segmentation:
         segmentation = resize_frames(eval_ds.segmentations(), size, nearest=True)
-    object_ids = np.arange(1, len(ds.block_names) + 1)  # frames with >= 2 blocks count
+    layout = ds.segmentation_ids
+    object_ids = np.array([layout[b] for b in ds.block_names])  # frames with >= 2 blocks count
     print(f"{name}: {len(train_frames)} training frames ({train_ds.num_episodes} "
           f"episodes), {len(eval_frames)} held-out, image {size}")
     bar = None
@@ -94,7 +97,8 @@ def main(args: Args):
     try:
         return train(model_config, args.train, args.out, train_frames, eval_frames,
                      segmentation, object_ids, resume=args.resume, overwrite=args.overwrite,
-                     progress=progress)
+                     progress=progress, data={"path": str(args.data), "env_id": ds.env_id,
+                                              "split": split.record()})
     finally:
         if bar is not None:
             bar.close()

@@ -20,9 +20,10 @@ def folders(tmp_path_factory):
     save_checkpoint(root / "run", SlotAttentionAutoEncoder(SlotAttentionConfig(
         image_size=(8, 8), num_slots=2, channels=4, slot_dim=4, mlp_hidden=4,
         decoder_grid=(2, 2), decoder_channels=4)), step=3)
-    (root / "study").mkdir()
-    (root / "study" / "results.json").write_text(json.dumps(
-        {"settings": {"frame_stride": 99}, "datasets": {}}))
+    (root / "study" / "bp1").mkdir(parents=True)
+    (root / "study" / "bp1" / "gt-seg.json").write_text(json.dumps(
+        {"blocks": 1, "representation": "gt-seg", "settings": {"frame_stride": 99},
+         "source": {}, "encoder": None, "pck": {}}))
     return root
 
 

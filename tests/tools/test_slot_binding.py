@@ -8,8 +8,10 @@ import torch
 from torch import nn
 
 from push_env.collect import CollectConfig, collect
-from slot_repr import SlotAttentionAutoEncoder, SlotAttentionConfig, save_checkpoint
+from push_env.data import open_demos
+from slot_repr import SlotAttentionConfig, save_checkpoint
 from slot_repr.autoencoder import AutoencoderConfig, ConvAutoencoder
+from slot_repr.metrics import binding
 
 
 class _OracleSlots(nn.Module):
@@ -33,40 +35,71 @@ class _OracleSlots(nn.Module):
         return {"masks": masks, "attn": attn.flatten(2), "recon": recon}
 
 
-def test_perfect_masks_score_one_and_a_single_slot_scores_the_area(load_tool):
-    tool = load_tool("slot_binding")
+class _OneSlot(nn.Module):
+    """A Slot Attention stand-in whose first slot holds every pixel; it redraws its input."""
+
+    def __init__(self, image_size):
+        super().__init__()
+        self.config = SlotAttentionConfig(image_size=image_size, num_slots=3)
+
+    def forward(self, x):
+        masks = torch.zeros(len(x), 3, *x.shape[2:])
+        masks[:, 0] = 1.0
+        return {"masks": masks, "attn": masks.flatten(2), "recon": x.clone()}
+
+    def masks(self, x):
+        return self(x)["masks"]
+
+    def loss(self, x, generator=None):
+        raise NotImplementedError
+
+    features = probe_inputs = loss
+
+
+def test_perfect_masks_score_one_and_a_single_slot_scores_the_area():
     seg = np.zeros((3, 4, 4), dtype=np.int64)
     seg[:, :2, :2] = 1  # object 1: a quarter of every frame
     seg[0, 3, 3] = 2  # object 2: one pixel, frame 0 only
     frames = np.zeros((3, 4, 4, 3), np.uint8)
-    scores = tool.binding(_OracleSlots(seg, 3), frames, seg, [0, 1, 2], batch_size=2)
+    scores = binding(_OracleSlots(seg, 3), frames, seg, [0, 1, 2], batch_size=2)
     np.testing.assert_allclose(scores["masks"], [1.0, 1.0, 1.0])
     # One slot holds every pixel: IoU = the object's share of the frame.
     np.testing.assert_allclose(scores["attention"], [(11 + 12 + 12) / 48, 0.25, 1 / 16])
     np.testing.assert_allclose(scores["recon_mse"], [0.0, 3 / 12, 0.0])  # 1 of 4 id-1 pixels
-    assert np.isnan(tool.binding(_OracleSlots(seg, 4), frames, seg, [3])["masks"][0])
+    assert np.isnan(binding(_OracleSlots(seg, 4), frames, seg, [3])["masks"][0])
 
 
-def test_reports_every_object_of_a_dataset(load_tool, tmp_path):
+def test_reports_every_object_of_the_datasets_layout_on_its_held_out_split(load_tool,
+                                                                          tmp_path,
+                                                                          monkeypatch):
     tool = load_tool("slot_binding")
     data = tmp_path / "bp1"
     collect(CollectConfig(env="BlockPush1-v0", episodes=3, image_size=(32, 48), out=data,
                           segmentation=True))
-    torch.manual_seed(0)
-    tiny = {"image_size": (16, 32), "channels": 8}
-    save_checkpoint(tmp_path / "slot", SlotAttentionAutoEncoder(SlotAttentionConfig(
-        **tiny, num_slots=3, slot_dim=8, mlp_hidden=8, decoder_channels=8,
-        decoder_grid=(4, 8))), step=0)
+    monkeypatch.setattr(tool, "load_encoder", lambda run, device: _OneSlot((32, 48)))
     out = tmp_path / "binding.json"
     report = tool.main(tool.Args(data=data, run=(tmp_path / "slot",), heldout=0.34, out=out))
-    scores = report["runs"][str(tmp_path / "slot")]
+    ds = open_demos(data)
     assert report["objects"] == ["background", "blue_cube", "rod", "effector", "arm"]
-    for source in ("masks", "attention", "recon_mse"):
-        assert list(scores[source]) == report["objects"]
-        present = {k: v for k, v in scores[source].items() if v is not None}
-        assert {"background", "blue_cube", "effector"} <= set(present), scores  # thin rod: None
-        assert all(0.0 <= v <= 1.0 for v in present.values()), scores
+    assert report["split"] == ds.split(test_fraction=0.34).record()
+    # One slot holds every pixel, so each object's best-slot IoU is its share of the frame,
+    # averaged over the held-out frames (the last episode) where it is in view.
+    seg = ds.subset([2]).segmentations()
+    assert report["frames"] == len(seg)
+    scores = report["runs"][str(tmp_path / "slot")]
+    for object_id, name in enumerate(report["objects"]):
+        share = (seg == object_id).mean(axis=(1, 2))
+        seen = share > 0
+        if not seen.any():
+            assert scores["masks"][name] is None and scores["recon_mse"][name] is None
+            continue
+        assert scores["masks"][name] == pytest.approx(share[seen].mean())
+        assert scores["attention"][name] == pytest.approx(share[seen].mean())
+        assert scores["recon_mse"][name] == 0.0  # the input redrawn exactly
+    assert scores["masks"]["background"] > 0.5 and scores["masks"]["effector"] > 0
     assert json.loads(out.read_text()) == report
+    monkeypatch.undo()
+    tiny = {"image_size": (16, 32), "channels": 8}
     save_checkpoint(tmp_path / "ae", ConvAutoencoder(AutoencoderConfig(
         **tiny, decoder_channels=8, decoder_grid=(4, 8))), step=0)
     with pytest.raises(ValueError, match="has no slot masks"):

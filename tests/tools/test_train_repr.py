@@ -36,3 +36,12 @@ def test_rerun_refuses_resume_continues_overwrite_starts_over(load_tool, tmp_pat
     run(1, overwrite=True)
     steps = [json.loads(line)["step"] for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert steps == [1] and sorted(p.name for p in out.glob("masks_*")) == ["masks_00000001.png"]
+    # Every checkpoint records the split it trained on: DemoDataset.split's, the same test
+    # episodes eval_localization scores with the same fraction.
+    from push_env.data import open_demos
+
+    saved = load_model(out)[1]["data"]
+    assert saved["path"] == str(data) and saved["env_id"] == "BlockPush1-v0"
+    ds = open_demos(data)
+    assert saved["split"] == ds.split(test_fraction=0.5).record()
+    assert saved["split"]["episodes"]["test"] == {"count": 1, "ranges": [[1, 2]]}

@@ -15,6 +15,7 @@ import logging
 import os
 import re
 import shutil
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,11 +48,34 @@ class RunExistsError(ValueError):
     """A folder that already holds a run, where neither resuming nor starting over was asked."""
 
 
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write JSON atomically: a crash (or a second process) never leaves a half file."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
+def write_json(path: str | Path, data: Any) -> None:
+    """slot_repr's one JSON writer, for every file a run or a tool writes: a reader (or a
+    crash, or a second writer) sees the old file or the new one, never a part.
+
+    The text is made first (a value that is not JSON fails before any file is touched),
+    written to a temporary private to this process and thread, fsynced, renamed over
+    ``path``, and the folder fsynced so the rename is durable; a failure removes the
+    temporary. (push_env has the same contract in ``push_env.io.write_json_atomic``: each
+    package installs without the other.)
+    """
+    path = Path(path)
+    text = json.dumps(data, indent=1)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    if hasattr(os, "O_DIRECTORY"):  # POSIX: the rename survives a power cut
+        fd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 def _optimizer_tensors(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict]:

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import torch
+from torch import nn
+
+from slot_repr.modules import to_model_input
 
 
 def adjusted_rand_index(true_ids: np.ndarray, pred_ids: np.ndarray) -> float:
@@ -92,3 +96,37 @@ def best_overlap(true_segmentation: np.ndarray, masks: np.ndarray, ids) -> np.nd
         present = truth.any(axis=(1, 2, 3))
         out[present, j] = (inter / np.maximum(union, 1)).max(axis=1)[present]
     return out
+
+
+@torch.no_grad()
+def binding(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray, ids,
+            device: str | torch.device = "cpu", batch_size: int = 32) -> dict[str, np.ndarray]:
+    """Which objects a Slot Attention model gives a slot of their own, over many frames.
+
+    ``frames [N, H, W, 3]`` uint8 and ``segmentation [N, H, W]`` at the model's image size.
+    Returns, per id ``[len(ids)]`` (NaN: never in view), the mean over the frames where the id
+    is in view of :func:`best_overlap` of the decoder's ``masks`` and of the last
+    ``attention`` map, and ``recon_mse``, the reconstruction's squared error on the id's
+    pixels (inputs in [-1, 1]).
+    """
+    h, w = model.config.image_size
+    scores: dict[str, list[np.ndarray]] = {"masks": [], "attention": []}
+    error_sum, pixels = np.zeros(len(ids)), np.zeros(len(ids))
+    for start in range(0, len(frames), batch_size):
+        x = to_model_input(torch.from_numpy(frames[start:start + batch_size])).to(device)
+        out = model(x)
+        truth = segmentation[start:start + batch_size]
+        attention = out["attn"].reshape(len(x), -1, h, w)  # phi keeps the image size
+        scores["masks"].append(best_overlap(truth, out["masks"].float().cpu().numpy(), ids))
+        scores["attention"].append(best_overlap(truth, attention.float().cpu().numpy(), ids))
+        error = (out["recon"].float() - x).pow(2).mean(dim=1).cpu().numpy()  # [B, H, W]
+        for j, object_id in enumerate(ids):
+            error_sum[j] += error[truth == object_id].sum()
+            pixels[j] += (truth == object_id).sum()
+    result = {}
+    for source, parts in scores.items():
+        iou = np.concatenate(parts)
+        seen = (~np.isnan(iou)).sum(axis=0)
+        result[source] = np.where(seen > 0, np.nansum(iou, axis=0) / np.maximum(seen, 1), np.nan)
+    result["recon_mse"] = np.where(pixels > 0, error_sum / np.maximum(pixels, 1), np.nan)
+    return result

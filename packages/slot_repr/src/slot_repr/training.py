@@ -123,7 +123,8 @@ def train(model_config: EncoderSettings, config: TrainConfig, out: str | Path,
           train_frames: np.ndarray, eval_frames: np.ndarray,
           eval_segmentation: np.ndarray | None = None, object_ids: np.ndarray | None = None,
           resume: bool = False, overwrite: bool = False,
-          progress: Callable[[int, dict[str, float]], None] | None = None) -> nn.Module:
+          progress: Callable[[int, dict[str, float]], None] | None = None,
+          data: dict[str, Any] | None = None) -> nn.Module:
     """Train the model ``model_config`` builds on ``train_frames`` ``[N, H, W, 3]`` uint8.
 
     Checkpoints go to ``out`` every ``checkpoint_every`` steps and at the end; with
@@ -132,7 +133,8 @@ def train(model_config: EncoderSettings, config: TrainConfig, out: str | Path,
     already is refused unless ``resume`` or ``overwrite`` (start over) is given; see
     :func:`slot_repr.checkpoint.plan_run` for the rules. Metrics go to ``out/metrics.jsonl``
     (and TensorBoard when installed). Under ``torchrun`` each process trains on its own
-    batches and gradients are averaged; only rank 0 writes.
+    batches and gradients are averaged; only rank 0 writes. ``data`` (JSON-able: where the
+    frames came from, e.g. the dataset and its split) goes into every checkpoint's config.
 
     Returns:
         The trained model (unwrapped), in eval mode.
@@ -211,7 +213,7 @@ def train(model_config: EncoderSettings, config: TrainConfig, out: str | Path,
                             device)
             model.train()
         if done % config.checkpoint_every == 0 or done == config.steps:
-            _checkpoint(out, model, done, optimizer, sampler, augment, config, world)
+            _checkpoint(out, model, done, optimizer, sampler, augment, config, world, data)
         if progress is not None and world.main:
             progress(done, record or {"train/loss": float(loss.detach())})
     if writer is not None:
@@ -220,7 +222,8 @@ def train(model_config: EncoderSettings, config: TrainConfig, out: str | Path,
 
 
 def _checkpoint(out: Path, model: nn.Module, step: int, optimizer, sampler, augment,
-                config: TrainConfig, world: _Distributed) -> None:
+                config: TrainConfig, world: _Distributed,
+                data: dict[str, Any] | None = None) -> None:
     states = {f"sampler.{world.rank}": sampler.get_state(),
               f"augment.{world.rank}": augment.get_state().cpu()}
     if world.world > 1:  # every rank's generators go into rank 0's checkpoint
@@ -228,8 +231,8 @@ def _checkpoint(out: Path, model: nn.Module, step: int, optimizer, sampler, augm
         dist.all_gather_object(gathered, states)
         states = {k: v for part in gathered for k, v in part.items()}
     if world.main:
-        save_checkpoint(out, model, step, optimizer, extra={"train": _jsonable(asdict(config))},
-                        extra_tensors=states)
+        extra = {"train": _jsonable(asdict(config)), **({"data": _jsonable(data)} if data else {})}
+        save_checkpoint(out, model, step, optimizer, extra=extra, extra_tensors=states)
     if world.world > 1:
         dist.barrier()
 
