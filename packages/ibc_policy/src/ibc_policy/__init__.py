@@ -1,3 +1,37 @@
-"""ibc_policy: planned package of slots4robots (see the project issues); nothing public yet."""
+"""ibc_policy: Implicit Behavioral Cloning on images, frozen features and state.
+
+Needs torch, gymnasium, numpy and safetensors only (no simulator): demonstrations arrive as
+arrays (:class:`PolicyData`), observations as the env gives them.
+
+    >>> from ibc_policy import PolicyConfig, TrainConfig, train
+    >>> policy = train(PolicyConfig(...), TrainConfig(steps=1000), data, "runs/ibc")
+    >>> action, state = policy.predict(obs, state, episode_start)
+"""
+
+from ibc_policy.config import ImageInput, PolicyConfig, SamplerConfig, TrainConfig
+from ibc_policy.data import PolicyData
+from ibc_policy.evaluation import (
+    ObservationActionPolicy,
+    RandomPolicy,
+    evaluate,
+    make_vector_env,
+    summarise,
+    wilson_interval,
+)
+from ibc_policy.policy import (
+    BasePolicy,
+    IBCPolicy,
+    MSEPolicy,
+    PolicyFileError,
+    load_policy,
+    make_policy,
+)
+from ibc_policy.training import RunExistsError, load_run_policy, train
 
 __version__ = "0.1.0"
+__all__ = [
+    "BasePolicy", "IBCPolicy", "ImageInput", "MSEPolicy", "ObservationActionPolicy",
+    "PolicyConfig", "PolicyData", "PolicyFileError", "RandomPolicy", "RunExistsError",
+    "SamplerConfig", "TrainConfig", "__version__", "evaluate", "load_policy", "load_run_policy",
+    "make_policy", "make_vector_env", "summarise", "train", "wilson_interval",
+]

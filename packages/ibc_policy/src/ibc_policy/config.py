@@ -1,0 +1,224 @@
+"""Configs of a policy (what it reads and its networks), its sampler and its training.
+
+A config decides a model completely: :meth:`PolicyConfig.to_dict` is what ``save`` writes
+beside the weights and :meth:`PolicyConfig.from_dict` what ``load`` rebuilds from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Literal
+
+ImageLayout = Literal["hwc", "chw", "ids"]
+"""How an image key arrives: ``hwc`` ``[H, W, C]`` (the env's ``rgb``), ``chw`` ``[C, H, W]``
+(maps added by wrappers), ``ids`` an ``[H, W]`` integer map the policy one-hot encodes."""
+PolicyKind = Literal["ibc", "mse"]
+
+
+def _check_choice(name: str, value: Any, choices: tuple) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
+
+
+def _check_positive(owner: object, *names: str) -> None:
+    for name in names:
+        value = getattr(owner, name)
+        if value <= 0:
+            raise ValueError(f"{name} must be > 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class ImageInput:
+    """One observation key that the image encoder reads; keys are stacked along channels."""
+
+    key: str
+    """Observation key, e.g. ``rgb``, ``segmentation``, ``slot_features``."""
+    channels: int
+    """Channels the encoder sees from this key (for ``ids``: the number of ids)."""
+    layout: ImageLayout = "hwc"
+    """``hwc``, ``chw`` or ``ids`` (see :data:`ImageLayout`)."""
+
+    def __post_init__(self) -> None:
+        _check_choice("layout", self.layout, ("hwc", "chw", "ids"))
+        _check_positive(self, "channels")
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """What a policy reads and how big its networks are.
+
+    The energy model fuses late: the image encoder (IBC's ConvMaxpool) runs once per
+    observation on the stacked history ``[B, T * C, H, W]``; its embedding, the target's
+    one-hot, the optional effector xy and state vector are concatenated; a dense ResNet head
+    scores each candidate action against that embedding (higher is better).
+    """
+
+    kind: PolicyKind = "ibc"
+    """``ibc`` (implicit: energy + sampler) or ``mse`` (explicit regression, the baseline)."""
+    images: tuple[ImageInput, ...] = (ImageInput("rgb", 3, "hwc"),)
+    """Image keys, stacked along channels in this order; empty for a state-only policy."""
+    image_size: tuple[int, int] | None = (64, 128)
+    """``(H, W)`` every image key must have (None without images)."""
+    state_key: str | None = None
+    """A flat float observation key (``state``: the GT state vector) or None."""
+    state_dim: int = 0
+    """Length of the ``state_key`` vector."""
+    use_effector: bool = False
+    """Also read ``effector_translation`` (xy)."""
+    num_targets: int = 1
+    """Values of ``target`` (the goal block's index), one-hot encoded."""
+    history: int = 2
+    """Observations stacked per decision (the first is repeated at an episode start)."""
+    action_dim: int = 2
+    action_low: tuple[float, ...] = (-0.1, -0.1)
+    """The env's action box; samples and predictions stay inside it."""
+    action_high: tuple[float, ...] = (0.1, 0.1)
+    encoder_channels: tuple[int, ...] = (32, 64, 128, 256)
+    """ConvMaxpool: one [conv 3x3, ReLU, maxpool 2] per entry, then a global average pool."""
+    state_width: int = 256
+    """Width of the MLP that embeds the state vector (a state-only policy's encoder)."""
+    head_width: int = 1024
+    """Dense ResNet head width (IBC's best: 1024)."""
+    head_blocks: int = 1
+    """Residual blocks in the head (IBC's best: 1)."""
+    action_norm: Literal["zscore", "minmax"] = "zscore"
+    """How actions are normalised from dataset statistics."""
+
+    def __post_init__(self) -> None:
+        _check_choice("kind", self.kind, ("ibc", "mse"))
+        _check_choice("action_norm", self.action_norm, ("zscore", "minmax"))
+        _check_positive(self, "num_targets", "history", "action_dim", "head_width",
+                        "state_width")
+        if self.head_blocks < 0:
+            raise ValueError(f"head_blocks must be >= 0, got {self.head_blocks}")
+        if not self.images and self.state_key is None:
+            raise ValueError("a policy needs images or a state_key to read")
+        if self.images and (self.image_size is None or len(self.image_size) != 2
+                            or min(self.image_size) < 2 ** len(self.encoder_channels)):
+            raise ValueError(f"image_size must be (H, W) of at least "
+                             f"{2 ** len(self.encoder_channels)} pixels each "
+                             f"(one halving per encoder stage), got {self.image_size}")
+        if self.state_key is not None and self.state_dim <= 0:
+            raise ValueError(f"state_dim must be > 0 with state_key={self.state_key!r}")
+        if not (len(self.action_low) == len(self.action_high) == self.action_dim):
+            raise ValueError(f"action_low/high must have action_dim={self.action_dim} entries, "
+                             f"got {self.action_low} / {self.action_high}")
+        if any(lo >= hi for lo, hi in zip(self.action_low, self.action_high, strict=True)):
+            raise ValueError(f"action_low must be below action_high, got {self.action_low} / "
+                             f"{self.action_high}")
+
+    @property
+    def image_channels(self) -> int:
+        """Channels of one observation's stacked images."""
+        return sum(i.channels for i in self.images)
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """Every observation key the policy reads."""
+        keys = [i.key for i in self.images] + ["target"]
+        if self.state_key is not None:
+            keys.append(self.state_key)
+        if self.use_effector:
+            keys.append("effector_translation")
+        return tuple(keys)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PolicyConfig:
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown PolicyConfig fields {unknown}")
+        data = dict(data)
+        data["images"] = tuple(ImageInput(**i) for i in data.get("images", ()))
+        for key in ("image_size", "action_low", "action_high", "encoder_channels"):
+            if data.get(key) is not None:
+                data[key] = tuple(data[key])
+        return cls(**data)
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    """How an implicit policy picks an action: derivative-free optimisation or Langevin MCMC."""
+
+    method: Literal["dfo", "langevin"] = "dfo"
+    """``dfo`` (IBC's default for pushing) or ``langevin``."""
+    samples: int = 2048
+    """Candidate actions per observation."""
+    iterations: int = 3
+    """DFO: resample-and-perturb rounds."""
+    noise: float = 0.33
+    """DFO: initial perturbation std, in normalised action units, halved each round."""
+    noise_shrink: float = 0.5
+    """DFO: factor on the noise after each round."""
+    langevin_steps: int = 100
+    """Langevin: gradient steps."""
+    langevin_step_start: float = 0.1
+    langevin_step_end: float = 1e-5
+    langevin_power: float = 2.0
+    """Langevin: polynomial decay of the step size from start to end."""
+    langevin_noise: float = 1.0
+    """Langevin: scale of the Gaussian noise per step (relative to the step size)."""
+
+    def __post_init__(self) -> None:
+        _check_choice("method", self.method, ("dfo", "langevin"))
+        _check_positive(self, "samples", "langevin_steps", "langevin_step_start",
+                        "langevin_step_end")
+        if self.iterations < 0 or self.noise < 0 or not 0 < self.noise_shrink <= 1:
+            raise ValueError(f"need iterations >= 0, noise >= 0, 0 < noise_shrink <= 1; got "
+                             f"{self.iterations}, {self.noise}, {self.noise_shrink}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation of a policy (IBC's settings unless noted)."""
+
+    steps: int = 10_000
+    """Gradient steps."""
+    batch_size: int = 128
+    """Observations per step (IBC: 128)."""
+    lr: float = 1e-3
+    """Adam learning rate."""
+    lr_decay: float = 0.99
+    """Factor on the learning rate every ``lr_decay_every`` steps."""
+    lr_decay_every: int = 100
+    counter_examples: int = 256
+    """Uniform counter-examples per observation in the InfoNCE loss."""
+    margin: float = 0.05
+    """Counter-examples are drawn in the data's action range widened by this fraction on each
+    side (then clipped to the env's action box)."""
+    langevin_negatives: bool = False
+    """Refine the counter-examples with Langevin MCMC and add IBC's gradient penalty (train a
+    policy that will infer with ``--sampler.method langevin``)."""
+    gradient_penalty: float = 1.0
+    """Weight of max(0, ||dE/da||_inf - 1)^2 when ``langevin_negatives``."""
+    grad_clip: float | None = None
+    """Clip the gradient norm (None: no clipping)."""
+    seed: int = 0
+    """Seeds the weights, the batches and the counter-examples."""
+    device: str = "auto"
+    """``auto`` (CUDA when present), ``cpu``, ``cuda``, ``cuda:1``..."""
+    bf16: bool = True
+    """bf16 autocast on CUDA (ignored on CPU)."""
+    log_every: int = 50
+    """Steps between metric lines."""
+    checkpoint_every: int = 500
+    """Steps between checkpoints (and the end)."""
+    eval_every: int = 0
+    """Steps between rollout evaluations (0: none); the best checkpoint by success is kept."""
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "steps", "batch_size", "lr", "lr_decay", "lr_decay_every",
+                        "counter_examples", "log_every", "checkpoint_every")
+        if self.margin < 0 or self.eval_every < 0:
+            raise ValueError(f"margin and eval_every must be >= 0, got {self.margin}, "
+                             f"{self.eval_every}")
+        if self.grad_clip is not None and self.grad_clip <= 0:
+            raise ValueError(f"grad_clip must be > 0 or None, got {self.grad_clip}")
+
+
+WEIGHTS_FILE = "policy.safetensors"
+CONFIG_FILE = "policy.json"
+FORMAT_VERSION = 1

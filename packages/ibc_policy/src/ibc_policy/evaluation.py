@@ -1,0 +1,152 @@
+"""Rollout evaluation: success over a fixed list of seeded episodes, in parallel envs.
+
+Any object with the stable-baselines3 ``predict`` runs through :func:`evaluate`: the policies
+of this package and :class:`ObservationActionPolicy`, which replays an action the env puts in
+its observation (the scripted oracle computed in the env's process), so the oracle is scored
+by exactly the same loop as a learned policy.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
+
+
+class Predictor(Protocol):
+    def predict(self, observation: dict[str, Any], state: Any = None,
+                episode_start: np.ndarray | None = None, deterministic: bool = True
+                ) -> tuple[np.ndarray, Any]: ...
+
+
+class ObservationActionPolicy:
+    """Acts with ``observation[key]`` (e.g. ``oracle_action``, added by the env's wrapper)."""
+
+    def __init__(self, key: str = "oracle_action"):
+        self.key = key
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        if self.key not in observation:
+            raise KeyError(f"the observation has no {self.key!r}; wrap the env so it adds it")
+        return np.asarray(observation[self.key], dtype=np.float32), state
+
+
+class RandomPolicy:
+    """Uniform actions in a box, from a seeded generator (the trivial baseline)."""
+
+    def __init__(self, space: gym.spaces.Box, seed: int = 0):
+        self.space, self.rng = space, np.random.default_rng(seed)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        batch = np.shape(observation["target"])
+        size = (*batch, *self.space.shape)
+        return self.rng.uniform(self.space.low, self.space.high, size).astype(np.float32), state
+
+
+@dataclass
+class EpisodeResult:
+    index: int
+    """Position in the seed list."""
+    seed: int
+    success: bool
+    length: int
+    frames: list[np.ndarray] = field(default_factory=list, repr=False)
+    """The ``rgb`` frames when the episode was recorded, else empty."""
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95% for z=1.96)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def summarise(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
+    """Success rate with its Wilson 95% interval, mean length and the per-episode records."""
+    n = len(episodes)
+    wins = sum(e.success for e in episodes)
+    low, high = wilson_interval(wins, n)
+    return {"num_episodes": n, "successes": wins, "success_rate": wins / n if n else 0.0,
+            "success_rate_ci95": [low, high],
+            "mean_length": float(np.mean([e.length for e in episodes])) if n else 0.0,
+            "episodes": [{"index": e.index, "seed": e.seed, "success": e.success,
+                          "length": e.length} for e in sorted(episodes, key=lambda e: e.index)]}
+
+
+def make_vector_env(env_fns: Sequence[Callable[[], gym.Env]]) -> gym.vector.VectorEnv:
+    """Worker processes for several envs, this process for one; episodes end, not restart."""
+    if len(env_fns) == 1:
+        return SyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.DISABLED)
+    return AsyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.DISABLED, context="spawn")
+
+
+def evaluate(policy: Predictor, envs: gym.vector.VectorEnv, seeds: Sequence[int],
+             record: int = 0, on_episode: Callable[[EpisodeResult], None] | None = None
+             ) -> list[EpisodeResult]:
+    """Run one episode per seed, ``envs.num_envs`` at a time, with one batched predict a step.
+
+    Args:
+        envs: a vector env with autoreset disabled (:func:`make_vector_env`).
+        seeds: the reset seed of each episode; each is run exactly once.
+        record: keep the ``rgb`` frames of the episodes at positions ``< record``.
+        on_episode: called as each episode ends (e.g. to append it to a file).
+
+    Returns:
+        The episodes in the order of ``seeds``.
+    """
+    if envs.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP) != AutoresetMode.DISABLED:
+        raise ValueError("evaluate needs a vector env with autoreset_mode=DISABLED")
+    w = envs.num_envs
+    queue = list(enumerate(seeds))
+    slot: list[tuple[int, int] | None] = [None] * w
+    lengths = np.zeros(w, int)
+    frames: list[list[np.ndarray]] = [[] for _ in range(w)]
+    results: list[EpisodeResult] = []
+    state, obs = None, None
+    restart = np.ones(w, bool)  # envs to reset before the next step
+    while queue or any(s is not None for s in slot):
+        if restart.any():
+            # A finished env with no seed left is reset too (and then ignored): a vector
+            # env without autoreset may not step an env whose episode ended.
+            for i in np.flatnonzero(restart):
+                slot[i] = queue.pop(0) if queue else None
+                lengths[i], frames[i] = 0, []
+            new, _ = envs.reset(seed=[slot[i][1] if restart[i] and slot[i] else None
+                                      for i in range(w)], options={"reset_mask": restart})
+            obs = new if obs is None else _merge(obs, new, restart)
+        for i in range(w):
+            if slot[i] is not None and slot[i][0] < record:
+                frames[i].append(np.array(obs["rgb"][i]))
+        action, state = policy.predict(obs, state, episode_start=restart, deterministic=True)
+        obs, _, terminated, truncated, info = envs.step(np.asarray(action, np.float32))
+        lengths += 1
+        restart = np.asarray(terminated) | np.asarray(truncated)
+        for i in np.flatnonzero(restart):
+            if slot[i] is None:
+                continue
+            success = bool(info["is_success"][i]) if "is_success" in info else bool(
+                terminated[i])
+            if slot[i][0] < record:
+                frames[i].append(np.array(obs["rgb"][i]))
+            result = EpisodeResult(slot[i][0], int(slot[i][1]), success, int(lengths[i]),
+                                   frames[i])
+            results.append(result)
+            if on_episode is not None:
+                on_episode(result)
+            slot[i] = None
+    return sorted(results, key=lambda r: r.index)
+
+
+def _merge(obs: dict[str, np.ndarray], new: dict[str, np.ndarray], mask: np.ndarray
+           ) -> dict[str, np.ndarray]:
+    """The newly reset envs' observations over the others'."""
+    return {k: np.where(mask.reshape(-1, *([1] * (np.ndim(v) - 1))), new[k], v)
+            for k, v in obs.items()}

@@ -1,0 +1,84 @@
+"""Inference of an implicit policy: derivative-free optimisation and Langevin MCMC.
+
+Both take a :data:`~ibc_policy.losses.ScoreFn` over normalised actions, the box to search
+(``low``/``high`` ``[A]``) and an explicit ``torch.Generator``; they never touch global RNG
+state, so a seeded generator makes an action reproducible.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ibc_policy.config import SamplerConfig
+from ibc_policy.losses import ScoreFn
+
+
+def uniform(batch: int, n: int, low: torch.Tensor, high: torch.Tensor,
+            generator: torch.Generator) -> torch.Tensor:
+    """``[batch, n, A]`` uniform samples in the box, on ``low``'s device."""
+    u = torch.rand(batch, n, len(low), generator=generator, device=generator.device)
+    return low + u.to(low.device) * (high - low)
+
+
+def _normal(like: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    return torch.randn(like.shape, generator=generator, device=generator.device).to(like.device)
+
+
+@torch.no_grad()
+def dfo(score: ScoreFn, batch: int, low: torch.Tensor, high: torch.Tensor,
+        config: SamplerConfig, generator: torch.Generator) -> torch.Tensor:
+    """IBC's derivative-free optimiser: the best of ``config.samples`` candidates, ``[B, A]``.
+
+    Each round resamples the candidates by softmax of their logits and perturbs them with
+    Gaussian noise that shrinks each round; the final candidates are scored again and the
+    argmax of that score is returned (so the answer is the best candidate actually scored).
+    """
+    samples = uniform(batch, config.samples, low, high, generator)
+    noise = config.noise
+    rows = torch.arange(batch, device=low.device)[:, None]
+    for _ in range(config.iterations):
+        probs = torch.softmax(score(samples).float(), dim=-1)
+        idx = torch.multinomial(probs.to(generator.device), config.samples, replacement=True,
+                                generator=generator).to(low.device)
+        samples = samples[rows, idx]
+        samples = torch.clamp(samples + noise * _normal(samples, generator), low, high)
+        noise *= config.noise_shrink
+    best = score(samples).float().argmax(dim=-1)
+    return samples[torch.arange(batch, device=low.device), best]
+
+
+def langevin_step_sizes(config: SamplerConfig) -> list[float]:
+    """IBC's polynomial schedule from ``langevin_step_start`` to ``langevin_step_end``."""
+    n, p = config.langevin_steps, config.langevin_power
+    a, b = config.langevin_step_start, config.langevin_step_end
+    return [(a - b) * (1 - i / n) ** p + b for i in range(n)]
+
+
+def langevin(score: ScoreFn, actions: torch.Tensor, low: torch.Tensor, high: torch.Tensor,
+             config: SamplerConfig, generator: torch.Generator) -> torch.Tensor:
+    """Langevin MCMC on ``actions [B, N, A]``: ascend the logit with noise, stay in the box.
+
+    ``a <- clip(a + s * (0.5 * dlogit/da + noise * eps))`` with each step's move clipped to a
+    tenth of the box width. The result is detached.
+    """
+    max_move = 0.1 * (high - low)
+    a = actions.detach()
+    for step in langevin_step_sizes(config):
+        a.requires_grad_(True)
+        with torch.enable_grad():
+            (grad,) = torch.autograd.grad(score(a).sum(), a)
+        move = step * (0.5 * grad + config.langevin_noise * _normal(a, generator))
+        a = torch.clamp(a.detach() + torch.clamp(move, -max_move, max_move), low, high)
+    return a
+
+
+def sample(score: ScoreFn, batch: int, low: torch.Tensor, high: torch.Tensor,
+           config: SamplerConfig, generator: torch.Generator) -> torch.Tensor:
+    """The action ``[B, A]`` the configured method picks."""
+    if config.method == "dfo":
+        return dfo(score, batch, low, high, config, generator)
+    a = langevin(score, uniform(batch, config.samples, low, high, generator), low, high,
+                 config, generator)
+    with torch.no_grad():
+        best = score(a).float().argmax(dim=-1)
+    return a[torch.arange(batch, device=low.device), best]

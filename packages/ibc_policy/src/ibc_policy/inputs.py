@@ -1,0 +1,187 @@
+"""Observation histories to network inputs, and the dataset statistics that normalise them.
+
+One path for training and acting: a batch of histories, ``{key: [B, T, ...]}`` as the env
+(or a dataset in the env's layout) gives them, goes through :func:`stack_inputs` and then
+:meth:`Normalizer.inputs`, whether it came from :class:`~ibc_policy.data.PolicyData` or from
+``predict``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from ibc_policy.config import PolicyConfig
+
+STD_FLOOR = 1e-2
+"""Smallest std a channel is divided by (a constant channel is centred, not blown up)."""
+
+
+@dataclass
+class Inputs:
+    """Unnormalised network inputs of ``B`` observation histories."""
+
+    images: torch.Tensor | None
+    """``[B, T * C, H, W]`` float32, frames oldest first, each frame's keys in config order."""
+    state: torch.Tensor | None
+    """``[B, T * D]`` float32."""
+    effector: torch.Tensor | None
+    """``[B, T * 2]`` float32."""
+    target: torch.Tensor
+    """``[B]`` int64."""
+
+    def to(self, device: torch.device) -> Inputs:
+        move = lambda x: None if x is None else x.to(device, non_blocking=True)  # noqa: E731
+        return Inputs(move(self.images), move(self.state), move(self.effector), move(self.target))
+
+
+def _check(key: str, value: torch.Tensor, shape: tuple[int, ...]) -> None:
+    if tuple(value.shape[2:]) != shape:
+        raise ValueError(f"observation {key!r} must be [B, T, {', '.join(map(str, shape))}] "
+                         f"per history, got {list(value.shape)}")
+
+
+def _image(value: torch.Tensor, layout: str, channels: int, key: str,
+           size: tuple[int, int]) -> torch.Tensor:
+    """One key's ``[B, T, ...]`` to ``[B, T, C, H, W]`` float32."""
+    h, w = size
+    if layout == "hwc":
+        _check(key, value, (h, w, channels))
+        return value.permute(0, 1, 4, 2, 3).float()
+    if layout == "chw":
+        _check(key, value, (channels, h, w))
+        return value.float()
+    _check(key, value, (h, w))
+    ids = value.long()
+    if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= channels):
+        raise ValueError(f"observation {key!r} holds ids outside [0, {channels}): "
+                         f"{int(ids.min())}..{int(ids.max())}")
+    return nn.functional.one_hot(ids, channels).permute(0, 1, 4, 2, 3).float()
+
+
+def stack_inputs(history: dict[str, torch.Tensor], config: PolicyConfig) -> Inputs:
+    """``{key: [B, T, ...]}`` (the keys of ``config.keys``) to :class:`Inputs`.
+
+    Frames are stacked along channels in NCHW order, ``[B, T, C, H, W] -> [B, T * C, H, W]``
+    (a reshape of contiguous NCHW frames, never of channels-last ones).
+    """
+    missing = [k for k in config.keys if k not in history]
+    if missing:
+        raise KeyError(f"observation lacks keys {missing}; the policy reads {list(config.keys)}")
+    target = history["target"]
+    b, t = target.shape[:2]
+    if t != config.history:
+        raise ValueError(f"history must hold {config.history} observations, got {t}")
+    images = None
+    if config.images:
+        frames = torch.cat([_image(history[i.key], i.layout, i.channels, i.key,
+                                   config.image_size) for i in config.images], dim=2)
+        images = frames.reshape(b, t * config.image_channels, *config.image_size)
+    state = effector = None
+    if config.state_key is not None:
+        value = history[config.state_key]
+        _check(config.state_key, value, (config.state_dim,))
+        state = value.float().reshape(b, -1)
+    if config.use_effector:
+        value = history["effector_translation"]
+        _check("effector_translation", value, (2,))
+        effector = value.float().reshape(b, -1)
+    goal = target[:, -1].long()
+    if goal.numel() and (int(goal.min()) < 0 or int(goal.max()) >= config.num_targets):
+        raise ValueError(f"target must be in [0, {config.num_targets}), got "
+                         f"{goal.unique().tolist()}")
+    for name, x in (("images", images), ("state", state), ("effector", effector)):
+        if x is not None and not torch.isfinite(x).all():
+            raise ValueError(f"observation {name} holds NaN or inf")
+    return Inputs(images, state, effector, goal)
+
+
+def _mean_std(x: torch.Tensor, dims: tuple[int, ...]) -> tuple[torch.Tensor, torch.Tensor]:
+    x = x.double()
+    return x.mean(dims).float(), x.std(dims).clamp_min(STD_FLOOR).float()
+
+
+class Normalizer(nn.Module):
+    """Dataset statistics, saved with the policy: per-channel image and per-dim vector
+    z-scoring, the action normalisation and the counter-example bounds (normalised units)."""
+
+    def __init__(self, config: PolicyConfig):
+        super().__init__()
+        c, d, a = config.image_channels, config.state_dim, config.action_dim
+        self.config = config
+        for name, size in (("image", c), ("state", d), ("effector", 2), ("action", a)):
+            self.register_buffer(f"{name}_mean", torch.zeros(size))
+            self.register_buffer(f"{name}_std", torch.ones(size))
+        self.register_buffer("sample_low", -torch.ones(a))
+        self.register_buffer("sample_high", torch.ones(a))
+
+    @torch.no_grad()
+    def fit(self, inputs: Inputs, actions: torch.Tensor, margin: float) -> Normalizer:
+        """Statistics from a sample of stacked inputs and the dataset's actions ``[N, A]``."""
+        cfg = self.config
+        t = cfg.history
+        if inputs.images is not None:
+            x = inputs.images.reshape(len(inputs.images), t, cfg.image_channels,
+                                      *cfg.image_size)
+            self.image_mean[:], self.image_std[:] = _mean_std(x, (0, 1, 3, 4))
+        if inputs.state is not None:
+            self.state_mean[:], self.state_std[:] = _mean_std(
+                inputs.state.reshape(-1, cfg.state_dim), (0,))
+        if inputs.effector is not None:
+            self.effector_mean[:], self.effector_std[:] = _mean_std(
+                inputs.effector.reshape(-1, 2), (0,))
+        actions = actions.double()
+        lo, hi = actions.min(0).values, actions.max(0).values
+        if cfg.action_norm == "zscore":
+            loc, scale = actions.mean(0), actions.std(0)
+        else:
+            loc, scale = (lo + hi) / 2, (hi - lo) / 2
+        scale = scale.clamp_min(1e-6)
+        self.action_mean[:], self.action_std[:] = loc.float(), scale.float()
+        widen = margin * (hi - lo)
+        box_lo = torch.tensor(cfg.action_low, dtype=torch.float64)
+        box_hi = torch.tensor(cfg.action_high, dtype=torch.float64)
+        low = torch.maximum(lo - widen, box_lo)
+        high = torch.minimum(hi + widen, box_hi)
+        self.sample_low[:] = ((low - loc) / scale).float()
+        self.sample_high[:] = ((high - loc) / scale).float()
+        return self
+
+    def inputs(self, x: Inputs) -> Inputs:
+        """Normalised copy of ``x`` (on the buffers' device)."""
+        cfg = self.config
+        images = state = effector = None
+        if x.images is not None:
+            mean = self.image_mean.repeat(cfg.history)[None, :, None, None]
+            std = self.image_std.repeat(cfg.history)[None, :, None, None]
+            images = (x.images - mean) / std
+        if x.state is not None:
+            state = (x.state - self.state_mean.repeat(cfg.history)) / self.state_std.repeat(
+                cfg.history)
+        if x.effector is not None:
+            effector = (x.effector - self.effector_mean.repeat(cfg.history)) / \
+                self.effector_std.repeat(cfg.history)
+        return Inputs(images, state, effector, x.target)
+
+    def normalise_action(self, action: torch.Tensor) -> torch.Tensor:
+        return (action - self.action_mean) / self.action_std
+
+    def action(self, normalised: torch.Tensor) -> torch.Tensor:
+        """Back to env units, clipped to the env's action box."""
+        low = torch.tensor(self.config.action_low, device=normalised.device)
+        high = torch.tensor(self.config.action_high, device=normalised.device)
+        return torch.clamp(normalised * self.action_std + self.action_mean, low, high)
+
+    def bounds(self) -> dict[str, list[float]]:
+        """The counter-example box in env units (logged and saved with the policy)."""
+        low = self.sample_low * self.action_std + self.action_mean
+        high = self.sample_high * self.action_std + self.action_mean
+        return {"low": low.tolist(), "high": high.tolist()}
+
+
+def as_tensors(history: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    """numpy histories to tensors without copying where possible."""
+    return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in history.items()}

@@ -1,0 +1,123 @@
+"""Networks: IBC's ConvMaxpool image encoder, the observation embedding and the two heads.
+
+Shapes: ``B`` observations, ``N`` candidate actions per observation, ``A`` action dims,
+``E`` the observation embedding's width.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ibc_policy.config import PolicyConfig
+
+
+class ConvMaxpool(nn.Module):
+    """[conv 3x3, ReLU, maxpool 2] per entry of ``channels``, then a global average pool.
+
+    ``[B, C, H, W] -> [B, channels[-1]]``.
+    """
+
+    def __init__(self, in_channels: int, channels: tuple[int, ...]):
+        super().__init__()
+        layers: list[nn.Module] = []
+        for c in channels:
+            layers += [nn.Conv2d(in_channels, c, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2)]
+            in_channels = c
+        self.net = nn.Sequential(*layers)
+        self.out_dim = in_channels
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x).mean(dim=(2, 3))
+
+
+class ObservationEncoder(nn.Module):
+    """Normalised inputs to one embedding ``[B, E]``: image features, state, target, effector.
+
+    Inputs (already normalised): ``images [B, T*C, H, W]``, ``state [B, T*D]``,
+    ``effector [B, T*2]``, ``target [B]`` (int).
+    """
+
+    def __init__(self, config: PolicyConfig):
+        super().__init__()
+        self.config = config
+        t = config.history
+        self.image = (ConvMaxpool(t * config.image_channels, config.encoder_channels)
+                      if config.images else None)
+        self.state = None
+        if config.state_key is not None:
+            self.state = nn.Sequential(nn.Linear(t * config.state_dim, config.state_width),
+                                       nn.ReLU())
+        self.out_dim = ((self.image.out_dim if self.image is not None else 0)
+                        + (config.state_width if self.state is not None else 0)
+                        + config.num_targets + (2 * t if config.use_effector else 0))
+
+    def forward(self, images: torch.Tensor | None, state: torch.Tensor | None,
+                effector: torch.Tensor | None, target: torch.Tensor) -> torch.Tensor:
+        parts = []
+        if self.image is not None:
+            parts.append(self.image(images))
+        if self.state is not None:
+            parts.append(self.state(state))
+        parts.append(nn.functional.one_hot(target.long(), self.config.num_targets).to(
+            parts[0].dtype if parts else torch.float32))
+        if self.config.use_effector:
+            parts.append(effector)
+        return torch.cat(parts, dim=-1)
+
+
+class ResidualBlock(nn.Module):
+    """x + W2 relu(W1 relu(x)) (IBC's dense ResNet block, no normalisation)."""
+
+    def __init__(self, width: int):
+        super().__init__()
+        self.fc1 = nn.Linear(width, width)
+        self.fc2 = nn.Linear(width, width)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.fc2(torch.relu(self.fc1(torch.relu(x))))
+
+
+class EnergyHead(nn.Module):
+    """Scores candidate actions: ``(embedding [B, E], actions [B, N, A]) -> logits [B, N]``.
+
+    Higher is better (a logit; the energy is its negative). The first layer acts on the
+    concatenation (embedding, action); it is split so the embedding's part is computed once
+    per observation, not once per candidate.
+    """
+
+    def __init__(self, embed_dim: int, action_dim: int, width: int, blocks: int):
+        super().__init__()
+        self.embed_in = nn.Linear(embed_dim, width)
+        self.action_in = nn.Linear(action_dim, width, bias=False)
+        self.blocks = nn.Sequential(*[ResidualBlock(width) for _ in range(blocks)])
+        self.out = nn.Linear(width, 1)
+
+    def forward(self, embedding: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        h = self.embed_in(embedding)[:, None, :] + self.action_in(actions)
+        return self.out(torch.relu(self.blocks(h))).squeeze(-1)
+
+
+class RegressionHead(nn.Module):
+    """The explicit baseline's head: ``embedding [B, E] -> action [B, A]`` (normalised)."""
+
+    def __init__(self, embed_dim: int, action_dim: int, width: int, blocks: int):
+        super().__init__()
+        self.inp = nn.Linear(embed_dim, width)
+        self.blocks = nn.Sequential(*[ResidualBlock(width) for _ in range(blocks)])
+        self.out = nn.Linear(width, action_dim)
+
+    def forward(self, embedding: torch.Tensor) -> torch.Tensor:
+        return self.out(torch.relu(self.blocks(self.inp(embedding))))
+
+
+class PolicyNetwork(nn.Module):
+    """The observation encoder and the head of a policy kind (``ibc`` or ``mse``)."""
+
+    def __init__(self, config: PolicyConfig):
+        super().__init__()
+        self.config = config
+        self.encoder = ObservationEncoder(config)
+        head = EnergyHead if config.kind == "ibc" else RegressionHead
+        self.head = head(self.encoder.out_dim, config.action_dim, config.head_width,
+                         config.head_blocks)

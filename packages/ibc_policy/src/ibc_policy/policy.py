@@ -1,0 +1,235 @@
+"""Policies with the stable-baselines3 interface: ``predict``, ``save``, ``load``.
+
+:class:`IBCPolicy` (implicit: an energy model and a sampler) and :class:`MSEPolicy` (explicit
+regression on the same encoder, the IBC paper's baseline) share everything but the head and
+how an action is read from it.
+
+A saved policy is a folder: ``policy.safetensors`` (weights and normalisation statistics)
+and ``policy.json`` (format version, kind, configs, the counter-example bounds). Loading
+rebuilds the networks from the JSON and loads the weights strictly; nothing is unpickled.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from ibc_policy.config import (
+    CONFIG_FILE,
+    FORMAT_VERSION,
+    WEIGHTS_FILE,
+    PolicyConfig,
+    SamplerConfig,
+)
+from ibc_policy.inference import sample
+from ibc_policy.inputs import Inputs, Normalizer, as_tensors, stack_inputs
+from ibc_policy.networks import PolicyNetwork
+
+History = dict[str, np.ndarray]
+"""The frames a policy keeps between calls: ``{key: [B, T, ...]}``."""
+
+
+class PolicyFileError(ValueError):
+    """A saved policy that is missing, truncated, foreign or of another format version."""
+
+
+def pick_device(device: str) -> torch.device:
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+class BasePolicy(nn.Module):
+    """Networks + statistics of a policy, and everything but how the head gives an action."""
+
+    kind = ""
+
+    def __init__(self, config: PolicyConfig, sampler: SamplerConfig | None = None):
+        super().__init__()
+        if config.kind != self.kind:
+            raise ValueError(f"{type(self).__name__} needs kind={self.kind!r}, got "
+                             f"{config.kind!r}")
+        self.config = config
+        self.sampler = sampler or SamplerConfig()
+        self.network = PolicyNetwork(config)
+        self.normalizer = Normalizer(config)
+        self.generator = torch.Generator()
+        self.generator.manual_seed(0)
+
+    @property
+    def device(self) -> torch.device:
+        return self.normalizer.sample_low.device
+
+    def seed(self, seed: int) -> None:
+        """Reseed the sampler's generator (predict is then reproducible)."""
+        self.generator.manual_seed(seed)
+
+    def embed(self, x: Inputs) -> torch.Tensor:
+        """Observation embeddings ``[B, E]`` of unnormalised inputs."""
+        x = self.normalizer.inputs(x.to(self.device))
+        return self.network.encoder(x.images, x.state, x.effector, x.target)
+
+    def act(self, x: Inputs) -> torch.Tensor:
+        """Actions ``[B, A]`` in env units for a batch of stacked inputs."""
+        raise NotImplementedError
+
+    # --------------------------------------------------------------------- the SB3 interface
+    def predict(self, observation: dict[str, Any], state: History | None = None,
+                episode_start: np.ndarray | None = None, deterministic: bool = True
+                ) -> tuple[np.ndarray, History]:
+        """The action for one observation or a batch (e.g. a VectorEnv's), one forward pass.
+
+        Args:
+            observation: ``{key: value}`` with the env's shapes, or batched ``[B, ...]``
+                (a batch when ``target`` has a leading dimension).
+            state: the history returned by the previous call (None at the start).
+            episode_start: ``[B]`` bools; True restarts that env's history with this frame.
+            deterministic: accepted for SB3 compatibility; the sampler is always seeded by
+                :meth:`seed`, so the same calls give the same actions.
+
+        Returns:
+            ``(action, state)``: ``[A]`` float32 (or ``[B, A]`` for a batch), and the history.
+        """
+        single = np.ndim(observation["target"]) == 0
+        obs = {k: np.asarray(observation[k])[None] if single else np.asarray(observation[k])
+               for k in self.config.keys if k in observation}
+        history = _update_history(obs, state, episode_start, self.config.history)
+        self.eval()
+        with torch.no_grad():
+            action = self.act(stack_inputs(as_tensors(history), self.config))
+        action = action.float().cpu().numpy()
+        return (action[0] if single else action), history
+
+    # --------------------------------------------------------------------- files
+    def save(self, path: str | Path) -> Path:
+        """Write the policy folder ``path`` atomically (a crash keeps the previous one)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        weights = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
+        save_file(weights, str(tmp / WEIGHTS_FILE))
+        meta = {"format_version": FORMAT_VERSION, "kind": self.kind,
+                "config": self.config.to_dict(), "sampler": asdict(self.sampler),
+                "counter_example_bounds": self.normalizer.bounds()}
+        (tmp / CONFIG_FILE).write_text(json.dumps(meta, indent=1))
+        _fsync_dir_files(tmp)
+        old = path.with_name(f".{path.name}.{os.getpid()}.old")
+        if path.exists():
+            os.rename(path, old)
+        os.rename(tmp, path)
+        shutil.rmtree(old, ignore_errors=True)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, device: str = "cpu",
+             sampler: SamplerConfig | None = None) -> BasePolicy:
+        """Rebuild a saved policy (of this class, or of any when called on BasePolicy)."""
+        policy = load_policy(path, device, sampler)
+        if cls is not BasePolicy and not isinstance(policy, cls):
+            raise PolicyFileError(f"{path} holds a {type(policy).__name__}, not a {cls.__name__}")
+        return policy
+
+
+class IBCPolicy(BasePolicy):
+    """Implicit BC: the head scores candidate actions; the sampler picks the best."""
+
+    kind = "ibc"
+
+    def score(self, embedding: torch.Tensor) -> Any:
+        """``score(actions [B, N, A]) -> logits [B, N]`` for fixed embeddings ``[B, E]``."""
+        return lambda actions: self.network.head(embedding, actions)
+
+    def act(self, x: Inputs) -> torch.Tensor:
+        emb = self.embed(x)
+        n = self.normalizer
+        best = sample(self.score(emb), len(emb), n.sample_low, n.sample_high, self.sampler,
+                      self.generator)
+        return n.action(best)
+
+
+class MSEPolicy(BasePolicy):
+    """Explicit BC: the head regresses the (normalised) action."""
+
+    kind = "mse"
+
+    def act(self, x: Inputs) -> torch.Tensor:
+        return self.normalizer.action(self.network.head(self.embed(x)))
+
+
+POLICIES: dict[str, type[BasePolicy]] = {"ibc": IBCPolicy, "mse": MSEPolicy}
+
+
+def make_policy(config: PolicyConfig, sampler: SamplerConfig | None = None) -> BasePolicy:
+    """A new (untrained) policy of ``config.kind``."""
+    return POLICIES[config.kind](config, sampler)
+
+
+def load_policy(path: str | Path, device: str = "cpu",
+                sampler: SamplerConfig | None = None) -> BasePolicy:
+    """Load a policy folder written by :meth:`BasePolicy.save`; ``sampler`` overrides the
+    saved sampler settings (e.g. Langevin instead of DFO)."""
+    path = Path(path)
+    config_path, weights_path = path / CONFIG_FILE, path / WEIGHTS_FILE
+    if not config_path.is_file() or not weights_path.is_file():
+        raise PolicyFileError(f"{path} is not a saved policy: it needs {CONFIG_FILE} and "
+                              f"{WEIGHTS_FILE}")
+    try:
+        meta = json.loads(config_path.read_text())
+        if meta.get("format_version") != FORMAT_VERSION:
+            raise PolicyFileError(f"{config_path} has format version "
+                                  f"{meta.get('format_version')!r}; this code reads "
+                                  f"{FORMAT_VERSION}")
+        config = PolicyConfig.from_dict(meta["config"])
+        policy = make_policy(config, sampler or SamplerConfig(**meta["sampler"]))
+    except PolicyFileError:
+        raise
+    except (ValueError, KeyError, TypeError) as err:
+        raise PolicyFileError(f"{config_path} is not a policy config: {err}") from err
+    try:
+        weights = load_file(str(weights_path))
+    except (SafetensorError, OSError) as err:
+        raise PolicyFileError(f"{weights_path} is damaged or not safetensors: {err}") from err
+    try:
+        policy.load_state_dict(weights, strict=True)
+    except RuntimeError as err:
+        raise PolicyFileError(f"{weights_path} does not match {config_path}: {err}") from err
+    return policy.to(pick_device(device))
+
+
+def _update_history(obs: dict[str, np.ndarray], state: History | None,
+                    episode_start: np.ndarray | None, length: int) -> History:
+    """Append ``obs`` (``[B, ...]``) to each env's history; restart where an episode starts."""
+    b = len(obs["target"])
+    if state is not None and len(state["target"]) != b:
+        raise ValueError(f"state holds {len(state['target'])} envs, the observation {b}")
+    restart = np.ones(b, bool) if state is None else np.zeros(b, bool)
+    if episode_start is not None:
+        restart |= np.asarray(episode_start, bool).reshape(b)
+    history: History = {}
+    for key, value in obs.items():
+        repeated = np.repeat(value[:, None], length, axis=1)
+        if state is None:
+            history[key] = repeated
+            continue
+        rolled = np.concatenate([state[key][:, 1:], value[:, None]], axis=1)
+        rolled[restart] = repeated[restart]
+        history[key] = rolled
+    return history
+
+
+def _fsync_dir_files(folder: Path) -> None:
+    for p in folder.iterdir():
+        with open(p, "rb") as f:
+            os.fsync(f.fileno())

@@ -1,0 +1,84 @@
+"""The evaluation loop counts every episode once and scores it right."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+from ibc_policy import ObservationActionPolicy, RandomPolicy, evaluate, summarise, wilson_interval
+
+
+class Corridor(gym.Env):
+    """Walk right from 0 to 3 in steps of at most 1; even seeds only can reach the goal (odd
+    seeds put it out of reach), so a perfect policy succeeds on exactly the even seeds."""
+
+    def __init__(self):
+        self.observation_space = spaces.Dict({
+            "rgb": spaces.Box(0, 255, (2, 2, 3), np.uint8), "target": spaces.Discrete(1),
+            "oracle_action": spaces.Box(-1, 1, (1,), np.float32)})
+        self.action_space = spaces.Box(-1, 1, (1,), np.float32)
+
+    def _obs(self):
+        frame = np.full((2, 2, 3), self.t, np.uint8)
+        return {"rgb": frame, "target": 0, "oracle_action": np.ones(1, np.float32)}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x, self.t = 0.0, 0
+        self.goal = 3.0 if seed is not None and seed % 2 == 0 else 99.0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.x += float(np.clip(action[0], -1, 1))
+        self.t += 1
+        success = self.x >= self.goal
+        return self._obs(), float(success), success, self.t >= 10, {"is_success": success}
+
+
+def _envs(n):
+    return SyncVectorEnv([Corridor] * n, autoreset_mode=AutoresetMode.DISABLED)
+
+
+@pytest.mark.parametrize("num_envs", [1, 3])
+def test_the_perfect_policy_succeeds_exactly_where_it_can(num_envs):
+    seeds = [4, 7, 10, 3, 8, 12, 5]
+    results = evaluate(ObservationActionPolicy(), _envs(num_envs), seeds)
+    assert [r.seed for r in results] == seeds
+    assert [r.success for r in results] == [s % 2 == 0 for s in seeds]
+    assert [r.length for r in results] == [3 if s % 2 == 0 else 10 for s in seeds]
+    summary = summarise(results)
+    assert summary["successes"] == 4 and summary["success_rate"] == 4 / 7
+
+
+def test_a_random_policy_is_scored_by_the_same_loop():
+    space = spaces.Box(-1, 1, (1,), np.float32)
+    results = evaluate(RandomPolicy(space, seed=0), _envs(2), list(range(0, 40, 2)))
+    rate = summarise(results)["success_rate"]
+    assert 0 < rate < 1  # a random walk sometimes reaches 3 in 10 steps, not always
+
+
+def test_recorded_episodes_keep_their_frames_and_callbacks_see_each_episode():
+    seen = []
+    results = evaluate(ObservationActionPolicy(), _envs(2), [0, 2, 4], record=2,
+                       on_episode=seen.append)
+    assert sorted(r.index for r in seen) == [0, 1, 2]
+    assert [len(r.frames) for r in results] == [4, 4, 0]  # reset frame + 3 steps
+    assert [int(f[0, 0, 0]) for f in results[0].frames] == [0, 1, 2, 3]
+
+
+def test_an_autoresetting_vector_env_is_refused():
+    envs = SyncVectorEnv([Corridor])
+    with pytest.raises(ValueError, match="autoreset_mode=DISABLED"):
+        evaluate(ObservationActionPolicy(), envs, [0])
+
+
+def test_wilson_interval_matches_a_hand_computation():
+    low, high = wilson_interval(8, 10)
+    z = 1.96
+    centre = (0.8 + z * z / 20) / (1 + z * z / 10)
+    half = z * math.sqrt(0.8 * 0.2 / 10 + z * z / 400) / (1 + z * z / 10)
+    assert math.isclose(low, centre - half) and math.isclose(high, centre + half)
+    assert wilson_interval(0, 5)[0] == 0.0 and wilson_interval(5, 5)[1] == 1.0

@@ -1,0 +1,196 @@
+"""predict, save and load: batches, histories, determinism, files and bad input."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from conftest import image_config, image_data, state_config, state_data
+
+from ibc_policy import (
+    IBCPolicy,
+    MSEPolicy,
+    PolicyConfig,
+    PolicyFileError,
+    SamplerConfig,
+    TrainConfig,
+    load_policy,
+    make_policy,
+    train,
+)
+from ibc_policy.inputs import stack_inputs
+from ibc_policy.training import fit_statistics
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("policy") / "run"
+    data = state_data(40, 10)
+    config = TrainConfig(steps=300, batch_size=64, counter_examples=64, log_every=50,
+                         device="cpu")
+    return train(state_config(), config, data, out), data
+
+
+def _obs(data, rows):
+    return {k: data.observations[k][rows] for k in ("state", "target")}
+
+
+def test_predict_on_a_batch_matches_one_by_one(trained):
+    policy, data = trained
+    rows = np.arange(6)
+    policy.seed(0)
+    batch, _ = policy.predict(_obs(data, rows))
+    single = []
+    for r in rows:
+        action, _ = policy.predict({k: v[r] for k, v in _obs(data, rows).items()})
+        single.append(action)
+    assert batch.shape == (6, 2) and single[0].shape == (2,)
+    # DFO draws other candidates for a batch than for one observation: same optimum, up to
+    # the sampler's resolution (actions span about 0.1).
+    assert np.abs(batch - np.stack(single)).max() < 0.01
+
+
+def test_embedding_and_scores_of_a_batch_equal_those_of_each_row(trained):
+    policy, data = trained
+    rows = np.arange(5)
+    x = stack_inputs(data.histories(rows, policy.config.keys, 2), policy.config)
+    actions = torch.rand(5, 7, 2) * 0.2 - 0.1
+    with torch.no_grad():
+        emb = policy.embed(x)
+        scores = policy.network.head(emb, actions)
+        for r in range(5):
+            xr = stack_inputs(data.histories(rows[r:r + 1], policy.config.keys, 2),
+                              policy.config)
+            er = policy.embed(xr)
+            assert torch.allclose(er, emb[r:r + 1], atol=1e-6)
+            assert torch.allclose(policy.network.head(er, actions[r:r + 1]), scores[r:r + 1],
+                                  atol=1e-5)
+
+
+def test_predict_is_deterministic_under_a_seed(trained):
+    policy, data = trained
+    policy.seed(3)
+    a, _ = policy.predict(_obs(data, np.arange(4)))
+    policy.seed(3)
+    b, _ = policy.predict(_obs(data, np.arange(4)))
+    policy.seed(4)
+    c, _ = policy.predict(_obs(data, np.arange(4)))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_the_trained_policy_imitates_better_than_the_mean_action(trained):
+    policy, data = trained
+    rows = np.arange(len(data))[-100:]
+    action, _ = policy.predict(_obs(data, rows))
+    error = np.abs(action - data.actions[rows]).mean()
+    baseline = np.abs(data.actions.mean(0) - data.actions[rows]).mean()
+    assert error < 0.3 * baseline  # about 0.1 measured
+
+
+def test_history_repeats_the_first_frame_and_restarts_at_an_episode_start():
+    policy = make_policy(state_config())
+    first = {"state": np.ones((2, 4), np.float32), "target": np.zeros(2, int)}
+    _, state = policy.predict(first)
+    assert np.array_equal(state["state"][:, 0], state["state"][:, 1])
+    second = {"state": np.full((2, 4), 2, np.float32), "target": np.zeros(2, int)}
+    _, state = policy.predict(second, state, episode_start=np.array([False, True]))
+    assert state["state"][0, 0, 0] == 1 and state["state"][0, 1, 0] == 2
+    assert state["state"][1, 0, 0] == 2 and state["state"][1, 1, 0] == 2
+
+
+def test_images_are_stacked_channels_first_frame_by_frame():
+    config = image_config(history=2)
+    rgb = torch.zeros(1, 2, 16, 16, 3, dtype=torch.uint8)
+    rgb[0, 0, ..., 1] = 7   # frame 0, green
+    rgb[0, 1, ..., 2] = 9   # frame 1, blue
+    x = stack_inputs({"rgb": rgb, "target": torch.zeros(1, 2, dtype=torch.long)}, config)
+    assert x.images.shape == (1, 6, 16, 16)
+    assert x.images[0, :, 0, 0].tolist() == [0, 7, 0, 0, 0, 9]
+
+
+def test_ids_are_one_hot_encoded():
+    from ibc_policy import ImageInput
+    config = image_config(images=(ImageInput("segmentation", 3, "ids"),), history=1)
+    ids = torch.tensor([0, 2, 1]).repeat(16 * 6)[:256].reshape(1, 1, 16, 16)
+    x = stack_inputs({"segmentation": ids, "target": torch.zeros(1, 1, dtype=torch.long)},
+                     config)
+    assert torch.equal(x.images[0].argmax(0), ids[0, 0])
+    assert torch.equal(x.images.sum(1), torch.ones(1, 16, 16))
+
+
+@pytest.mark.parametrize("kind", ["ibc", "mse"])
+def test_save_load_round_trip(tmp_path, kind):
+    config = image_config(kind=kind)
+    data = image_data()
+    policy = make_policy(config, SamplerConfig(samples=64))
+    fit_statistics(policy, data, 0.05, torch.Generator().manual_seed(0))
+    policy.save(tmp_path / "p")
+    loaded = load_policy(tmp_path / "p")
+    assert type(loaded) is type(policy) and loaded.config == config
+    assert loaded.sampler == policy.sampler
+    for (k, v), (k2, v2) in zip(policy.state_dict().items(), loaded.state_dict().items(),
+                                strict=True):
+        assert k == k2 and torch.equal(v, v2)
+    obs = {"rgb": data.observations["rgb"][:3], "target": data.observations["target"][:3]}
+    policy.seed(0)
+    loaded.seed(0)
+    assert np.array_equal(policy.predict(obs)[0], loaded.predict(obs)[0])
+    bounds = json.loads((tmp_path / "p" / "policy.json").read_text())["counter_example_bounds"]
+    assert np.all(np.array(bounds["low"]) >= -0.1 - 1e-6)
+    assert np.all(np.array(bounds["low"]) < np.array(bounds["high"]))
+
+
+def test_mse_and_ibc_load_as_their_own_class(tmp_path):
+    make_policy(state_config(kind="mse")).save(tmp_path / "m")
+    assert isinstance(MSEPolicy.load(tmp_path / "m"), MSEPolicy)
+    with pytest.raises(PolicyFileError, match="not a IBCPolicy"):
+        IBCPolicy.load(tmp_path / "m")
+
+
+def test_bad_files_get_clear_errors(tmp_path):
+    with pytest.raises(PolicyFileError, match="is not a saved policy"):
+        load_policy(tmp_path / "nothing")
+    make_policy(state_config()).save(tmp_path / "p")
+    weights = tmp_path / "p" / "policy.safetensors"
+    weights.write_bytes(weights.read_bytes()[:100])
+    with pytest.raises(PolicyFileError, match="damaged or not safetensors"):
+        load_policy(tmp_path / "p")
+    make_policy(state_config()).save(tmp_path / "q")
+    meta = json.loads((tmp_path / "q" / "policy.json").read_text())
+    meta["format_version"] = 99
+    (tmp_path / "q" / "policy.json").write_text(json.dumps(meta))
+    with pytest.raises(PolicyFileError, match="format version 99"):
+        load_policy(tmp_path / "q")
+    make_policy(state_config(head_width=32)).save(tmp_path / "r")
+    meta = json.loads((tmp_path / "r" / "policy.json").read_text())
+    meta["config"]["head_width"] = 64
+    (tmp_path / "r" / "policy.json").write_text(json.dumps(meta))
+    with pytest.raises(PolicyFileError, match="does not match"):
+        load_policy(tmp_path / "r")
+    (tmp_path / "r" / "policy.json").write_text("{not json")
+    with pytest.raises(PolicyFileError, match="not a policy config"):
+        load_policy(tmp_path / "r")
+
+
+def test_bad_observations_get_clear_errors():
+    policy = make_policy(state_config())
+    with pytest.raises(KeyError, match="lacks keys \\['state'\\]"):
+        policy.predict({"target": np.int64(0)})
+    with pytest.raises(ValueError, match="'state' must be"):
+        policy.predict({"state": np.zeros(3, np.float32), "target": np.int64(0)})
+    with pytest.raises(ValueError, match="NaN"):
+        policy.predict({"state": np.full(4, np.nan, np.float32), "target": np.int64(0)})
+    with pytest.raises(ValueError, match="target must be in"):
+        policy.predict({"state": np.zeros(4, np.float32), "target": np.int64(5)})
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"kind": "svm"}, "kind must be one of"),
+    ({"history": 0}, "history must be > 0"),
+    ({"images": (), "state_key": None}, "needs images or a state_key"),
+    ({"image_size": (8, 8)}, "image_size must be"),
+    ({"action_low": (0.1, 0.1)}, "below action_high"),
+])
+def test_bad_configs_are_refused(bad, match):
+    with pytest.raises(ValueError, match=match):
+        PolicyConfig(**{"image_size": (16, 16), **bad})

@@ -1,0 +1,86 @@
+"""Training: the loss falls, resume is exact, the run folder rules hold."""
+
+import json
+
+import pytest
+import torch
+from conftest import image_config, image_data, state_config, state_data
+
+from ibc_policy import RunExistsError, TrainConfig, load_run_policy, train
+
+FAST = {"batch_size": 32, "counter_examples": 32, "log_every": 10, "checkpoint_every": 10,
+        "device": "cpu"}
+
+
+def _metrics(out):
+    return [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+
+
+def _losses(out):
+    return [m["train/loss"] for m in _metrics(out) if "train/loss" in m]
+
+
+@pytest.mark.parametrize("kind", ["ibc", "mse"])
+def test_the_loss_falls_on_tiny_data(tmp_path, kind):
+    train(state_config(kind=kind), TrainConfig(steps=200, **FAST), state_data(), tmp_path / "r")
+    losses = _losses(tmp_path / "r")
+    assert sum(losses[-3:]) / 3 < 0.5 * sum(losses[:2]) / 2
+
+
+def test_an_image_policy_trains_and_its_loss_falls(tmp_path):
+    train(image_config(), TrainConfig(steps=100, **FAST), image_data(), tmp_path / "r")
+    losses = _losses(tmp_path / "r")
+    assert sum(losses[-3:]) / 3 < 0.7 * losses[0]
+
+
+def test_langevin_negatives_train_with_the_gradient_penalty(tmp_path):
+    from ibc_policy import SamplerConfig
+    config = TrainConfig(steps=20, langevin_negatives=True, **FAST)
+    train(state_config(), config, state_data(), tmp_path / "r",
+          sampler=SamplerConfig(method="langevin", langevin_steps=5))
+    lines = [m for m in _metrics(tmp_path / "r") if "train/gradient_penalty" in m]
+    assert len(lines) == 2 and all(m["train/gradient_penalty"] >= 0 for m in lines)
+
+
+def test_resume_equals_an_uninterrupted_run(tmp_path):
+    data = state_data()
+    whole = train(state_config(), TrainConfig(steps=40, **FAST), data, tmp_path / "whole")
+    train(state_config(), TrainConfig(steps=20, **FAST), data, tmp_path / "split")
+    resumed = train(state_config(), TrainConfig(steps=40, **FAST), data, tmp_path / "split",
+                    resume=True)
+    for (name, a), b in zip(whole.state_dict().items(), resumed.state_dict().values(),
+                            strict=True):
+        assert torch.equal(a, b), name
+    assert [m["step"] for m in _metrics(tmp_path / "split")] == [10, 20, 30, 40]
+    assert _losses(tmp_path / "split") == _losses(tmp_path / "whole")
+
+
+def test_a_folder_with_a_run_is_refused_unless_resume_or_overwrite(tmp_path):
+    data = state_data()
+    train(state_config(), TrainConfig(steps=10, **FAST), data, tmp_path / "r")
+    (tmp_path / "r" / "notes.txt").write_text("mine")
+    with pytest.raises(RunExistsError, match="already holds a training run"):
+        train(state_config(), TrainConfig(steps=10, **FAST), data, tmp_path / "r")
+    with pytest.raises(ValueError, match="other settings \\(policy"):
+        train(state_config(head_width=32), TrainConfig(steps=20, **FAST), data,
+              tmp_path / "r", resume=True)
+    train(state_config(), TrainConfig(steps=10, seed=1, **FAST), data, tmp_path / "r",
+          overwrite=True)
+    assert (tmp_path / "r" / "notes.txt").read_text() == "mine"
+    assert json.loads((tmp_path / "r" / "run.json").read_text())["train"]["seed"] == 1
+
+
+def test_the_best_checkpoint_is_the_best_evaluated_one(tmp_path):
+    scores = iter([0.2, 0.9, 0.5, 0.1])
+    seen = []
+
+    def evaluate(policy):
+        seen.append(policy.state_dict()["network.head.out.bias"].clone())
+        return {"success_rate": next(scores)}
+
+    train(state_config(), TrainConfig(steps=40, eval_every=10, **FAST), state_data(),
+          tmp_path / "r", evaluate=evaluate)
+    best = load_run_policy(tmp_path / "r")
+    assert torch.equal(best.state_dict()["network.head.out.bias"], seen[1])
+    evals = [m["eval/success_rate"] for m in _metrics(tmp_path / "r") if "eval/success_rate" in m]
+    assert evals == [0.2, 0.9, 0.5, 0.1]
