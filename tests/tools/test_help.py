@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-SCRIPTS = [*sorted(p for p in (ROOT / "tools").glob("*.py") if p.name != "_cli.py"),
+SCRIPTS = [*sorted(p for p in (ROOT / "tools").glob("*.py") if not p.name.startswith("_")),
            *sorted((ROOT / "benchmarks").glob("*.py"))]
 
 # What tyro appends to a flag's help; a flag whose help is only this has no docstring.

@@ -69,6 +69,29 @@ def episode_seed(collection_seed: int, attempt: int) -> int:
     return int(np.random.SeedSequence([collection_seed, attempt]).generate_state(1)[0])
 
 
+EVALUATION_SEED_OFFSET = 2 ** 32
+"""Evaluation seeds start here; collection seeds (:func:`episode_seed`) are 32-bit words below
+it, so no evaluation episode can be a training episode."""
+MAX_EVALUATION_EPISODES = 2 ** 20
+
+
+def evaluation_seed(seed: int, index: int) -> int:
+    """The reset seed of evaluation episode ``index`` of evaluation seed ``seed``.
+
+    Distinct for distinct ``(seed, index)`` and never a collection seed (see
+    :data:`EVALUATION_SEED_OFFSET`).
+    """
+    if seed < 0 or not 0 <= index < MAX_EVALUATION_EPISODES:
+        raise ValueError(f"need seed >= 0 and 0 <= index < {MAX_EVALUATION_EPISODES}, got "
+                         f"seed={seed}, index={index}")
+    return EVALUATION_SEED_OFFSET + seed * MAX_EVALUATION_EPISODES + index
+
+
+def is_evaluation_seed(seed: int) -> bool:
+    """Whether a reset seed is on the evaluation side of the rule (never a collection seed)."""
+    return seed >= EVALUATION_SEED_OFFSET
+
+
 @dataclass(frozen=True)
 class CollectConfig:
     """What to collect and where (the CLI of tools/collect_demos.py is this dataclass)."""

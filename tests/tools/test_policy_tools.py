@@ -1,0 +1,96 @@
+"""train_policy.py and eval_policy.py end to end on a tiny BlockPush1 dataset."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import TOOLS
+
+from push_env.collect import CollectConfig, collect
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    out = tmp_path_factory.mktemp("policy") / "bp1"
+    collect(CollectConfig(env="BlockPush1-v0", episodes=30, image_size=(32, 64), out=out,
+                          segmentation=True))
+    return out
+
+
+def _run(tool, *args, check=True):
+    done = subprocess.run([sys.executable, str(TOOLS / f"{tool}.py"), *map(str, args)],
+                          capture_output=True, text=True, timeout=600)
+    if check:
+        assert done.returncode == 0, done.stderr[-2000:]
+    return done
+
+
+def _eval(policy, out, *extra, episodes=6, workers=2):
+    _run("eval_policy", "--policy", policy, "--env", "BlockPush1-v0", "--num-episodes",
+         episodes, "--workers", workers, "--videos", 1, "--out", out, *extra)
+    return json.loads((out / "results.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def state_run(demos, tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "state"
+    _run("train_policy", "--data", demos, "--representation", "state", "--out", out,
+         "--network.head-width", 128, "--train.steps", 400, "--train.batch-size", 64,
+         "--train.counter-examples", 64, "--train.eval-every", 200, "--eval-episodes", 4,
+         "--eval-workers", 1)
+    return out
+
+
+def test_the_oracle_scores_through_the_evaluation_path(tmp_path):
+    result = _eval("oracle", tmp_path / "oracle")
+    assert result["success_rate"] == 1.0 and result["num_episodes"] == 6
+    assert [e["index"] for e in result["episodes"]] == list(range(6))
+    assert all(e["seed"] >= 2 ** 32 for e in result["episodes"])
+    assert (tmp_path / "oracle" / "videos" / "episode_000.mp4").stat().st_size > 0
+
+
+def test_a_tiny_state_policy_beats_a_random_one(state_run, tmp_path):
+    trained = _eval(state_run, tmp_path / "trained")
+    random = _eval("random", tmp_path / "random")
+    assert random["success_rate"] == 0.0
+    assert trained["success_rate"] > random["success_rate"]  # 2/6 measured
+    metrics = [json.loads(s) for s in (state_run / "metrics.jsonl").read_text().splitlines()]
+    assert [m["step"] for m in metrics if "eval/success_rate" in m] == [200, 400]
+    assert (state_run / "best" / "policy.json").is_file()
+
+
+def test_a_killed_evaluation_resumes_and_other_settings_are_refused(demos, tmp_path):
+    out = tmp_path / "oracle"
+    first = _eval("oracle", out)
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    # as if killed after two episodes, the third one's line cut short
+    (out / "episodes.jsonl").write_text("\n".join(lines[:2]) + "\n" + lines[2][:10])
+    again = _eval("oracle", out)
+    assert again["episodes"] == first["episodes"]
+    refused = _run("eval_policy", "--policy", "oracle", "--env", "BlockPush1-v0",
+                   "--num-episodes", 6, "--seed", 5, "--out", out, check=False)
+    assert refused.returncode == 2 and "other settings (seed)" in refused.stderr
+    errors = [s for s in refused.stderr.splitlines() if "error" in s.lower()]
+    assert len(errors) == 1 and errors[0].startswith("error: ")  # no traceback
+
+
+def test_training_refuses_an_existing_run_and_bad_episode_counts(demos, state_run, tmp_path):
+    again = _run("train_policy", "--data", demos, "--representation", "state", "--out",
+                 state_run, "--train.steps", 10, check=False)
+    assert again.returncode == 2 and "already holds a training run" in again.stderr
+    too_many = _run("train_policy", "--data", demos, "--out", tmp_path / "x",
+                    "--num-episodes", 31, check=False)
+    assert too_many.returncode == 2 and "--num-episodes must be in 1..30" in too_many.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_an_rgb_gtseg_policy_trains_and_evaluates(demos, tmp_path):
+    out = tmp_path / "gtseg"
+    _run("train_policy", "--data", demos, "--representation", "rgb+gtseg", "--out", out,
+         "--network.head-width", 32, "--network.encoder-channels", 8, 8, "--train.steps", 5,
+         "--train.batch-size", 8, "--train.counter-examples", 8)
+    config = json.loads((out / "final" / "policy.json").read_text())["config"]
+    assert [i["key"] for i in config["images"]] == ["rgb", "segmentation"]
+    result = _eval(out, tmp_path / "eval", "--sampler", "dfo", episodes=2, workers=1)
+    assert result["num_episodes"] == 2

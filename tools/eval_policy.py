@@ -1,0 +1,162 @@
+"""Evaluate a policy (or the oracle, or a random policy) on held-out seeded episodes.
+
+    uv run tools/eval_policy.py --policy runs/ibc-state-bp1 --env BlockPush1-v0 \
+        --num-episodes 200 --seed 0 --workers 2 --out out/eval-state-bp1
+    uv run tools/eval_policy.py --policy oracle --env BlockPush8-v0 --out out/eval-oracle
+
+Episode i is reset with push_env.collect.evaluation_seed(seed, i): at least 2**32, where no
+collection seed can be, so no evaluation episode is a demonstration (checked against the
+policy's dataset too). Episodes run in --workers processes with one batched policy call per
+step. Writes OUT/episodes.jsonl (one line per finished episode, so a killed evaluation
+resumes where it stopped), OUT/results.json (success rate, its Wilson 95% interval, mean
+episode length, per-episode seed and success) and videos of the first --videos episodes.
+A rerun with other settings into the same --out is refused unless --overwrite.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Literal
+
+import imageio.v2 as imageio
+from _cli import run_tool
+from _policy_inputs import Evaluator, check_disjoint, load_predictor
+from tqdm import tqdm
+
+from ibc_policy import summarise
+from ibc_policy.evaluation import EpisodeResult
+from push_env.collect import evaluation_seed
+from push_env.data import open_demos
+from push_env.io import write_json_atomic
+from push_env.registration import EnvId
+
+EPISODES_FILE, RESULTS_FILE, SETTINGS_FILE = "episodes.jsonl", "results.json", "settings.json"
+
+
+@dataclass(frozen=True)
+class Args:
+    policy: str
+    """A training run folder, a saved policy folder, ``oracle`` or ``random``."""
+    env: EnvId = "BlockPush8-v0"
+    """Environment id."""
+    num_episodes: int = 200
+    """Evaluation episodes (initial configurations)."""
+    seed: int = 0
+    """Evaluation seed: episode i is reset with evaluation_seed(seed, i)."""
+    workers: int = 2
+    """Env worker processes (1 runs the env in this process)."""
+    out: Path = Path("out/eval")
+    """Output folder."""
+    videos: int = 3
+    """Episodes (the first ones) saved as mp4 videos."""
+    sampler: Literal["saved", "dfo", "langevin"] = "saved"
+    """Sampler of an implicit policy: as saved, or DFO / Langevin with their defaults."""
+    data: Path | None = None
+    """Dataset to check the seeds against (default: the one the policy was trained on)."""
+    device: str = "auto"
+    """Where the policy runs (``auto``: CUDA when present)."""
+    overwrite: bool = False
+    """Replace results of other settings in --out."""
+
+
+def _settings(args: Args) -> dict:
+    """What decides the results (workers, device and videos do not)."""
+    skip = ("workers", "device", "overwrite", "videos")
+    return {k: str(v) if isinstance(v, Path) else v
+            for k, v in asdict(args).items() if k not in skip}
+
+
+def _prepare(args: Args) -> dict[int, dict]:
+    """The episodes already done in --out (after the settings rule)."""
+    settings_path = args.out / SETTINGS_FILE
+    if args.out.exists() and settings_path.is_file():
+        old = json.loads(settings_path.read_text())
+        if old != _settings(args):
+            if not args.overwrite:
+                changed = sorted(k for k in old if old.get(k) != _settings(args).get(k))
+                raise ValueError(f"{args.out} holds an evaluation with other settings "
+                                 f"({', '.join(changed)}); use another --out or --overwrite")
+            for name in (EPISODES_FILE, RESULTS_FILE, SETTINGS_FILE, "videos"):
+                p = args.out / name
+                shutil.rmtree(p) if p.is_dir() else p.unlink(missing_ok=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(settings_path, _settings(args), indent=1)
+    done: dict[int, dict] = {}
+    path = args.out / EPISODES_FILE
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                record = json.loads(line)
+                done[record["index"]] = record
+            except (json.JSONDecodeError, KeyError):
+                continue  # the line a kill cut short: that episode runs again
+    return done
+
+
+def _training_seeds(args: Args, predictor):
+    path = args.data
+    if path is None and args.policy not in ("oracle", "random"):
+        run = Path(args.policy) / "run.json"
+        if run.is_file():
+            path = json.loads(run.read_text()).get("dataset", {}).get("path")
+    return None if path is None else open_demos(path).episode_seeds
+
+
+def main(args: Args) -> dict:
+    if args.num_episodes < 1 or args.workers < 1 or args.videos < 0:
+        raise ValueError(f"need --num-episodes >= 1, --workers >= 1, --videos >= 0; got "
+                         f"{args.num_episodes}, {args.workers}, {args.videos}")
+    sampler = None
+    if args.sampler != "saved":
+        from ibc_policy import SamplerConfig
+        sampler = replace(SamplerConfig(), method=args.sampler)
+    predictor, keys, size, oracle = load_predictor(args.policy, args.device, sampler)
+    seeds = [evaluation_seed(args.seed, i) for i in range(args.num_episodes)]
+    check_disjoint(seeds, _training_seeds(args, predictor))
+    done = _prepare(args)
+    todo = [i for i in range(args.num_episodes) if i not in done]
+    bar = tqdm(total=args.num_episodes, initial=len(done), desc=f"{args.policy} on {args.env}",
+               unit="ep")
+    (args.out / "videos").mkdir(exist_ok=True)
+
+    with open(args.out / EPISODES_FILE, "a") as log:
+        def finished(result: EpisodeResult) -> None:
+            index = todo[result.index]
+            record = {"index": index, "seed": result.seed, "success": result.success,
+                      "length": result.length}
+            if result.frames:
+                imageio.mimsave(args.out / "videos" / f"episode_{index:03d}.mp4",
+                                result.frames, fps=10, macro_block_size=1)
+            log.write(json.dumps(record) + "\n")
+            log.flush()
+            os.fsync(log.fileno())
+            done[index] = record
+            bar.update(1)
+            bar.set_postfix(success=f"{sum(r['success'] for r in done.values()) / len(done):.1%}")
+
+        if todo:
+            evaluator = Evaluator(args.env, size, keys, oracle, min(args.workers, len(todo)))
+            try:
+                record = sum(i < args.videos for i in todo)
+                evaluator(predictor, [seeds[i] for i in todo], record=record,
+                          on_episode=finished)
+            finally:
+                evaluator.close()
+    bar.close()
+    episodes = [EpisodeResult(r["index"], r["seed"], r["success"], r["length"])
+                for r in done.values()]
+    summary = {**summarise(episodes), "settings": _settings(args)}
+    write_json_atomic(args.out / RESULTS_FILE, summary, indent=1)
+    low, high = summary["success_rate_ci95"]
+    print(f"{args.policy} on {args.env}: success {summary['success_rate']:.1%} "
+          f"({summary['successes']}/{summary['num_episodes']}, 95% CI {low:.1%}-{high:.1%}), "
+          f"mean length {summary['mean_length']:.1f} steps -> {args.out / RESULTS_FILE}")
+    return summary
+
+
+if __name__ == "__main__":
+    run_tool(main, Args, description=__doc__)
