@@ -1,6 +1,6 @@
 """Demonstration data throughput: collection with 1 and 2 workers, size on disk, decoding.
 
-    uv run benchmarks/data_throughput.py [--env BlockPush8-v0] [--episodes 24] \
+    uv run benchmarks/data_throughput.py [--env BlockPush8-v0] [--num-episodes 24] \
         [--image-size 180 320] [--workers 2]
 
 Prints, measured in this run: episodes/s and frames/s of collection for 1 and W workers and
@@ -27,7 +27,7 @@ from push_env.registration import EnvId
 class Args:
     env: EnvId = "BlockPush8-v0"
     """Environment whose demonstrations are collected."""
-    episodes: int = 24
+    num_episodes: int = 24
     """Episodes collected per worker count (the lossless check collects 2)."""
     image_size: tuple[int, int] = (180, 320)
     """Frame size (H, W)."""
@@ -46,13 +46,13 @@ def main(args: Args) -> None:
         for workers in (1, args.workers):
             out = Path(tmp) / f"w{workers}"
             start = time.perf_counter()
-            collect(CollectConfig(env=args.env, episodes=args.episodes, image_size=size,
+            collect(CollectConfig(env=args.env, num_episodes=args.num_episodes, image_size=size,
                                   workers=workers, out=out))
             elapsed = time.perf_counter() - start
             frames = open_demos(out).num_frames
-            rates[workers] = args.episodes / elapsed
+            rates[workers] = args.num_episodes / elapsed
             print(f"collect {args.env} {size[0]}x{size[1]}, {workers} worker(s): "
-                  f"{args.episodes / elapsed:.2f} episodes/s, {frames / elapsed:.0f} frames/s "
+                  f"{args.num_episodes / elapsed:.2f} episodes/s, {frames / elapsed:.0f} frames/s "
                   f"({elapsed:.1f} s, startup included)")
         print(f"speed-up with {args.workers} workers: {rates[args.workers] / rates[1]:.2f}x")
 
@@ -68,7 +68,7 @@ def main(args: Args) -> None:
         print(f"transitions(history=2): {n / (time.perf_counter() - start):.0f} transitions/s")
 
         lossless = Path(tmp) / "lossless"
-        collect(CollectConfig(env=args.env, episodes=2, image_size=size, out=lossless,
+        collect(CollectConfig(env=args.env, num_episodes=2, image_size=size, out=lossless,
                               lossless=True))
         lds = open_demos(lossless)
         print(f"on disk (lossless): {_disk_bytes(lossless) / lds.num_frames / 1e3:.1f} KB per "

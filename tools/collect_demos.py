@@ -1,11 +1,11 @@
 """Collect oracle demonstrations into a Minari dataset, in parallel; rerun to resume or repair.
 
-    uv run tools/collect_demos.py --env BlockPush8-v0 --episodes 1000 --image-size 160 320 \
+    uv run tools/collect_demos.py --env BlockPush8-v0 --num-episodes 1000 --image-size 160 320 \
         --workers 2 --seed 0 --out data/blockpush8-1k
 
 Killed at any moment (Ctrl-C or SIGKILL), the same command resumes; it also checks every
 episode already collected against its checksum and collects the damaged or missing ones again,
-to the same bytes. A different setting for the same --out is refused, and so is an --episodes
+to the same bytes. A different setting for the same --out is refused, and so is an --num-episodes
 smaller than the folder holds (a collection only grows). Failed oracle episodes are dropped
 and counted (--keep-failed keeps them). Read the result with push_env.data.open_demos(OUT) or
 minari.MinariDataset(OUT/data). Bad input ends with `error: ...` and exit status 2, Ctrl-C
@@ -29,7 +29,7 @@ def main(config: CollectConfig) -> CollectProgress:
 
     def progress(p: CollectProgress) -> None:
         if not bars:
-            bars.append(tqdm(total=config.episodes, desc=f"{config.env} -> {config.out}",
+            bars.append(tqdm(total=config.num_episodes, desc=f"{config.env} -> {config.out}",
                              unit="ep"))
             first.append(p.episodes)  # episodes found on disk when resuming
         bar = bars[0]

@@ -1,8 +1,8 @@
 """The paper's localization study: probe frozen representations for block and effector xy.
 
-    uv run tools/eval_localization.py --data data/bp1 data/bp4 data/bp8 \
-        --slot runs/slot-bp1 runs/slot-bp4 runs/slot-bp8 --ae ... --moco ... \
-        --out results/localization
+    uv run tools/eval_localization.py --data data/bp1-64x128 data/bp4-64x128 \
+        --slot runs/slot-bp1 runs/slot-bp4 --ae runs/ae-bp1 runs/ae-bp4 \
+        --moco runs/moco-bp1 runs/moco-bp4 --out out/localization
 
 For each dataset (one per block count) a probe regresses the robot-frame xy of the effector
 and of every block from each representation (slot_repr.probe_study: moco, ae, slot,

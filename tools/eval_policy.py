@@ -97,13 +97,18 @@ def _prepare(args: Args) -> dict[int, dict]:
     return done
 
 
-def _training_seeds(args: Args, predictor):
-    path = args.data
-    if path is None and args.policy not in ("oracle", "random"):
-        run = Path(args.policy) / "run.json"
-        if run.is_file():
+def _training_seeds(args: Args):
+    """The policy's demonstrations' seeds: --data, or the dataset its run names when it is
+    on this machine (a committed policy travels without its data)."""
+    if args.data is not None:
+        return open_demos(args.data).episode_seeds
+    for folder in (Path(args.policy), Path(args.policy).parent):
+        run = folder / "run.json"
+        if args.policy not in ("oracle", "random") and run.is_file():
             path = json.loads(run.read_text()).get("dataset", {}).get("path")
-    return None if path is None else open_demos(path).episode_seeds
+            if path is not None and Path(path).is_dir():
+                return open_demos(path).episode_seeds
+    return None
 
 
 def main(args: Args) -> dict:
@@ -116,7 +121,7 @@ def main(args: Args) -> dict:
         sampler = replace(SamplerConfig(), method=args.sampler)
     predictor, keys, size, oracle = load_predictor(args.policy, args.device, sampler)
     seeds = [evaluation_seed(args.seed, i) for i in range(args.num_episodes)]
-    check_disjoint(seeds, _training_seeds(args, predictor))
+    check_disjoint(seeds, _training_seeds(args))
     done = _prepare(args)
     todo = [i for i in range(args.num_episodes) if i not in done]
     bar = tqdm(total=args.num_episodes, initial=len(done), desc=f"{args.policy} on {args.env}",

@@ -52,7 +52,7 @@ class Args:
     """The model to train, a subcommand with its own options: slot, ae or moco."""
     out: Path = Path("runs/repr")
     """Run folder: checkpoints, metrics.jsonl, mask pictures."""
-    episodes: int | None = None
+    num_episodes: int | None = None
     """Use only the first this many episodes (before the held-out split)."""
     heldout: float = 0.1
     """Fraction of the episodes (the last ones) held out for evaluation."""
@@ -67,8 +67,8 @@ class Args:
 def main(args: Args):
     plan_run(args.out, args.resume, args.overwrite, RUN_FILES)  # refuse before loading data
     ds = open_demos(args.data)
-    if args.episodes is not None:
-        ds = ds.select(first=args.episodes)
+    if args.num_episodes is not None:
+        ds = ds.select(first=args.num_episodes)
     split = ds.split(test_fraction=args.heldout)  # the probes' test episodes, same fraction
     train_ds, eval_ds = split.train, split.test
     model_config = args.model

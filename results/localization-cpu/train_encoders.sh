@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Frozen encoders for the CPU-scale localization study (results/localization-cpu).
-# Data: uv run tools/collect_demos.py --env BlockPushN-v0 --episodes 600 --image-size 64 128 \
+# Data: uv run tools/collect_demos.py --env BlockPushN-v0 --num-episodes 600 --image-size 64 128 \
 #           --workers 2 --seed 0 --segmentation --out /work/data/bpN-64x128   (N = 1, 4, 8)
 # The 4-block Slot Attention model is results/slot-bp4-cpu (6000 steps, K=8).
 # Every run resumes where it stopped (--resume on an empty folder starts fresh).

@@ -13,7 +13,7 @@ SIZE = (32, 64)  # Minari JPEG-encodes frames from 32x32 up
 
 
 def _config(out, **kwargs):
-    kwargs.setdefault("episodes", 4)
+    kwargs.setdefault("num_episodes", 4)
     return CollectConfig(env="BlockPush1-v0", image_size=SIZE, out=out, **kwargs)
 
 
@@ -66,7 +66,7 @@ def test_same_command_repairs_a_damaged_episode_to_the_same_bytes(copy, clean, d
 
 def test_repair_and_extend_in_parallel(tmp_path, clean):
     out = tmp_path / "grow"
-    collect(_config(out, episodes=3))
+    collect(_config(out, num_episodes=3))
     _truncate(out / "data" / "0" / "part-0.arrow")
     shutil.rmtree(out / "data" / "2")
     status = collect(_config(out, workers=2))
@@ -100,7 +100,7 @@ def test_an_episode_that_comes_out_different_is_not_put_back(copy):
 
 def test_fewer_episodes_than_collected_are_refused(copy, clean):
     with pytest.raises(ValueError, match="holds 4 episodes, more than the 2 asked for"):
-        collect(_config(copy, episodes=2))
+        collect(_config(copy, num_episodes=2))
     assert_same_files(copy, clean)
     assert open_demos(copy).select(first=2).num_episodes == 2  # what the message suggests
 

@@ -22,7 +22,7 @@ SIZE = (32, 48)  # Minari JPEG-encodes frames from 32x32 up
 
 def _config(out, **kwargs):
     kwargs.setdefault("env", "BlockPush4-v0")
-    kwargs.setdefault("episodes", 3)
+    kwargs.setdefault("num_episodes", 3)
     kwargs.setdefault("image_size", SIZE)
     return CollectConfig(out=out, **kwargs)
 
@@ -30,14 +30,14 @@ def _config(out, **kwargs):
 @pytest.fixture(scope="module")
 def dataset_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("demos") / "bp4"
-    collect(_config(out, episodes=4, segmentation=True))
+    collect(_config(out, num_episodes=4, segmentation=True))
     return out
 
 
 @pytest.fixture(scope="module")
 def lossless_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("demos") / "bp4-lossless"
-    collect(_config(out, episodes=2, lossless=True, seed=7))
+    collect(_config(out, num_episodes=2, lossless=True, seed=7))
     return out
 
 
@@ -190,7 +190,7 @@ def test_jpeg_is_small_and_close_lossless_is_exact(dataset_dir, lossless_dir):
 def test_frames_smaller_than_32_pixels_are_read(tmp_path):
     """Minari stores frames under 32x32 raw although the metadata says JPEG."""
     out = tmp_path / "small"
-    collect(_config(out, env="BlockPush1-v0", episodes=1, image_size=(16, 48)))
+    collect(_config(out, env="BlockPush1-v0", num_episodes=1, image_size=(16, 48)))
     env = gym.make("BlockPush1-v0", image_size=(16, 48))
     first = env.reset(seed=episode_seed(0, 0))[0]["rgb"]
     env.close()
@@ -201,7 +201,7 @@ def test_frames_smaller_than_32_pixels_are_read(tmp_path):
 
 def test_parallel_collection_equals_serial(tmp_path, dataset_dir):
     out = tmp_path / "parallel"
-    status = collect(_config(out, episodes=4, segmentation=True, workers=2))
+    status = collect(_config(out, num_episodes=4, segmentation=True, workers=2))
     assert status.episodes == 4
     assert open_demos(out).episode_seeds.tolist() == open_demos(dataset_dir).episode_seeds.tolist()
     for a, b in zip(_actions(out), _actions(dataset_dir), strict=True):
@@ -210,10 +210,10 @@ def test_parallel_collection_equals_serial(tmp_path, dataset_dir):
 
 def test_rerun_extends_and_a_finished_collection_is_left_alone(tmp_path):
     out = tmp_path / "grow"
-    collect(_config(out, episodes=2))
+    collect(_config(out, num_episodes=2))
     before = _actions(out)
-    assert collect(_config(out, episodes=2)).episodes == 2
-    collect(_config(out, episodes=3))
+    assert collect(_config(out, num_episodes=2)).episodes == 2
+    collect(_config(out, num_episodes=3))
     after = _actions(out)
     assert len(after) == 3
     for a, b in zip(before, after[:2], strict=True):
@@ -222,11 +222,11 @@ def test_rerun_extends_and_a_finished_collection_is_left_alone(tmp_path):
 
 def test_refuses_other_settings(tmp_path):
     out = tmp_path / "mine"
-    collect(_config(out, episodes=1))
+    collect(_config(out, num_episodes=1))
     with pytest.raises(ValueError, match=r"image_size.*\[32, 48\]"):
-        collect(_config(out, episodes=1, image_size=(40, 48)))
+        collect(_config(out, num_episodes=1, image_size=(40, 48)))
     with pytest.raises(ValueError, match="seed=0"):
-        collect(_config(out, episodes=1, seed=3))
+        collect(_config(out, num_episodes=1, seed=3))
     assert open_demos(out).num_episodes == 1  # untouched
 
 
@@ -234,16 +234,16 @@ def test_refuses_a_foreign_folder(tmp_path):
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("mine")
     with pytest.raises(ValueError, match="not a collection"):
-        collect(_config(tmp_path / "other", episodes=1))
+        collect(_config(tmp_path / "other", num_episodes=1))
 
 
 def test_failed_episodes_are_dropped_and_counted_or_kept(tmp_path):
     noisy = {"env": "BlockPush1-v0", "noise_std": 0.1, "image_size": (8, 8)}
-    kept = collect(_config(tmp_path / "kept", episodes=2, keep_failed=True, **noisy))
+    kept = collect(_config(tmp_path / "kept", num_episodes=2, keep_failed=True, **noisy))
     assert kept.attempts == 2 and kept.episodes == 2
     success = open_demos(tmp_path / "kept").success
     assert kept.failures == int((~success).sum()) >= 1
-    dropped = collect(_config(tmp_path / "dropped", episodes=1, **{**noisy, "noise_std": 0.05}))
+    dropped = collect(_config(tmp_path / "dropped", num_episodes=1, **{**noisy, "noise_std": 0.05}))
     assert dropped.episodes == 1 and dropped.attempts == dropped.failures + 1
     assert open_demos(tmp_path / "dropped").success.all()
 
@@ -252,7 +252,7 @@ def test_failed_episodes_are_dropped_and_counted_or_kept(tmp_path):
 def test_killed_collection_resumes_to_exactly_n_episodes(tmp_path, sig, dataset_dir):
     out = tmp_path / "killed"
     cmd = [sys.executable, str(ROOT / "tools" / "collect_demos.py"), "--env", "BlockPush4-v0",
-           "--episodes", "4", "--image-size", *map(str, SIZE), "--segmentation",
+           "--num-episodes", "4", "--image-size", *map(str, SIZE), "--segmentation",
            "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     state = out / "collection.json"

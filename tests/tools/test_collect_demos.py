@@ -34,13 +34,13 @@ def error_line(stderr: str) -> str:
 @pytest.fixture(scope="module")
 def collected(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "two"
-    collect(CollectConfig(env="BlockPush1-v0", image_size=(32, 64), episodes=2, out=out))
+    collect(CollectConfig(env="BlockPush1-v0", image_size=(32, 64), num_episodes=2, out=out))
     return out
 
 
 @pytest.mark.parametrize(("args", "named"), [
     (("--image-size", "0", "0"), "got (0, 0)"),
-    (("--episodes", "0"), "episodes must be >= 1, got 0"),
+    (("--num-episodes", "0"), "num_episodes must be >= 1, got 0"),
     (("--workers", "0"), "workers must be >= 1, got 0"),
     (("--seed", "-1"), "seed must be >= 0, got -1"),
     (("--noise-std", "nan"), "noise_std must be finite and >= 0, got nan"),
@@ -65,15 +65,15 @@ def test_unknown_env_is_refused_by_the_parser_with_the_choices(tmp_path):
 def test_out_that_is_a_file(tmp_path):
     out = tmp_path / "notes.txt"
     out.write_text("mine")
-    result = _run("--out", out, "--episodes", "1")
+    result = _run("--out", out, "--num-episodes", "1")
     assert result.returncode == 2
     assert "is a file, not a dataset folder" in error_line(result.stderr)
     assert out.read_text() == "mine"
 
 
 @pytest.mark.parametrize(("args", "named"), [
-    (("--seed", "3", "--episodes", "2"), "seed=0 (now 3)"),
-    (("--episodes", "1"), "holds 2 episodes, more than the 1 asked for"),
+    (("--seed", "3", "--num-episodes", "2"), "seed=0 (now 3)"),
+    (("--num-episodes", "1"), "holds 2 episodes, more than the 1 asked for"),
 ])
 def test_a_collection_that_does_not_match_is_refused(tmp_path, collected, args, named):
     out = tmp_path / "copy"
@@ -88,7 +88,7 @@ def test_the_same_command_repairs_and_says_so(tmp_path, collected):
     shutil.copytree(collected, out)
     part = out / "data" / "1" / "part-0.arrow"
     part.write_bytes(part.read_bytes()[:100])
-    result = _run("--out", out, "--episodes", "2")
+    result = _run("--out", out, "--num-episodes", "2")
     assert result.returncode == 0, result.stderr
     assert "2 episodes (0 new" in result.stdout
     assert "1 damaged or missing collected again" in result.stdout
@@ -98,7 +98,7 @@ def test_the_same_command_repairs_and_says_so(tmp_path, collected):
 def test_ctrl_c_exits_130_in_one_line_and_the_same_command_resumes(tmp_path):
     """Ctrl-C in a terminal signals the whole process group, workers included."""
     out = tmp_path / "interrupted"
-    args = [sys.executable, str(TOOL), *ARGS, "--episodes", "6", "--workers", "2",
+    args = [sys.executable, str(TOOL), *ARGS, "--num-episodes", "6", "--workers", "2",
             "--out", str(out)]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)

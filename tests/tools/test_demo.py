@@ -33,7 +33,8 @@ def test_demo_episode_is_the_collections_attempt(load_tool, tmp_path, capsys):
     from push_env.collect import CollectConfig, collect
     from push_env.data import open_demos
     out = tmp_path / "demos"
-    collect(CollectConfig(env="BlockPush1-v0", episodes=1, image_size=(16, 24), out=out, seed=5))
+    collect(CollectConfig(env="BlockPush1-v0", num_episodes=1, image_size=(16, 24), out=out,
+                          seed=5))
     steps = open_demos(out).episode(0).num_steps
     demo = load_tool("demo")
     capsys.readouterr()

@@ -27,7 +27,7 @@ SIZE = (32, 48)
 def study(tmp_path_factory):
     root = tmp_path_factory.mktemp("loc")
     data = root / "bp1"
-    collect(CollectConfig(env="BlockPush1-v0", episodes=10, image_size=SIZE, out=data,
+    collect(CollectConfig(env="BlockPush1-v0", num_episodes=10, image_size=SIZE, out=data,
                           segmentation=True))
     torch.manual_seed(0)
     tiny = {"image_size": (16, 32), "channels": 8}

@@ -8,7 +8,7 @@ from push_env.collect import CollectConfig, collect
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     out = tmp_path_factory.mktemp("export") / "bp1"
-    collect(CollectConfig(env="BlockPush1-v0", episodes=2, image_size=(32, 40), out=out,
+    collect(CollectConfig(env="BlockPush1-v0", num_episodes=2, image_size=(32, 40), out=out,
                           segmentation=True))
     return out
 
@@ -24,7 +24,7 @@ def test_exports_episodes_with_overlay(load_tool, demos, tmp_path):
 
 def test_overlay_needs_segmentation(load_tool, tmp_path):
     out = tmp_path / "plain"
-    collect(CollectConfig(env="BlockPush1-v0", episodes=1, image_size=(32, 40), out=out))
+    collect(CollectConfig(env="BlockPush1-v0", num_episodes=1, image_size=(32, 40), out=out))
     tool = load_tool("export_video")
     with pytest.raises(ValueError, match="segmentation"):
         tool.main(tool.Args(data=out, overlay=True, out=tmp_path / "x.mp4"))

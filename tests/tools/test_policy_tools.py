@@ -13,7 +13,7 @@ from push_env.collect import CollectConfig, collect
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     out = tmp_path_factory.mktemp("policy") / "bp1"
-    collect(CollectConfig(env="BlockPush1-v0", episodes=30, image_size=(32, 64), out=out,
+    collect(CollectConfig(env="BlockPush1-v0", num_episodes=30, image_size=(32, 64), out=out,
                           segmentation=True))
     return out
 

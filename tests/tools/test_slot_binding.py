@@ -74,7 +74,7 @@ def test_reports_every_object_of_the_datasets_layout_on_its_held_out_split(load_
                                                                           monkeypatch):
     tool = load_tool("slot_binding")
     data = tmp_path / "bp1"
-    collect(CollectConfig(env="BlockPush1-v0", episodes=3, image_size=(32, 48), out=data,
+    collect(CollectConfig(env="BlockPush1-v0", num_episodes=3, image_size=(32, 48), out=data,
                           segmentation=True))
     monkeypatch.setattr(tool, "load_encoder", lambda run, device: _OneSlot((32, 48)))
     out = tmp_path / "binding.json"

@@ -15,7 +15,7 @@ def test_rerun_refuses_resume_continues_overwrite_starts_over(load_tool, tmp_pat
                                                               monkeypatch):
     tool = load_tool("train_repr")
     data, out = tmp_path / "bp1", tmp_path / "run"
-    collect(CollectConfig(env="BlockPush1-v0", episodes=2, image_size=(16, 32), out=data))
+    collect(CollectConfig(env="BlockPush1-v0", num_episodes=2, image_size=(16, 32), out=data))
     slot = SlotAttentionConfig(image_size=(16, 32), num_slots=2, channels=4, slot_dim=4,
                                mlp_hidden=4, decoder_grid=(4, 8), decoder_channels=4)
 

@@ -98,7 +98,7 @@ class CollectConfig:
 
     env: EnvId = "BlockPush8-v0"
     """Environment id: BlockPush1-v0, BlockPush4-v0 or BlockPush8-v0."""
-    episodes: int = 100
+    num_episodes: int = 100
     """Episodes in the finished dataset (a rerun with more extends it; with fewer, refused)."""
     out: Path = Path("data/blockpush8")
     """Dataset folder; a rerun into the same folder resumes and repairs it."""
@@ -128,7 +128,7 @@ class CollectConfig:
         if self.env not in BLOCK_SETS:
             raise ValueError(f"env must be one of {list(BLOCK_SETS)}, got {self.env!r}")
         _check_image_size(self.image_size)
-        for name in ("episodes", "workers"):
+        for name in ("num_episodes", "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.seed < 0:  # SeedSequence takes non-negative entropy only
@@ -341,11 +341,11 @@ class _Dataset:
                     f"{self.root} holds a dataset collected with other settings "
                     + ", ".join(f"{k}={old!r} (now {new!r})" for k, (old, new) in diff.items())
                     + ": rerun with the same settings to resume, or choose another --out")
-            if state.episodes > cfg.episodes:
+            if state.episodes > cfg.num_episodes:
                 raise ValueError(
-                    f"{self.root} holds {state.episodes} episodes, more than the {cfg.episodes} "
-                    "asked for: a collection only grows (read fewer with "
-                    f"open_demos(...).select(first={cfg.episodes}), or choose another --out)")
+                    f"{self.root} holds {state.episodes} episodes, more than the "
+                    f"{cfg.num_episodes} asked for: a collection only grows (read fewer with "
+                    f"open_demos(...).select(first={cfg.num_episodes}), or choose another --out)")
             self._drop_leftovers(state)
             self.damaged = self._check(state)
             return state
@@ -524,7 +524,8 @@ def _folder_megabytes(path: Path) -> float:
 # --------------------------------------------------------------------------------- driver
 def collect(config: CollectConfig,
             progress: Callable[[CollectProgress], None] | None = None) -> CollectProgress:
-    """Collect, resume collecting or repair ``config.episodes`` oracle episodes in ``config.out``.
+    """Collect, resume collecting or repair ``config.num_episodes`` oracle episodes in
+    ``config.out``.
 
     Raises:
         ValueError: a bad setting, or ``config.out`` holds a collection with other settings,
@@ -538,7 +539,7 @@ def collect(config: CollectConfig,
     state = dataset.state
 
     def report() -> CollectProgress:
-        status = CollectProgress(state.episodes, config.episodes, state.next_attempt,
+        status = CollectProgress(state.episodes, config.num_episodes, state.next_attempt,
                                  state.failures, dataset.repaired)
         if progress is not None:
             progress(status)
@@ -546,7 +547,7 @@ def collect(config: CollectConfig,
 
     report()
     damaged = deque(dataset.damaged)
-    if damaged or state.episodes < config.episodes:
+    if damaged or state.episodes < config.num_episodes:
         # The damaged episodes' attempts again, then new attempts from where it stopped.
         attempts = itertools.chain([state.episode_attempts[k] for k in damaged],
                                    itertools.count(state.next_attempt))
@@ -558,7 +559,7 @@ def collect(config: CollectConfig,
                 else:
                     dataset.take(result)
                 report()
-                if not damaged and state.episodes >= config.episodes:
+                if not damaged and state.episodes >= config.num_episodes:
                     break
     dataset.finish()
     return report()
