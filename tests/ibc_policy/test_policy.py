@@ -194,3 +194,15 @@ def test_bad_observations_get_clear_errors():
 def test_bad_configs_are_refused(bad, match):
     with pytest.raises(ValueError, match=match):
         PolicyConfig(**{"image_size": (16, 16), **bad})
+
+
+def test_bf16_scoring_picks_nearly_the_same_actions(trained):
+    policy, data = trained
+    obs = _obs(data, np.arange(8))
+    policy.seed(0)
+    full, _ = policy.predict(obs)
+    bf16 = make_policy(policy.config, SamplerConfig(bf16=True))
+    bf16.load_state_dict(policy.state_dict())
+    bf16.seed(0)
+    half, _ = bf16.predict(obs)
+    assert half.dtype == np.float32 and np.abs(full - half).max() < 0.01

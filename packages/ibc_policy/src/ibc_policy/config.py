@@ -161,6 +161,9 @@ class SamplerConfig:
     """Langevin: polynomial decay of the step size from start to end."""
     langevin_noise: float = 1.0
     """Langevin: scale of the Gaussian noise per step (relative to the step size)."""
+    bf16: bool = False
+    """Score candidates under bfloat16 autocast (about 2x faster matrix multiplies on CPUs
+    with AVX512-BF16 or AMX, and on GPUs); the argmax is taken in float32."""
 
     def __post_init__(self) -> None:
         _check_choice("method", self.method, ("dfo", "langevin"))

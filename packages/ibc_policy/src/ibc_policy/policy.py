@@ -152,11 +152,12 @@ class IBCPolicy(BasePolicy):
         return lambda actions: self.network.head(embedding, actions)
 
     def act(self, x: Inputs) -> torch.Tensor:
-        emb = self.embed(x)
-        n = self.normalizer
-        best = sample(self.score(emb), len(emb), n.sample_low, n.sample_high, self.sampler,
-                      self.generator)
-        return n.action(best)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.sampler.bf16):
+            emb = self.embed(x)
+            n = self.normalizer
+            best = sample(self.score(emb), len(emb), n.sample_low, n.sample_high, self.sampler,
+                          self.generator)
+        return n.action(best.float())
 
 
 class MSEPolicy(BasePolicy):

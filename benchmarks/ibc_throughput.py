@@ -1,0 +1,134 @@
+"""IBC cost: training steps/s and the latency of one action, against the floor of an action.
+
+    uv run benchmarks/ibc_throughput.py              # CPU and paper sizes, on this machine
+
+Sizes: "cpu" = 64x128 RGB, head width 256, batch 64 with 64 counter-examples (the CPU
+recipe of results/ibc-cpu); "paper" = IBC's pixel setting: 180x240 RGB, head width 1024,
+batch 128 with 256 counter-examples. Both: 2-frame history, ConvMaxpool 32/64/128/256, 8
+targets. Latency is one ``predict`` for 1 observation and for a batch of 8 (a VectorEnv's),
+with DFO (2048 samples, 3 iterations, re-scored at the end: 4 x 2048 scored candidates),
+in float32 and under bfloat16 autocast, and Langevin (100 steps).
+
+The floor of an action is the head's matrix multiplies for 6,144 candidates (2048 x 3) as
+bare float32 GEMMs of the same shapes (and, printed beside it, in bfloat16); latency / floor
+(float32) says how close inference is to that.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import tyro
+
+from ibc_policy import ImageInput, PolicyConfig, PolicyData, SamplerConfig, TrainConfig
+from ibc_policy.policy import make_policy, pick_device
+from ibc_policy.training import fit_statistics, loss_fn
+
+SIZES = {
+    "cpu": {"image_size": (64, 128), "head_width": 256, "batch": 64, "negatives": 64},
+    "paper": {"image_size": (180, 240), "head_width": 1024, "batch": 128, "negatives": 256},
+}
+
+
+@dataclass
+class Args:
+    sizes: tuple[str, ...] = ("cpu", "paper")
+    """Which sizes to measure (cpu, paper)."""
+    repeats: int = 5
+    """Timed repeats of each measurement (the median is printed)."""
+    device: str = "auto"
+    """Where to run: auto (CUDA when present), cpu, cuda."""
+
+
+def _median_time(fn, repeats: int, sync) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        sync()
+        start = time.perf_counter()
+        fn()
+        sync()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def _data(size, n=256) -> PolicyData:
+    rng = np.random.default_rng(0)
+    return PolicyData({"rgb": rng.integers(0, 256, (n, *size, 3), dtype=np.uint8),
+                       "target": rng.integers(0, 8, n)},
+                      rng.uniform(-0.1, 0.1, (n, 2)).astype(np.float32), np.arange(n) // 16)
+
+
+def floor_seconds(width: int, blocks: int, candidates: int, device, repeats, sync,
+                  dtype=torch.float32) -> float:
+    """The head's GEMMs for ``candidates`` actions: action-in, 2 per block, out."""
+    a = torch.randn(candidates, 2, device=device, dtype=dtype)
+    w_in = torch.randn(2, width, device=device, dtype=dtype)
+    h = torch.randn(candidates, width, device=device, dtype=dtype)
+    w = torch.randn(width, width, device=device, dtype=dtype)
+    w_out = torch.randn(width, 1, device=device, dtype=dtype)
+
+    def gemms():
+        a @ w_in
+        for _ in range(2 * blocks):
+            h @ w
+        h @ w_out
+
+    return _median_time(gemms, repeats, sync)
+
+
+def measure(name: str, repeats: int, device: torch.device, sync) -> None:
+    s = SIZES[name]
+    config = PolicyConfig(images=(ImageInput("rgb", 3, "hwc"),), image_size=s["image_size"],
+                          num_targets=8, head_width=s["head_width"])
+    policy = make_policy(config).to(device)
+    data = _data(s["image_size"])
+    fit_statistics(policy, data, 0.05, torch.Generator().manual_seed(0))
+    train = TrainConfig(batch_size=s["batch"], counter_examples=s["negatives"],
+                        device=str(device))
+    optimizer = torch.optim.Adam(policy.network.parameters(), lr=1e-3)
+    generator = torch.Generator().manual_seed(0)
+    rows = np.arange(s["batch"]) % len(data)
+
+    def step():
+        loss, _ = loss_fn(policy, policy.network.encoder, data, rows, train, policy.sampler,
+                          generator, device)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+
+    step_s = _median_time(step, repeats, sync)
+    print(f"\n[{name}] {s['image_size'][0]}x{s['image_size'][1]} rgb, head width "
+          f"{s['head_width']}, batch {s['batch']} x {s['negatives']} counter-examples: "
+          f"{1 / step_s:.2f} train steps/s ({step_s * 1e3:.0f} ms/step)")
+    floor = floor_seconds(s["head_width"], config.head_blocks, 6144, device, repeats, sync)
+    floor_bf16 = floor_seconds(s["head_width"], config.head_blocks, 6144, device, repeats,
+                               sync, torch.bfloat16)
+    print(f"  floor: head GEMMs for 6,144 candidates {floor * 1e3:.2f} ms in float32, "
+          f"{floor_bf16 * 1e3:.2f} ms in bfloat16")
+    for method, sampler in (("dfo 2048x3", SamplerConfig()),
+                            ("dfo bf16", SamplerConfig(bf16=True)),
+                            ("langevin 100", SamplerConfig(method="langevin"))):
+        policy.sampler = sampler
+        for batch in (1, 8):
+            obs = {"rgb": data.observations["rgb"][:batch],
+                   "target": data.observations["target"][:batch]}
+            latency = _median_time(lambda o=obs: policy.predict(o), repeats, sync)
+            print(f"  {method:13s} batch {batch}: {latency * 1e3:8.1f} ms per call, "
+                  f"{latency / batch * 1e3:8.1f} ms per action, "
+                  f"{latency / batch / floor:6.2f}x the floor")
+
+
+def main(args: Args) -> None:
+    device = pick_device(args.device)
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+    print(f"device {device}, torch threads {torch.get_num_threads()}")
+    for name in args.sizes:
+        measure(name, args.repeats, device, sync)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args, description=__doc__))
