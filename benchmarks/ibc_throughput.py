@@ -5,7 +5,7 @@
 Sizes: "cpu" = 64x128 RGB, head width 256, batch 64 with 64 counter-examples (the CPU
 recipe of results/ibc-cpu); "paper" = IBC's pixel setting: 180x240 RGB, head width 1024,
 batch 128 with 256 counter-examples. Both: 2-frame history, ConvMaxpool 32/64/128/256, 8
-targets. Latency is one ``predict`` for 1 observation and for a batch of 8 (a VectorEnv's),
+targets. Latency is one predict for 1 observation and for a batch of 8 (a VectorEnv's),
 with DFO (2048 samples, 3 iterations, re-scored at the end: 4 x 2048 scored candidates),
 in float32 and under bfloat16 autocast, and Langevin (100 steps).
 
@@ -64,7 +64,7 @@ def _data(size, n=256) -> PolicyData:
 
 def floor_seconds(width: int, blocks: int, candidates: int, device, repeats, sync,
                   dtype=torch.float32) -> float:
-    """The head's GEMMs for ``candidates`` actions: action-in, 2 per block, out."""
+    """The head's GEMMs for candidates actions: action-in, 2 per block, out."""
     a = torch.randn(candidates, 2, device=device, dtype=dtype)
     w_in = torch.randn(2, width, device=device, dtype=dtype)
     h = torch.randn(candidates, width, device=device, dtype=dtype)

@@ -40,7 +40,7 @@ EPISODES_FILE, RESULTS_FILE, SETTINGS_FILE = "episodes.jsonl", "results.json", "
 @dataclass(frozen=True)
 class Args:
     policy: str
-    """A training run folder, a saved policy folder, ``oracle`` or ``random``."""
+    """A training run folder, a saved policy folder, oracle or random."""
     env: EnvId = "BlockPush8-v0"
     """Environment id."""
     num_episodes: int = 200
@@ -58,7 +58,7 @@ class Args:
     data: Path | None = None
     """Dataset to check the seeds against (default: the one the policy was trained on)."""
     device: str = "auto"
-    """Where the policy runs (``auto``: CUDA when present)."""
+    """Where the policy runs (auto: CUDA when present)."""
     overwrite: bool = False
     """Replace results of other settings in --out."""
 
@@ -119,7 +119,7 @@ def main(args: Args) -> dict:
     if args.sampler != "saved":
         from ibc_policy import SamplerConfig
         sampler = replace(SamplerConfig(), method=args.sampler)
-    predictor, keys, size, oracle = load_predictor(args.policy, args.device, sampler)
+    predictor, keys, size, oracle, features = load_predictor(args.policy, args.device, sampler)
     seeds = [evaluation_seed(args.seed, i) for i in range(args.num_episodes)]
     check_disjoint(seeds, _training_seeds(args))
     done = _prepare(args)
@@ -144,7 +144,8 @@ def main(args: Args) -> dict:
             bar.set_postfix(success=f"{sum(r['success'] for r in done.values()) / len(done):.1%}")
 
         if todo:
-            evaluator = Evaluator(args.env, size, keys, oracle, min(args.workers, len(todo)))
+            evaluator = Evaluator(args.env, size, keys, oracle, min(args.workers, len(todo)),
+                                  features)
             try:
                 record = sum(i < args.videos for i in todo)
                 evaluator(predictor, [seeds[i] for i in todo], record=record,

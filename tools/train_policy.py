@@ -2,6 +2,8 @@
 
     uv run tools/train_policy.py --data data/bp1-64x128 --representation state \
         --num-episodes 1000 --out runs/ibc-state-bp1 --eval-episodes 50
+    uv run tools/train_policy.py --data data/bp4-64x128 --representation slot \
+        --encoder results/slot-bp4-cpu --out runs/ibc-slot-bp4
 
 The first --num-episodes episodes of the dataset are used (deterministic prefixes, so 1000 of
 a 3000-episode dataset are the same 1000 every time). With --eval-episodes N the policy is
@@ -10,7 +12,10 @@ rolled out every --train.eval-every steps on N configurations of evaluation seed
 configurations) and OUT/best keeps the best; OUT/final holds the last weights. A killed run
 continues exactly with --resume; --overwrite starts over in the same --out. Metrics go to
 OUT/metrics.jsonl (and TensorBoard when it is installed); evaluate with
-``eval_policy.py --policy OUT``.
+eval_policy.py --policy OUT. Frozen-encoder representations (slot, rgb+slot, ae, rgb+ae,
+moco) read --encoder's features at --feature-size, encoded once per dataset into --cache
+(default DATA/feature_cache, float16, keyed by the encoder's bytes and the settings); the
+encoder's path and sha256 are saved with the policy, which evaluates with the same encoding.
 """
 
 from __future__ import annotations
@@ -21,7 +26,15 @@ from pathlib import Path
 from typing import Literal
 
 from _cli import run_tool
-from _policy_inputs import Evaluator, Representation, policy_data, policy_inputs
+from _policy_inputs import (
+    Evaluator,
+    Representation,
+    encoding_record,
+    frozen_features,
+    policy_data,
+    policy_inputs,
+    save_encoding,
+)
 from tqdm import tqdm
 
 from ibc_policy import PolicyConfig, SamplerConfig, TrainConfig, summarise, train
@@ -34,7 +47,7 @@ class NetworkOptions:
     """The policy's networks (IBC's settings by default)."""
 
     kind: Literal["ibc", "mse"] = "ibc"
-    """``ibc`` (implicit) or ``mse`` (explicit regression baseline)."""
+    """ibc (implicit) or mse (explicit regression baseline)."""
     head_width: int = 1024
     """Dense ResNet head width."""
     head_blocks: int = 1
@@ -58,7 +71,13 @@ class Args:
     out: Path
     """Run folder."""
     representation: Representation = "rgb"
-    """What the policy reads: state, rgb or rgb+gtseg."""
+    """What the policy reads: state, rgb, rgb+gtseg, slot, rgb+slot, ae, rgb+ae or moco."""
+    encoder: Path | None = None
+    """The frozen encoder (slot_repr run folder or checkpoint) of slot/ae/moco inputs."""
+    feature_size: tuple[int, int] | Literal["native", "frame"] = (24, 48)
+    """Size of the frozen features: (h, w), the encoder's own ("native") or the frame's."""
+    cache: Path | None = None
+    """Feature cache folder (default: DATA/feature_cache)."""
     num_episodes: int | None = None
     """Train on the first this many episodes (default: all)."""
     network: NetworkOptions = field(default_factory=NetworkOptions)
@@ -91,17 +110,25 @@ def main(args: Args) -> None:
             raise ValueError(f"--num-episodes must be in 1..{ds.num_episodes} ({args.data} "
                              f"holds {ds.num_episodes}), got {args.num_episodes}")
         ds = ds.select(first=args.num_episodes)
-    config = PolicyConfig(**vars(args.network), **policy_inputs(args.representation, ds))
-    data = policy_data(ds, config)
+    encoding = encoding_record(args.representation, args.encoder, ds,
+                               None if args.feature_size == "frame" else args.feature_size)
+    features = encoding and frozen_features(encoding, args.train.device)
+    config = PolicyConfig(**vars(args.network),
+                          **policy_inputs(args.representation, ds, features))
+    with tqdm(desc="encoding", unit="frame", disable=not features) as b:
+        data, key = policy_data(ds, config, features, encoding, args.cache, b.update)
     dataset = {"path": str(args.data), "env_id": ds.env_id, "episodes": ds.num_episodes,
                "representation": args.representation}
+    extra = {"dataset": dataset, **({"encoding": {**encoding, "cache_key": key}}
+                                    if encoding else {})}
 
     evaluator = None
     evaluate = None
     if args.eval_episodes:
         seeds = [evaluation_seed(args.eval_seed, i) for i in range(args.eval_episodes)]
-        evaluator = Evaluator(ds.env_id, config.image_size, config.keys, False,
-                              min(args.eval_workers, args.eval_episodes))
+        evaluator = Evaluator(ds.env_id, ds.image_size if features else config.image_size,
+                              config.keys, False, min(args.eval_workers, args.eval_episodes),
+                              features)
 
         def evaluate(policy):
             return summarise(evaluator(policy, seeds))
@@ -122,8 +149,8 @@ def main(args: Args) -> None:
 
     try:
         train(config, args.train, data, args.out, sampler=args.sampler, evaluate=evaluate,
-              resume=args.resume, overwrite=args.overwrite, extra={"dataset": dataset},
-              on_metrics=on_metrics)
+              resume=args.resume, overwrite=args.overwrite, extra=extra, on_metrics=on_metrics)
+        save_encoding(args.out, extra.get("encoding"))
     finally:
         bar.close()
         if evaluator is not None:

@@ -1,7 +1,7 @@
 """Configs of a policy (what it reads and its networks), its sampler and its training.
 
-A config decides a model completely: :meth:`PolicyConfig.to_dict` is what ``save`` writes
-beside the weights and :meth:`PolicyConfig.from_dict` what ``load`` rebuilds from.
+A config decides a model completely: PolicyConfig.to_dict is what save writes
+beside the weights and PolicyConfig.from_dict what load rebuilds from.
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
 ImageLayout = Literal["hwc", "chw", "ids"]
-"""How an image key arrives: ``hwc`` ``[H, W, C]`` (the env's ``rgb``), ``chw`` ``[C, H, W]``
-(maps added by wrappers), ``ids`` an ``[H, W]`` integer map the policy one-hot encodes."""
+"""How an image key arrives: hwc [H, W, C] (the env's rgb), chw [C, H, W]
+(maps added by wrappers), ids an [H, W] integer map the policy one-hot encodes."""
 PolicyKind = Literal["ibc", "mse"]
 
 
@@ -32,11 +32,11 @@ class ImageInput:
     """One observation key that the image encoder reads; keys are stacked along channels."""
 
     key: str
-    """Observation key, e.g. ``rgb``, ``segmentation``, ``slot_features``."""
+    """Observation key, e.g. rgb, segmentation, slot_features."""
     channels: int
-    """Channels the encoder sees from this key (for ``ids``: the number of ids)."""
+    """Channels the encoder sees from this key (for ids: the number of ids)."""
     layout: ImageLayout = "hwc"
-    """``hwc``, ``chw`` or ``ids`` (see :data:`ImageLayout`)."""
+    """hwc, chw or ids (see ImageLayout)."""
 
     def __post_init__(self) -> None:
         _check_choice("layout", self.layout, ("hwc", "chw", "ids"))
@@ -48,25 +48,25 @@ class PolicyConfig:
     """What a policy reads and how big its networks are.
 
     The energy model fuses late: the image encoder (IBC's ConvMaxpool) runs once per
-    observation on the stacked history ``[B, T * C, H, W]``; its embedding, the target's
+    observation on the stacked history [B, T * C, H, W]; its embedding, the target's
     one-hot, the optional effector xy and state vector are concatenated; a dense ResNet head
     scores each candidate action against that embedding (higher is better).
     """
 
     kind: PolicyKind = "ibc"
-    """``ibc`` (implicit: energy + sampler) or ``mse`` (explicit regression, the baseline)."""
+    """ibc (implicit: energy + sampler) or mse (explicit regression, the baseline)."""
     images: tuple[ImageInput, ...] = (ImageInput("rgb", 3, "hwc"),)
     """Image keys, stacked along channels in this order; empty for a state-only policy."""
     image_size: tuple[int, int] | None = (64, 128)
-    """``(H, W)`` every image key must have (None without images)."""
+    """(H, W) every image key must have (None without images)."""
     state_key: str | None = None
-    """A flat float observation key (``state``: the GT state vector) or None."""
+    """A flat float observation key (state: the GT state vector) or None."""
     state_dim: int = 0
-    """Length of the ``state_key`` vector."""
+    """Length of the state_key vector."""
     use_effector: bool = False
-    """Also read ``effector_translation`` (xy)."""
+    """Also read effector_translation (xy)."""
     num_targets: int = 1
-    """Values of ``target`` (the goal block's index), one-hot encoded."""
+    """Values of target (the goal block's index), one-hot encoded."""
     history: int = 2
     """Observations stacked per decision (the first is repeated at an episode start)."""
     action_dim: int = 2
@@ -144,7 +144,7 @@ class SamplerConfig:
     """How an implicit policy picks an action: derivative-free optimisation or Langevin MCMC."""
 
     method: Literal["dfo", "langevin"] = "dfo"
-    """``dfo`` (IBC's default for pushing) or ``langevin``."""
+    """dfo (IBC's default for pushing) or langevin."""
     samples: int = 2048
     """Candidate actions per observation."""
     iterations: int = 3
@@ -185,7 +185,7 @@ class TrainConfig:
     lr: float = 1e-3
     """Adam learning rate."""
     lr_decay: float = 0.99
-    """Factor on the learning rate every ``lr_decay_every`` steps."""
+    """Factor on the learning rate every lr_decay_every steps."""
     lr_decay_every: int = 100
     counter_examples: int = 256
     """Uniform counter-examples per observation in the InfoNCE loss."""
@@ -194,15 +194,15 @@ class TrainConfig:
     side (then clipped to the env's action box)."""
     langevin_negatives: bool = False
     """Refine the counter-examples with Langevin MCMC and add IBC's gradient penalty (train a
-    policy that will infer with ``--sampler.method langevin``)."""
+    policy that will infer with --sampler.method langevin)."""
     gradient_penalty: float = 1.0
-    """Weight of max(0, ||dE/da||_inf - 1)^2 when ``langevin_negatives``."""
+    """Weight of max(0, ||dE/da||_inf - 1)^2 when langevin_negatives."""
     grad_clip: float | None = None
     """Clip the gradient norm (None: no clipping)."""
     seed: int = 0
     """Seeds the weights, the batches and the counter-examples."""
     device: str = "auto"
-    """``auto`` (CUDA when present), ``cpu``, ``cuda``, ``cuda:1``..."""
+    """auto (CUDA when present), cpu, cuda, cuda:1..."""
     bf16: bool = True
     """bf16 autocast on CUDA (ignored on CPU)."""
     log_every: int = 50
