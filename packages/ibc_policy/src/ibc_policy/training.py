@@ -135,7 +135,15 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
                 "sampler": asdict(sampler), "data": {"steps": len(data),
                                                      "episodes": data.num_episodes},
                 **(extra or {})}
-    start_step, best = _prepare_folder(out, settings, resume, overwrite, main)
+    if main:
+        start_step, best = _prepare_folder(out, settings, resume, overwrite)
+    if world > 1:  # the other ranks follow what rank 0 found in the folder
+        dist.barrier()
+        trainer = out / CHECKPOINT_DIR / "trainer.json"
+        if not main:
+            start_step = json.loads(trainer.read_text())["step"] if resume and \
+                trainer.is_file() else 0
+            best = None
 
     torch.manual_seed(config.seed)  # weight init: the only use of the global generator
     policy = make_policy(policy_config, sampler)
@@ -202,8 +210,8 @@ def load_run_policy(path: str | Path, device: str = "cpu",
 
 
 # ----------------------------------------------------------------------------- run folder
-def _prepare_folder(out: Path, settings: dict[str, Any], resume: bool, overwrite: bool,
-                    main: bool) -> tuple[int, float | None]:
+def _prepare_folder(out: Path, settings: dict[str, Any], resume: bool, overwrite: bool
+                    ) -> tuple[int, float | None]:
     """The step to start from and the best success so far, after the folder rules."""
     if resume and overwrite:
         raise ValueError("choose resume or overwrite, not both")
@@ -211,7 +219,7 @@ def _prepare_folder(out: Path, settings: dict[str, Any], resume: bool, overwrite
     if has_run and not (resume or overwrite):
         raise RunExistsError(f"{out} already holds a training run; pass resume (continue it) "
                              f"or overwrite (start over)")
-    if overwrite and main:
+    if overwrite:
         for name in RUN_FILES:
             target = out / name
             shutil.rmtree(target, ignore_errors=True) if target.is_dir() else \
@@ -229,9 +237,8 @@ def _prepare_folder(out: Path, settings: dict[str, Any], resume: bool, overwrite
         _truncate_metrics(out / METRICS_FILE, start)
     elif resume:
         logger.info("%s holds no checkpoint to resume: starting a new run", out)
-    if main:
-        out.mkdir(parents=True, exist_ok=True)
-        _write_json(out / RUN_FILE, settings)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(out / RUN_FILE, settings)
     return start, best
 
 
