@@ -6,12 +6,21 @@ training and from an env when evaluating, built the same way on both sides.
 | ``state`` | the GT state vector (``push_env.observations.state_vector``) |
 | ``rgb`` | the camera frame |
 | ``rgb+gtseg`` | the frame and the GT instance ids, one-hot (the paper's upper bound) |
+| ``slot`` / ``ae`` / ``moco`` | phi(I) of a frozen Slot Attention / autoencoder / MoCo encoder |
+| ``rgb+slot`` / ``rgb+ae`` | ``[rgb / 255, phi(I)]`` (one key, the frame area-resized) |
+
+Frozen features are ``slot_repr.wrappers.FrozenFeatures`` in float16 at ``feature_size``
+(default 24x48): a dataset's are encoded once into a ``slot_repr.feature_cache`` entry, an
+env's by the same FrozenFeatures around the vector env, so a frame gives the same values in
+both. The ``encoding`` record (encoder path and sha256, settings) is saved with the policy.
 """
 
 from __future__ import annotations
 
 import functools
-from typing import Literal
+import json
+from pathlib import Path
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -27,7 +36,7 @@ from ibc_policy import (
     load_run_policy,
     make_vector_env,
 )
-from push_env.data import DemoDataset
+from push_env.data import DemoDataset, open_demos
 from push_env.observations import (
     SEGMENTATION_KEY,
     STATE_KEY,
@@ -35,18 +44,70 @@ from push_env.observations import (
     demo_observations,
     state_dim,
 )
+from slot_repr import load_encoder
+from slot_repr.feature_cache import cached_features, encoder_digest
+from slot_repr.wrappers import FeatureSize, FrozenFeatures
+from slot_repr.wrappers.vector import FeatureWrapper
 
-Representation = Literal["state", "rgb", "rgb+gtseg"]
-REPRESENTATIONS: tuple[str, ...] = ("state", "rgb", "rgb+gtseg")
+Representation = Literal["state", "rgb", "rgb+gtseg", "slot", "rgb+slot", "ae", "rgb+ae",
+                         "moco"]
+ENCODED: dict[str, tuple[str, bool]] = {
+    "slot": ("slot_features", False), "rgb+slot": ("slot_features", True),
+    "ae": ("ae_features", False), "rgb+ae": ("ae_features", True),
+    "moco": ("moco_features", False)}
+"""Frozen-encoder representations: the encoder output they read and ``concat_rgb``."""
+REPRESENTATIONS: tuple[str, ...] = ("state", "rgb", "rgb+gtseg", *ENCODED)
+ENCODING_FILE = "encoding.json"
 
 
-def policy_inputs(representation: Representation, ds: DemoDataset) -> dict[str, object]:
+def encoding_record(representation: str, encoder: Path | None, ds: DemoDataset,
+                    feature_size: FeatureSize) -> dict[str, Any] | None:
+    """What rebuilds a representation's frozen encoding (None for the others)."""
+    if representation not in ENCODED:
+        if encoder is not None:
+            raise ValueError(f"--representation {representation} reads no encoder; drop "
+                             f"--encoder {encoder}")
+        return None
+    if encoder is None:
+        raise ValueError(f"--representation {representation} reads a frozen encoder's "
+                         f"features: pass --encoder PATH (a slot_repr run or checkpoint)")
+    output, concat = ENCODED[representation]
+    size = list(feature_size) if isinstance(feature_size, tuple | list) else feature_size
+    return {"representation": representation, "encoder": str(encoder),
+            "encoder_sha256": encoder_digest(encoder), "output": output, "concat_rgb": concat,
+            "frame_size": list(ds.image_size), "feature_size": size}
+
+
+def frozen_features(encoding: dict[str, Any], device: str = "auto") -> FrozenFeatures:
+    """The float16 FrozenFeatures an ``encoding`` record names, its encoder unchanged."""
+    path = Path(encoding["encoder"])
+    if not path.exists():
+        raise FileNotFoundError(f"the policy's encoder {path} does not exist (the policy "
+                                f"reads {encoding['output']}); put it back at that path")
+    if encoder_digest(path) != encoding["encoder_sha256"]:
+        raise ValueError(f"the encoder {path} changed since the policy was trained (sha256 "
+                         f"differs): its features would not be the ones it learned from")
+    size = encoding["feature_size"]
+    try:
+        return FrozenFeatures(encoding["output"], load_encoder(path), encoding["frame_size"],
+                              tuple(size) if isinstance(size, list) else size,
+                              encoding["concat_rgb"], device, dtype=np.float16)
+    except TypeError as e:
+        raise ValueError(f"--representation {encoding['representation']} cannot read the "
+                         f"encoder {path}: {e}") from e
+
+
+def policy_inputs(representation: Representation, ds: DemoDataset,
+                  features: FrozenFeatures | None = None) -> dict[str, object]:
     """The PolicyConfig fields that say what a representation reads from ``ds``'s env."""
     n = len(ds.block_names)
     common = {"num_targets": n, "image_size": tuple(ds.image_size)}
     if representation == "state":
         return {**common, "images": (), "image_size": None, "state_key": STATE_KEY,
                 "state_dim": state_dim(n)}
+    if representation in ENCODED:
+        c, h, w = features.space.shape
+        return {**common, "images": (ImageInput(features.key, c, "chw"),), "image_size": (h, w)}
     images = [ImageInput("rgb", 3, "hwc")]
     if representation == "rgb+gtseg":
         if not ds.has_segmentation:
@@ -59,11 +120,49 @@ def policy_inputs(representation: Representation, ds: DemoDataset) -> dict[str, 
     return {**common, "images": tuple(images)}
 
 
-def policy_data(ds: DemoDataset, config: PolicyConfig) -> PolicyData:
-    """The steps of ``ds`` as the policy reads them (the keys of ``config``)."""
-    keys = [k for k in config.keys if k != "target"] + ["target"]
+def policy_data(ds: DemoDataset, config: PolicyConfig, features: FrozenFeatures | None = None,
+                encoding: dict | None = None, cache: Path | None = None, progress=None
+                ) -> tuple[PolicyData, str | None]:
+    """The steps of ``ds`` as the policy reads them (the keys of ``config``), and the feature
+    cache key. Features are cached for the whole dataset (in ``cache``, default
+    ``<dataset>/feature_cache``) when ``ds`` is a prefix of it, so every prefix shares them."""
+    own = features.key if features is not None else None
+    keys = [k for k in config.keys if k not in ("target", own)] + ["target"]
     arrays = demo_observations(ds, keys)
-    return PolicyData({k: arrays[k] for k in keys}, arrays["action"], arrays["episode"])
+    observations, key = {k: arrays[k] for k in keys}, None
+    if features is not None:
+        full = open_demos(ds.path)
+        if not np.array_equal(ds.episode_indices, np.arange(ds.num_episodes)):
+            full = ds
+        source = {"env_id": full.env_id, "image_size": list(full.image_size),
+                  "episodes": full.num_episodes, "steps": full.num_steps,
+                  "seeds": full.episode_seeds.tolist()}
+        entry = cached_features(features, lambda: (e.rgb[:e.num_steps] for e in full.episodes()),
+                                full.num_steps, cache or ds.path / "feature_cache",
+                                encoding["encoder"], source, progress)
+        observations[own], key = entry.features[:len(arrays["action"])], entry.key
+    return PolicyData(observations, arrays["action"], arrays["episode"]), key
+
+
+def save_encoding(out: Path, encoding: dict[str, Any] | None) -> None:
+    """``encoding.json`` in each saved policy folder of a run, so one evaluates alone."""
+    from slot_repr.checkpoint import write_json
+
+    for folder in (out / "best", out / "final"):
+        if encoding is not None and folder.is_dir():
+            write_json(folder / ENCODING_FILE, encoding)
+
+
+def find_encoding(spec: str) -> dict[str, Any] | None:
+    """The encoding record beside a policy: its ``encoding.json``, or its run's ``run.json``."""
+    folder = Path(spec)
+    for path in (folder / ENCODING_FILE, folder / "best" / ENCODING_FILE):
+        if path.is_file():
+            return json.loads(path.read_text())
+    for run in (folder / "run.json", folder.parent / "run.json"):
+        if run.is_file():
+            return json.loads(run.read_text()).get("encoding")
+    return None
 
 
 def make_env(env_id: str, image_size: tuple[int, int] | None, keys: tuple[str, ...],
@@ -103,24 +202,38 @@ STATE_ONLY_IMAGE_SIZE = (64, 128)
 
 
 def load_predictor(spec: str, device: str = "cpu", sampler: SamplerConfig | None = None):
-    """``oracle``, ``random`` or a policy (run folder or saved policy folder), and the
-    observation keys and image size its env must give."""
+    """``oracle``, ``random`` or a policy (run folder or saved policy folder), the
+    observation keys and image size its env must give, whether it is the oracle, and the
+    FrozenFeatures that add its encoder's features (None for the others)."""
     if spec == ORACLE:
-        return ObservationActionPolicy(), (), STATE_ONLY_IMAGE_SIZE, True
+        return ObservationActionPolicy(), (), STATE_ONLY_IMAGE_SIZE, True, None
     if spec == RANDOM:
         return RandomPolicy(gym.spaces.Box(-0.1, 0.1, (2,), np.float32)), (), \
-            STATE_ONLY_IMAGE_SIZE, False
+            STATE_ONLY_IMAGE_SIZE, False, None
     policy = load_run_policy(spec, device=device, sampler=sampler)
     size = policy.config.image_size or STATE_ONLY_IMAGE_SIZE
-    return policy, policy.config.keys, size, False
+    outputs = {output for output, _ in ENCODED.values()}
+    reads = [i.key for i in policy.config.images if i.key in outputs]
+    if not reads:
+        return policy, policy.config.keys, size, False, None
+    encoding = find_encoding(spec)
+    if encoding is None:
+        raise ValueError(f"{spec} reads {reads[0]} but has no {ENCODING_FILE} (nor a run.json "
+                         f"with its encoding) naming its encoder")
+    features = frozen_features(encoding, device)
+    return policy, policy.config.keys, tuple(encoding["frame_size"]), False, features
 
 
 class Evaluator:
     """Rollouts of one env kind in worker processes, kept open across evaluations."""
 
     def __init__(self, env_id: str, image_size, keys: tuple[str, ...], oracle: bool,
-                 workers: int):
-        self.envs = make_vector_env([env_factory(env_id, image_size, keys, oracle)] * workers)
+                 workers: int, features: FrozenFeatures | None = None):
+        own = features.key if features is not None else None
+        self.envs = make_vector_env([env_factory(env_id, image_size, tuple(
+            k for k in keys if k != own), oracle)] * workers)
+        if features is not None:  # one batched encoding of all the envs' frames, here
+            self.envs = FeatureWrapper(self.envs, features)
 
     def __call__(self, predictor, seeds: list[int], record: int = 0, on_episode=None):
         return evaluate(predictor, self.envs, seeds, record=record, on_episode=on_episode)

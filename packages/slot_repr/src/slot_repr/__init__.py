@@ -3,7 +3,9 @@
 Slot Attention with learnable fixed slots (:class:`SlotAttentionAutoEncoder`), the
 autoencoder and MoCo v2 baselines, their training (:mod:`slot_repr.training`), FG-ARI
 (:mod:`slot_repr.metrics`), safetensors checkpoints (:func:`load_encoder`) and frozen-encoder
-observation wrappers (:mod:`slot_repr.wrappers`; SB3 extractor in :mod:`slot_repr.sb3`).
+observation wrappers (:mod:`slot_repr.wrappers`; SB3 extractor in :mod:`slot_repr.sb3`), their
+encoding without an env (:class:`FrozenFeatures`) and a disk cache of a dataset's features
+(:mod:`slot_repr.feature_cache`).
 """
 
 from slot_repr.autoencoder import AutoencoderConfig, ConvAutoencoder
@@ -14,6 +16,7 @@ from slot_repr.slot_attention import SlotAttention
 from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder, SlotAttentionConfig
 from slot_repr.wrappers import (
     AutoencoderFeatureWrapper,
+    FrozenFeatures,
     GTSegmentationWrapper,
     MoCoFeatureWrapper,
     SlotFeatureWrapper,
@@ -23,7 +26,8 @@ from slot_repr.wrappers import (
 __version__ = "0.1.0"
 __all__ = [
     "AutoencoderConfig", "AutoencoderFeatureWrapper", "CheckpointError", "ConvAutoencoder",
-    "GTSegmentationWrapper", "MoCo", "MoCoConfig", "MoCoFeatureWrapper", "SlotAttention",
-    "SlotAttentionAutoEncoder", "SlotAttentionConfig", "SlotFeatureWrapper", "SlotMaskWrapper",
+    "FrozenFeatures", "GTSegmentationWrapper", "MoCo", "MoCoConfig", "MoCoFeatureWrapper",
+    "SlotAttention", "SlotAttentionAutoEncoder", "SlotAttentionConfig", "SlotFeatureWrapper",
+    "SlotMaskWrapper",
     "adjusted_rand_index", "fg_ari", "load_encoder", "save_checkpoint", "__version__",
 ]

@@ -16,6 +16,11 @@ bilinearly to the frame, ``(h, w)`` to that size, ``"native"`` keeps the encoder
 size (phi(I) at the model's resolution: far smaller than a 180x320x64 float32 map, 14 MB).
 With ``concat_rgb=True`` the feature wrappers put ``[rgb / 255, features]`` (``3 + C``
 channels, the frame area-resized to ``(h, w)`` when it differs) under the key instead.
+``dtype=np.float16`` gives float16 values (what :mod:`slot_repr.feature_cache` stores).
+
+The encoding itself is :class:`FrozenFeatures`, usable without an env:
+``FrozenFeatures("slot_features", encoder, frame_size)(frames)`` is what the wrapper adds for
+those frames; :class:`FeatureWrapper` (and its vector twin) add what a built one computes.
 
 Vector envs: as in Gymnasium (``gymnasium.wrappers.vector.NormalizeObservation``), the
 ``gymnasium.vector.VectorEnv`` twins carry the same names in :mod:`slot_repr.wrappers.vector`
@@ -98,51 +103,129 @@ def _masks(model: nn.Module, x: torch.Tensor) -> torch.Tensor:
     return model.masks(x)
 
 
-class _EncoderWrapper:
-    """Shared body of the single-env and vector wrappers: the added space and the encoding."""
+OUTPUTS: dict[str, _EncoderOutput] = {o.key: o for o in (
+    _EncoderOutput("slot_features", SlotAttentionAutoEncoder, _features),
+    _EncoderOutput("slot_masks", SlotAttentionAutoEncoder, _masks, masks=True),
+    _EncoderOutput("ae_features", ConvAutoencoder, _features),
+    _EncoderOutput("moco_features", MoCo, _features),
+)}
+"""The encoder outputs a wrapper can add, by observation key."""
 
-    output: _EncoderOutput
 
-    def _setup(self, single: gym.Space, encoder: nn.Module, concat_rgb: bool,
-               feature_size: FeatureSize, device: str, batch_size: int) -> spaces.Dict:
+class FrozenFeatures:
+    """What a frozen-encoder wrapper adds, as a function of uint8 frames, usable without an env
+    (to encode a dataset once, :mod:`slot_repr.feature_cache`); the wrappers call one.
+
+    ``features(frames [N, H, W, 3] uint8) -> [N, C, h, w]`` of ``dtype``, with ``features.key``
+    the observation key and ``features.space`` the Box of one value.
+
+    Args:
+        output: the key of the output (``slot_features``, ``slot_masks``, ``ae_features``,
+            ``moco_features``, see :data:`OUTPUTS`).
+        encoder: a frozen model of the kind the output needs (:func:`slot_repr.load_encoder`).
+        frame_size: ``(H, W)`` of the frames it is given.
+        feature_size: ``None`` (the frame's size), ``(h, w)``, or ``"native"`` (the
+            encoder's own map size).
+        concat_rgb: ``[rgb / 255, features]`` (the frame area-resized to ``(h, w)``).
+        device: where the encoder runs ("auto": CUDA when present).
+        batch_size: frames per encoder call.
+        dtype: of the values: float32, or float16 (what a feature cache stores, so values
+            computed in an env equal the cached ones).
+    """
+
+    def __init__(self, output: str, encoder: nn.Module, frame_size: tuple[int, int],
+                 feature_size: FeatureSize = None, concat_rgb: bool = False,
+                 device: str = "auto", batch_size: int = 64, dtype: Any = np.float32):
+        if isinstance(output, _EncoderOutput):
+            output = output.key
+        if output not in OUTPUTS:
+            raise ValueError(f"output must be one of {sorted(OUTPUTS)}, got {output!r}")
+        self.output = OUTPUTS[output]
         if concat_rgb and self.output.masks:
             raise ValueError("concat_rgb applies to feature maps, not to [K, H, W] masks")
-        rgb = _rgb_space(single)
-        self._size = _output_size(feature_size, rgb.shape[-3:-1])
+        self.dtype = np.dtype(dtype)
+        if self.dtype not in (np.float32, np.float16):
+            raise ValueError(f"dtype must be float32 or float16, got {dtype!r}")
+        self.key = self.output.key
+        self.frame_size = (int(frame_size[0]), int(frame_size[1]))
+        self.feature_size = feature_size
+        self.concat_rgb = bool(concat_rgb)
+        self._size = _output_size(feature_size, self.frame_size)
         self._encoding = FrozenEncoding(encoder, self.output.required, device, batch_size)
-        self._concat = concat_rgb
-        probe = self._encode(np.zeros((1, *rgb.shape[-3:]), np.uint8))[0]
+        probe = self(np.zeros((1, *self.frame_size, 3), np.uint8))[0]
         low, high = (0.0, 1.0) if self.output.masks else (-np.inf, np.inf)
-        added = spaces.Box(low, high, probe.shape, np.float32)
-        return spaces.Dict({**single.spaces, self.output.key: added})
+        self.space = spaces.Box(low, high, probe.shape, self.dtype)
+
+    def settings(self) -> dict[str, Any]:
+        """What decides the values besides the encoder's weights (JSON-able)."""
+        size = self.feature_size
+        return {"output": self.key, "frame_size": list(self.frame_size),
+                "feature_size": list(size) if isinstance(size, tuple | list) else size,
+                "concat_rgb": self.concat_rgb, "dtype": self.dtype.name}
 
     def _read(self, model: nn.Module, x: torch.Tensor, _frame: tuple[int, int]) -> torch.Tensor:
         return _resize(self.output.read(model, x), self._size)
 
-    def _encode(self, rgb: np.ndarray) -> np.ndarray:
-        """uint8 frames ``[N, H, W, 3]`` to the added value ``[N, C, h, w]`` float32."""
+    def __call__(self, rgb: np.ndarray) -> np.ndarray:
+        """uint8 frames ``[N, H, W, 3]`` to ``[N, C, h, w]`` of ``dtype``."""
+        rgb = np.asarray(rgb)
+        if rgb.dtype != np.uint8 or rgb.ndim != 4 or rgb.shape[1:] != (*self.frame_size, 3):
+            raise ValueError(f"frames must be uint8 [N, {self.frame_size[0]}, "
+                             f"{self.frame_size[1]}, 3], got {rgb.dtype} {list(rgb.shape)}")
         out = self._encoding(rgb, self._read)
-        if self._concat:
+        if self.concat_rgb:
             frames = torch.from_numpy(np.ascontiguousarray(rgb)).permute(0, 3, 1, 2).float()
             frames = frames / 255.0
             if frames.shape[-2:] != out.shape[-2:]:
                 frames = F.interpolate(frames, size=out.shape[-2:], mode="area")
             out = np.concatenate([frames.numpy(), out], axis=1)
-        return out
+        return out.astype(self.dtype, copy=False)
+
+
+class _EncoderWrapper:
+    """Shared body of the single-env and vector wrappers: the added space and the encoding."""
+
+    output: _EncoderOutput
+
+    def _setup(self, single: gym.Space, encoder: nn.Module | FrozenFeatures, concat_rgb: bool,
+               feature_size: FeatureSize, device: str, batch_size: int,
+               dtype: Any = np.float32) -> spaces.Dict:
+        rgb = _rgb_space(single)
+        if isinstance(encoder, FrozenFeatures):
+            self.features = encoder
+            own = getattr(type(self), "output", None)
+            if own is not None and own.key != encoder.key:
+                raise ValueError(f"{type(self).__name__} adds {own.key!r}; the features "
+                                 f"given compute {encoder.key!r}")
+            if encoder.frame_size != tuple(rgb.shape[-3:-1]):
+                raise ValueError(f"the features encode frames of {encoder.frame_size}, the "
+                                 f"env gives {tuple(rgb.shape[-3:-1])}")
+        else:
+            self.features = FrozenFeatures(self.output, encoder, rgb.shape[-3:-1],
+                                           feature_size, concat_rgb, device, batch_size, dtype)
+        self.output = self.features.output
+        return spaces.Dict({**single.spaces, self.output.key: self.features.space})
+
+    def _encode(self, rgb: np.ndarray) -> np.ndarray:
+        """uint8 frames ``[N, H, W, 3]`` to the added value ``[N, C, h, w]``."""
+        return self.features(rgb)
 
 
 class _SingleEncoderWrapper(_EncoderWrapper, gym.ObservationWrapper):
-    def __init__(self, env: gym.Env, encoder: nn.Module, concat_rgb: bool = False,
-                 feature_size: FeatureSize = None, device: str = "auto", batch_size: int = 64):
+    def __init__(self, env: gym.Env, encoder: nn.Module | FrozenFeatures,
+                 concat_rgb: bool = False, feature_size: FeatureSize = None,
+                 device: str = "auto", batch_size: int = 64, dtype: Any = np.float32):
         """Args:
             env: an env with a Dict observation holding ``rgb`` (for a VectorEnv, the class
                 of the same name in :mod:`slot_repr.wrappers.vector`).
-            encoder: a frozen model of the right kind (:func:`slot_repr.load_encoder`).
+            encoder: a frozen model of the right kind (:func:`slot_repr.load_encoder`), or a
+                built :class:`FrozenFeatures` (then the other arguments are ignored).
             concat_rgb: put ``[rgb / 255, features]`` under the key.
             feature_size: ``None`` (the frame's size), ``(h, w)``, or ``"native"`` (the
                 encoder's own map size).
             device: where the encoder runs ("auto": CUDA when present).
             batch_size: frames per encoder call.
+            dtype: float32 (default) or float16 values.
         """
         if isinstance(env, gym.vector.VectorEnv):
             name = type(self).__name__
@@ -150,35 +233,44 @@ class _SingleEncoderWrapper(_EncoderWrapper, gym.ObservationWrapper):
                             f"slot_repr.wrappers.vector.{name}")
         gym.ObservationWrapper.__init__(self, env)
         self.observation_space = self._setup(env.observation_space, encoder, concat_rgb,
-                                             feature_size, device, batch_size)
+                                             feature_size, device, batch_size, dtype)
 
     def observation(self, observation):
         return {**observation,
                 self.output.key: self._encode(np.asarray(observation["rgb"])[None])[0]}
 
 
+class FeatureWrapper(_SingleEncoderWrapper):
+    """Add what a built :class:`FrozenFeatures` computes, under its key."""
+
+    def __init__(self, env: gym.Env, features: FrozenFeatures):
+        if not isinstance(features, FrozenFeatures):
+            raise TypeError(f"features must be a FrozenFeatures, got {type(features).__name__}")
+        super().__init__(env, features)
+
+
 class SlotFeatureWrapper(_SingleEncoderWrapper):
     """Add phi(I) of a frozen Slot Attention encoder, ``slot_features [C, h, w]``."""
 
-    output = _EncoderOutput("slot_features", SlotAttentionAutoEncoder, _features)
+    output = OUTPUTS["slot_features"]
 
 
 class SlotMaskWrapper(_SingleEncoderWrapper):
     """Add the K slot masks of a frozen Slot Attention autoencoder, ``slot_masks [K, h, w]``."""
 
-    output = _EncoderOutput("slot_masks", SlotAttentionAutoEncoder, _masks, masks=True)
+    output = OUTPUTS["slot_masks"]
 
 
 class AutoencoderFeatureWrapper(_SingleEncoderWrapper):
     """Add phi(I) of a frozen autoencoder, ``ae_features [C, h, w]``."""
 
-    output = _EncoderOutput("ae_features", ConvAutoencoder, _features)
+    output = OUTPUTS["ae_features"]
 
 
 class MoCoFeatureWrapper(_SingleEncoderWrapper):
     """Add phi(I) of a frozen MoCo query encoder, ``moco_features [C, h, w]``."""
 
-    output = _EncoderOutput("moco_features", MoCo, _features)
+    output = OUTPUTS["moco_features"]
 
 
 class GTSegmentationWrapper(gym.Wrapper):
@@ -221,5 +313,6 @@ class GTSegmentationWrapper(gym.Wrapper):
 
 from slot_repr.wrappers import vector  # noqa: E402  (as gymnasium.wrappers.vector)
 
-__all__ = ["AutoencoderFeatureWrapper", "FeatureSize", "GTSegmentationWrapper",
-           "MoCoFeatureWrapper", "SlotFeatureWrapper", "SlotMaskWrapper", "vector"]
+__all__ = ["OUTPUTS", "AutoencoderFeatureWrapper", "FeatureSize", "FeatureWrapper",
+           "FrozenFeatures", "GTSegmentationWrapper", "MoCoFeatureWrapper", "SlotFeatureWrapper",
+           "SlotMaskWrapper", "vector"]

@@ -13,17 +13,20 @@ envs = slot_repr.wrappers.vector.SlotFeatureWrapper(envs, load_encoder(run))
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 from torch import nn
 
 from slot_repr import wrappers
-from slot_repr.wrappers import FeatureSize, _EncoderWrapper
+from slot_repr.wrappers import FeatureSize, FrozenFeatures, _EncoderWrapper
 
 
 class _VectorEncoderWrapper(_EncoderWrapper, gym.vector.VectorObservationWrapper):
-    def __init__(self, env: gym.vector.VectorEnv, encoder: nn.Module, concat_rgb: bool = False,
-                 feature_size: FeatureSize = None, device: str = "auto", batch_size: int = 64):
+    def __init__(self, env: gym.vector.VectorEnv, encoder: nn.Module | FrozenFeatures,
+                 concat_rgb: bool = False, feature_size: FeatureSize = None,
+                 device: str = "auto", batch_size: int = 64, dtype: Any = np.float32):
         """Args: as the single-env twin's; ``env`` is a VectorEnv."""
         if not isinstance(env, gym.vector.VectorEnv):
             name = type(self).__name__
@@ -31,13 +34,23 @@ class _VectorEncoderWrapper(_EncoderWrapper, gym.vector.VectorObservationWrapper
                             f"use slot_repr.wrappers.{name}")
         gym.vector.VectorObservationWrapper.__init__(self, env)
         self.single_observation_space = self._setup(
-            env.single_observation_space, encoder, concat_rgb, feature_size, device, batch_size)
+            env.single_observation_space, encoder, concat_rgb, feature_size, device, batch_size,
+            dtype)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space,
                                                               env.num_envs)
 
     def observations(self, observations):
         return {**observations,
                 self.output.key: self._encode(np.asarray(observations["rgb"]))}
+
+
+class FeatureWrapper(_VectorEncoderWrapper):
+    """Add what a built :class:`~slot_repr.wrappers.FrozenFeatures` computes, ``[N, ...]``."""
+
+    def __init__(self, env: gym.vector.VectorEnv, features: FrozenFeatures):
+        if not isinstance(features, FrozenFeatures):
+            raise TypeError(f"features must be a FrozenFeatures, got {type(features).__name__}")
+        super().__init__(env, features)
 
 
 class SlotFeatureWrapper(_VectorEncoderWrapper):
@@ -64,5 +77,5 @@ class MoCoFeatureWrapper(_VectorEncoderWrapper):
     output = wrappers.MoCoFeatureWrapper.output
 
 
-__all__ = ["AutoencoderFeatureWrapper", "MoCoFeatureWrapper", "SlotFeatureWrapper",
-           "SlotMaskWrapper"]
+__all__ = ["AutoencoderFeatureWrapper", "FeatureWrapper", "MoCoFeatureWrapper",
+           "SlotFeatureWrapper", "SlotMaskWrapper"]

@@ -1,0 +1,161 @@
+"""A disk cache of a frozen encoder's features of a whole dataset, computed once.
+
+Layout: ``<cache_dir>/<key>.npy`` (float16 ``[N, C, h, w]``, what
+:class:`~slot_repr.wrappers.FrozenFeatures` with ``dtype=float16`` computes) and
+``<cache_dir>/<key>.json`` beside it (shape, dtype, sha256 of the ``.npy`` file, the encoding
+settings, the encoder's path and digest, the frames' source). The key is a hash of
+
+- the encoder checkpoint's bytes (:func:`encoder_digest`: ``model.safetensors`` and the model
+  name and config of ``config.json``), so retraining or replacing a checkpoint gives a new key,
+- the encoding settings (:meth:`FrozenFeatures.settings`: output, frame size, feature size,
+  ``concat_rgb``, dtype),
+- the caller's ``source``, what identifies the frames (e.g. a dataset's env, episode count,
+  steps and seeds), so one cache folder can serve several datasets.
+
+An entry is written to a temporary private to the process and renamed into place, the
+``.npy`` before its ``.json``, so a reader sees a whole entry or none. An entry whose ``.npy``
+is missing, truncated or differs from its recorded sha256, or whose ``.json`` is corrupt, is
+computed again (and replaced). Old entries are never reused for a new key nor removed.
+
+A policy evaluated in an env must see the same values: wrap the env with the same
+``FrozenFeatures`` (float16), :class:`slot_repr.wrappers.FeatureWrapper`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import threading
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slot_repr.checkpoint import MODEL_FILE, read_config, resolve_checkpoint, write_json
+from slot_repr.wrappers import FrozenFeatures
+
+CACHE_VERSION = 1
+logger = logging.getLogger(__name__)
+
+
+def _sha256_file(path: Path, h: Any = None) -> str:
+    h = h or hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 22):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def encoder_digest(path: str | Path) -> str:
+    """sha256 of a checkpoint (or a run folder's latest one): its weights file's bytes and
+    its model name and config."""
+    checkpoint = resolve_checkpoint(path)
+    config = read_config(checkpoint)
+    h = hashlib.sha256(json.dumps({"model": config["model"],
+                                   "model_config": config.get("model_config")},
+                                  sort_keys=True).encode())
+    return _sha256_file(checkpoint / MODEL_FILE, h)
+
+
+def cache_key(digest: str, settings: dict[str, Any], source: dict[str, Any] | None = None
+              ) -> str:
+    """The entry name of an encoder digest, encoding settings and frame source."""
+    text = json.dumps({"version": CACHE_VERSION, "encoder": digest, "settings": settings,
+                       "source": source or {}}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+@dataclass
+class CachedFeatures:
+    """A cache entry: ``features`` is ``[N, C, h, w]`` float16, memory-mapped read-only."""
+
+    key: str
+    path: Path
+    features: np.ndarray
+    computed: bool
+    """True when this call encoded the frames (a miss), False on a hit."""
+
+
+def _check_entry(npy: Path, meta_path: Path, shape: tuple[int, ...]) -> str | None:
+    """Why the entry cannot be used (None: it can)."""
+    if not (npy.is_file() and meta_path.is_file()):
+        return "missing"
+    try:
+        meta = json.loads(meta_path.read_text())
+        recorded = tuple(meta["shape"]), meta["dtype"], meta["sha256"]
+    except (ValueError, KeyError, TypeError) as e:
+        return f"{meta_path.name} is corrupt ({e})"
+    if recorded[:2] != (shape, "float16"):
+        return f"it holds {recorded[1]} {list(recorded[0])}, expected float16 {list(shape)}"
+    if _sha256_file(npy) != recorded[2]:
+        return f"{npy.name} is truncated or corrupt (its sha256 differs from the record)"
+    return None
+
+
+def cached_features(features: FrozenFeatures, frames: Callable[[], Iterable[np.ndarray]],
+                    num_frames: int, cache_dir: str | Path, encoder_path: str | Path,
+                    source: dict[str, Any] | None = None,
+                    progress: Callable[[int], None] | None = None) -> CachedFeatures:
+    """The features of ``num_frames`` frames, from the cache or encoded and stored there.
+
+    Args:
+        features: the encoding, built with ``dtype=np.float16`` from the encoder at
+            ``encoder_path``.
+        frames: called on a miss; yields uint8 chunks ``[n, H, W, 3]`` (e.g. one per episode)
+            totalling ``num_frames``, always in the same order.
+        cache_dir: the cache folder (created when missing).
+        encoder_path: the checkpoint (or run folder) the encoder was loaded from; its bytes
+            are part of the key.
+        source: JSON-able identity of the frames, part of the key.
+        progress: called with the frames encoded by each chunk.
+    """
+    if features.dtype != np.float16:
+        raise ValueError(f"a feature cache stores float16; build the FrozenFeatures with "
+                         f"dtype=np.float16, got {features.dtype}")
+    digest = encoder_digest(encoder_path)
+    key = cache_key(digest, features.settings(), source)
+    cache_dir = Path(cache_dir)
+    npy, meta_path = cache_dir / f"{key}.npy", cache_dir / f"{key}.json"
+    shape = (int(num_frames), *features.space.shape)
+    problem = _check_entry(npy, meta_path, shape)
+    if problem is None:
+        return CachedFeatures(key, npy, np.load(npy, mmap_mode="r"), False)
+    if problem != "missing":
+        logger.warning("feature cache entry %s is unusable (%s): computing it again", npy,
+                       problem)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    tmp = cache_dir / f".{key}.npy.{os.getpid()}.{threading.get_ident()}.tmp"
+    try:
+        out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=shape)
+        start = 0
+        for chunk in frames():
+            n = len(chunk)
+            if start + n > shape[0]:
+                raise ValueError(f"frames() yielded more than num_frames={num_frames} frames")
+            out[start:start + n] = features(chunk)
+            start += n
+            if progress is not None:
+                progress(n)
+        if start != shape[0]:
+            raise ValueError(f"frames() yielded {start} frames, num_frames={num_frames}")
+        out.flush()
+        del out
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        sha = _sha256_file(tmp)
+        os.replace(tmp, npy)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    write_json(meta_path, {"version": CACHE_VERSION, "key": key, "shape": list(shape),
+                           "dtype": "float16", "sha256": sha, "settings": features.settings(),
+                           "encoder": {"path": str(encoder_path), "sha256": digest},
+                           "source": source or {}})
+    return CachedFeatures(key, npy, np.load(npy, mmap_mode="r"), True)
+
+
+__all__ = ["CACHE_VERSION", "CachedFeatures", "cache_key", "cached_features", "encoder_digest"]

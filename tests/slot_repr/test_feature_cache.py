@@ -1,0 +1,153 @@
+"""slot_repr.feature_cache: one float16 entry per (encoder bytes, settings, source); hits,
+misses, corrupt entries recomputed, and the env-side wrapper giving the cached values."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+
+from slot_repr import SlotAttentionAutoEncoder, SlotAttentionConfig, load_encoder, save_checkpoint
+from slot_repr.feature_cache import cached_features, encoder_digest
+from slot_repr.wrappers import FrozenFeatures, vector
+
+FRAME = (16, 32)
+
+
+def _save(path, seed=0):
+    torch.manual_seed(seed)
+    model = SlotAttentionAutoEncoder(SlotAttentionConfig(
+        image_size=(8, 16), num_slots=2, channels=4, slot_dim=4, mlp_hidden=4,
+        decoder_grid=(4, 8), decoder_channels=4))
+    save_checkpoint(path, model, step=0)
+    return path
+
+
+@pytest.fixture
+def encoder_dir(tmp_path):
+    return _save(tmp_path / "enc")
+
+
+@pytest.fixture
+def frames():
+    return np.random.default_rng(0).integers(0, 256, (50, *FRAME, 3), dtype=np.uint8)
+
+
+def _features(path, **kwargs):
+    return FrozenFeatures("slot_features", load_encoder(path), FRAME, device="cpu",
+                          dtype=np.float16, **{"feature_size": (4, 8), **kwargs})
+
+
+def _cache(features, frames, cache, encoder, source=None):
+    calls = []
+
+    def chunks():  # episode-like chunks of uneven lengths
+        calls.append(1)
+        return (frames[a:b] for a, b in ((0, 7), (7, 30), (30, len(frames))))
+
+    entry = cached_features(features, chunks, len(frames), cache, encoder, source)
+    assert entry.computed == bool(calls)
+    return entry
+
+
+def test_a_miss_encodes_and_a_hit_reads_the_same_values(encoder_dir, frames, tmp_path):
+    features = _features(encoder_dir)
+    first = _cache(features, frames, tmp_path / "cache", encoder_dir)
+    assert first.computed and first.features.dtype == np.float16
+    assert first.features.shape == (50, 4, 4, 8)
+    np.testing.assert_array_equal(first.features, features(frames))
+    again = _cache(_features(encoder_dir), frames, tmp_path / "cache", encoder_dir)
+    assert not again.computed and again.key == first.key
+    np.testing.assert_array_equal(again.features, first.features)
+    meta = json.loads((tmp_path / "cache" / f"{first.key}.json").read_text())
+    assert meta["shape"] == [50, 4, 4, 8] and meta["dtype"] == "float16"
+    assert meta["encoder"]["sha256"] == encoder_digest(encoder_dir)
+    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == [
+        f"{first.key}.json", f"{first.key}.npy"]  # no temporary left
+
+
+def test_changed_checkpoint_bytes_settings_or_source_give_new_keys(encoder_dir, frames,
+                                                                   tmp_path):
+    cache = tmp_path / "cache"
+    base = _cache(_features(encoder_dir), frames, cache, encoder_dir)
+    keys = {base.key}
+    for features, source in ((_features(encoder_dir, feature_size="native"), None),
+                             (_features(encoder_dir, concat_rgb=True), None),
+                             (_features(encoder_dir), {"episodes": 3})):
+        entry = _cache(features, frames, cache, encoder_dir, source)
+        assert entry.computed and entry.key not in keys
+        keys.add(entry.key)
+    _save(encoder_dir, seed=1)  # retrained in place: same path, other bytes
+    changed = _cache(_features(encoder_dir), frames, cache, encoder_dir)
+    assert changed.computed and changed.key not in keys
+    assert not np.array_equal(changed.features, base.features)
+    assert (cache / f"{base.key}.npy").is_file()  # the old entry stays, unused
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "json", "remove_npy"])
+def test_a_damaged_entry_is_computed_again(encoder_dir, frames, tmp_path, damage):
+    cache = tmp_path / "cache"
+    first = _cache(_features(encoder_dir), frames, cache, encoder_dir)
+    expected = np.array(first.features)
+    npy, meta = cache / f"{first.key}.npy", cache / f"{first.key}.json"
+    del first
+    data = npy.read_bytes()
+    if damage == "truncate":
+        npy.write_bytes(data[:len(data) // 2])
+    elif damage == "flip":
+        npy.write_bytes(data[:-1] + bytes([data[-1] ^ 1]))
+    elif damage == "json":
+        meta.write_text(meta.read_text()[:20])
+    else:
+        npy.unlink()
+    again = _cache(_features(encoder_dir), frames, cache, encoder_dir)
+    assert again.computed
+    np.testing.assert_array_equal(again.features, expected)
+    assert not _cache(_features(encoder_dir), frames, cache, encoder_dir).computed
+
+
+def test_bad_calls_leave_nothing_behind(encoder_dir, frames, tmp_path):
+    cache = tmp_path / "cache"
+    with pytest.raises(ValueError, match="yielded 50 frames, num_frames=51"):
+        cached_features(_features(encoder_dir), lambda: [frames], 51, cache, encoder_dir)
+    assert list(cache.iterdir()) == []
+    f32 = FrozenFeatures("slot_features", load_encoder(encoder_dir), FRAME, device="cpu")
+    with pytest.raises(ValueError, match="dtype=np.float16"):
+        cached_features(f32, lambda: [frames], 50, cache, encoder_dir)
+
+
+class ReplayEnv(gym.Env):
+    """Gives the frames of a list, one per step."""
+
+    def __init__(self, frames):
+        self.frames = frames
+        self.observation_space = spaces.Dict({
+            "rgb": spaces.Box(0, 255, frames.shape[1:], np.uint8), "target": spaces.Discrete(2)})
+        self.action_space = spaces.Box(-1, 1, (2,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        self.t = 0
+        return {"rgb": self.frames[0], "target": 0}, {}
+
+    def step(self, action):
+        self.t += 1
+        return {"rgb": self.frames[self.t], "target": 0}, 0.0, False, False, {}
+
+
+def test_the_env_side_wrapper_adds_the_cached_values(encoder_dir, frames, tmp_path):
+    """A frame encoded in a vector env (batches of 2) equals its cached float16 value
+    (encoded in chunks of 7, 23 and 20)."""
+    entry = _cache(_features(encoder_dir, concat_rgb=True), frames, tmp_path / "c", encoder_dir)
+    halves = (frames[:25], frames[25:])
+    envs = vector.FeatureWrapper(
+        gym.vector.SyncVectorEnv([lambda f=f: ReplayEnv(f) for f in halves]),
+        _features(encoder_dir, concat_rgb=True))
+    assert envs.single_observation_space["slot_features"].dtype == np.float16
+    obs, _ = envs.reset()
+    got = [obs["slot_features"]]
+    for _ in range(24):
+        got.append(envs.step(np.zeros((2, 2), np.float32))[0]["slot_features"])
+    got = np.stack(got, 1)  # [env, step, ...]
+    np.testing.assert_array_equal(np.concatenate(got), entry.features)

@@ -1,0 +1,164 @@
+"""train_policy.py / eval_policy.py on frozen-encoder features (slot, rgb+slot, ae, rgb+ae,
+moco): one float16 encoding for the dataset's cache and the env, end to end."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+
+from push_env.collect import CollectConfig, collect
+from push_env.data import open_demos
+from slot_repr import SlotAttentionAutoEncoder, SlotAttentionConfig, save_checkpoint
+from slot_repr.wrappers.vector import FeatureWrapper
+
+TOOLS = Path(__file__).resolve().parents[2] / "tools"
+if str(TOOLS) not in sys.path:  # as conftest does, whichever conftest module is imported
+    sys.path.insert(0, str(TOOLS))
+import _policy_inputs as pi  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    out = tmp_path_factory.mktemp("frozen") / "bp1"
+    collect(CollectConfig(env="BlockPush1-v0", num_episodes=4, image_size=(32, 64), out=out))
+    return out
+
+
+@pytest.fixture(scope="module")
+def encoder(tmp_path_factory):
+    torch.manual_seed(0)
+    model = SlotAttentionAutoEncoder(SlotAttentionConfig(
+        image_size=(16, 32), num_slots=2, channels=4, slot_dim=4, mlp_hidden=4,
+        decoder_grid=(4, 8), decoder_channels=4))
+    path = tmp_path_factory.mktemp("enc") / "slot"
+    save_checkpoint(path, model, step=0)
+    return path
+
+
+def _run(tool, *args, check=True):
+    done = subprocess.run([sys.executable, str(TOOLS / f"{tool}.py"), *map(str, args)],
+                          capture_output=True, text=True, timeout=600)
+    if check:
+        assert done.returncode == 0, done.stderr[-2000:]
+    return done
+
+
+TINY = ("--network.head-width", 16, "--network.encoder-channels", 4, 4, "--train.steps", 3,
+        "--train.batch-size", 4, "--train.counter-examples", 4, "--train.device", "cpu",
+        "--feature-size", 16, 32)
+
+
+def _eval(policy, out, episodes=2, check=True):
+    return _run("eval_policy", "--policy", policy, "--env", "BlockPush1-v0", "--num-episodes",
+                episodes, "--workers", 1, "--videos", 0, "--device", "cpu", "--out", out,
+                check=check)
+
+
+def test_a_slot_policy_trains_and_evaluates_from_its_folder_alone(demos, encoder, tmp_path):
+    out = tmp_path / "slot"
+    _run("train_policy", "--data", demos, "--representation", "slot", "--encoder", encoder,
+         "--out", out, "--eval-episodes", 1, "--train.eval-every", 3, "--eval-workers", 1,
+         *TINY)
+    metrics = [json.loads(s) for s in (out / "metrics.jsonl").read_text().splitlines()]
+    assert any("eval/success_rate" in m for m in metrics)  # rolled out with the features
+    run = json.loads((out / "run.json").read_text())
+    encoding = run["encoding"]
+    assert encoding["output"] == "slot_features" and encoding["feature_size"] == [16, 32]
+    assert (demos / "feature_cache" / f"{encoding['cache_key']}.npy").is_file()
+    assert run["policy"]["images"] == [{"key": "slot_features", "channels": 4, "layout": "chw"}]
+    assert run["policy"]["image_size"] == [16, 32]
+    # the saved policy folder alone: its encoding.json names the encoder
+    alone = tmp_path / "copied"
+    shutil.copytree(out / "best", alone)
+    _eval(alone, tmp_path / "eval")
+    assert json.loads((tmp_path / "eval" / "results.json").read_text())["num_episodes"] == 2
+    # a second run on the same data and encoder reads the cache (same key)
+    _run("train_policy", "--data", demos, "--representation", "slot", "--encoder", encoder,
+         "--out", tmp_path / "again", "--num-episodes", 2, *TINY)
+    again = json.loads((tmp_path / "again" / "run.json").read_text())["encoding"]
+    assert again["cache_key"] == encoding["cache_key"]
+    assert len(list((demos / "feature_cache").glob("*.npy"))) == 1
+    # a missing encoder is named
+    moved = encoder.with_name("moved")
+    encoder.rename(moved)
+    try:
+        missing = _eval(alone, tmp_path / "eval2", check=False)
+    finally:
+        moved.rename(encoder)
+    assert missing.returncode == 2 and f"encoder {encoder} does not exist" in missing.stderr
+
+
+def test_an_encoded_representation_needs_the_encoder(demos, tmp_path):
+    done = _run("train_policy", "--data", demos, "--representation", "rgb+slot", "--out",
+                tmp_path / "x", check=False)
+    assert done.returncode == 2
+    assert "--representation rgb+slot reads a frozen encoder's features: pass --encoder" \
+        in done.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_encoder_kind_and_rgb_concatenation(demos, encoder):
+    ds = open_demos(demos)
+    with pytest.raises(ValueError, match="--representation ae cannot read the encoder"):
+        pi.frozen_features(pi.encoding_record("ae", encoder, ds, (16, 32)), "cpu")
+    record = pi.encoding_record("rgb+slot", encoder, ds, "native")
+    inputs = pi.policy_inputs("rgb+slot", ds, pi.frozen_features(record, "cpu"))
+    assert inputs["images"] == (pi.ImageInput("slot_features", 3 + 4, "chw"),)
+    assert inputs["image_size"] == (16, 32)  # the encoder's own map size
+
+
+class ReplayEnv(gym.Env):
+    """Gives a list of frames, one per step."""
+
+    def __init__(self, frames):
+        self.frames = frames
+        self.observation_space = spaces.Dict({
+            "rgb": spaces.Box(0, 255, frames.shape[1:], np.uint8), "target": spaces.Discrete(1)})
+        self.action_space = spaces.Box(-1, 1, (2,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        self.t = 0
+        return {"rgb": self.frames[0], "target": 0}, {}
+
+    def step(self, action):
+        self.t += 1
+        return {"rgb": self.frames[self.t], "target": 0}, 0.0, False, False, {}
+
+
+@pytest.mark.parametrize("representation", ["slot", "rgb+slot"])
+def test_dataset_frames_encode_in_an_env_as_in_the_cache(demos, encoder, tmp_path,
+                                                         representation):
+    """The training path (policy_data's cache) and the evaluation path (load_predictor's
+    FrozenFeatures around a vector env) give equal float16 values for the same frames."""
+    ds = open_demos(demos)
+    record = pi.encoding_record(representation, encoder, ds, (16, 32))
+    features = pi.frozen_features(record, "cpu")
+    config = pi.PolicyConfig(encoder_channels=(4, 4), **pi.policy_inputs(representation, ds,
+                                                                          features))
+    data, key = pi.policy_data(ds, config, features, record, tmp_path / "cache")
+    cached = data.observations["slot_features"]
+    assert cached.dtype == np.float16 and key is not None
+    # the same steps' frames, replayed through the env-side path of a saved policy
+    folder = tmp_path / "policy"
+    folder.mkdir()
+    (folder / pi.ENCODING_FILE).write_text(json.dumps(record))
+    env_side = pi.frozen_features(pi.find_encoding(str(folder)), "cpu")
+    episodes = list(ds.episodes())[:2]
+    envs = FeatureWrapper(gym.vector.SyncVectorEnv(
+        [lambda e=e: ReplayEnv(e.rgb) for e in episodes]), env_side)
+    steps = min(e.num_steps for e in episodes)
+    obs, _ = envs.reset()
+    got = [obs["slot_features"]]
+    for _ in range(steps - 1):
+        got.append(envs.step(np.zeros((2, 2), np.float32))[0]["slot_features"])
+    got = np.stack(got, 1)
+    start = [0, episodes[0].num_steps]
+    for i in range(2):
+        np.testing.assert_array_equal(got[i], cached[start[i]:start[i] + steps])
