@@ -118,36 +118,19 @@ def test_bad_calls_leave_nothing_behind(encoder_dir, frames, tmp_path):
         cached_features(f32, lambda: [frames], 50, cache, encoder_dir)
 
 
-class ReplayEnv(gym.Env):
-    """Gives the frames of a list, one per step."""
-
-    def __init__(self, frames):
-        self.frames = frames
-        self.observation_space = spaces.Dict({
-            "rgb": spaces.Box(0, 255, frames.shape[1:], np.uint8), "target": spaces.Discrete(2)})
-        self.action_space = spaces.Box(-1, 1, (2,), np.float32)
-
-    def reset(self, *, seed=None, options=None):
-        self.t = 0
-        return {"rgb": self.frames[0], "target": 0}, {}
-
-    def step(self, action):
-        self.t += 1
-        return {"rgb": self.frames[self.t], "target": 0}, 0.0, False, False, {}
-
-
 def test_the_env_side_wrapper_adds_the_cached_values(encoder_dir, frames, tmp_path):
-    """A frame encoded in a vector env (batches of 2) equals its cached float16 value
-    (encoded in chunks of 7, 23 and 20)."""
+    """A frame encoded by a vector env's wrapper (batches of 2) equals its cached float16
+    value (encoded in chunks of 7, 23 and 20); tests/tools replays dataset frames in envs."""
     entry = _cache(_features(encoder_dir, concat_rgb=True), frames, tmp_path / "c", encoder_dir)
-    halves = (frames[:25], frames[25:])
-    envs = vector.FeatureWrapper(
-        gym.vector.SyncVectorEnv([lambda f=f: ReplayEnv(f) for f in halves]),
-        _features(encoder_dir, concat_rgb=True))
-    assert envs.single_observation_space["slot_features"].dtype == np.float16
-    obs, _ = envs.reset()
-    got = [obs["slot_features"]]
-    for _ in range(24):
-        got.append(envs.step(np.zeros((2, 2), np.float32))[0]["slot_features"])
-    got = np.stack(got, 1)  # [env, step, ...]
+    space = spaces.Dict({"rgb": spaces.Box(0, 255, frames.shape[1:], np.uint8)})
+    envs = gym.vector.SyncVectorEnv([lambda: _StaticEnv(space)] * 2)
+    wrapper = vector.FeatureWrapper(envs, _features(encoder_dir, concat_rgb=True))
+    assert wrapper.single_observation_space["slot_features"].dtype == np.float16
+    got = [wrapper.observations({"rgb": frames[i:i + 2]})["slot_features"]
+           for i in range(0, len(frames), 2)]
     np.testing.assert_array_equal(np.concatenate(got), entry.features)
+
+
+class _StaticEnv(gym.Env):
+    def __init__(self, space):
+        self.observation_space, self.action_space = space, spaces.Discrete(1)

@@ -3,7 +3,6 @@ moco): one float16 encoding for the dataset's cache and the env, end to end."""
 
 import json
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -22,6 +21,7 @@ TOOLS = Path(__file__).resolve().parents[2] / "tools"
 if str(TOOLS) not in sys.path:  # as conftest does, whichever conftest module is imported
     sys.path.insert(0, str(TOOLS))
 import _policy_inputs as pi  # noqa: E402
+from test_policy_tools import _run  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -40,14 +40,6 @@ def encoder(tmp_path_factory):
     path = tmp_path_factory.mktemp("enc") / "slot"
     save_checkpoint(path, model, step=0)
     return path
-
-
-def _run(tool, *args, check=True):
-    done = subprocess.run([sys.executable, str(TOOLS / f"{tool}.py"), *map(str, args)],
-                          capture_output=True, text=True, timeout=600)
-    if check:
-        assert done.returncode == 0, done.stderr[-2000:]
-    return done
 
 
 TINY = ("--network.head-width", 16, "--network.encoder-channels", 4, 4, "--train.steps", 3,
