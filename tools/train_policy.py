@@ -56,6 +56,8 @@ class NetworkOptions:
     """ConvMaxpool channels, one [conv, ReLU, maxpool] stage each."""
     state_width: int = 256
     """Width of the state vector's embedding."""
+    state_layers: int = 1
+    """Hidden layers of the state vector's embedding (cheap: once per observation)."""
     history: int = 2
     """Observations per decision."""
     use_effector: bool = False

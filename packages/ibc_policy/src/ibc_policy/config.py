@@ -77,6 +77,9 @@ class PolicyConfig:
     """ConvMaxpool: one [conv 3x3, ReLU, maxpool 2] per entry, then a global average pool."""
     state_width: int = 256
     """Width of the MLP that embeds the state vector (a state-only policy's encoder)."""
+    state_layers: int = 1
+    """Hidden layers of that MLP (it runs once per observation, not per candidate action, so
+    depth here is cheap where depth in the head is not)."""
     head_width: int = 1024
     """Dense ResNet head width (IBC's best: 1024)."""
     head_blocks: int = 1
@@ -88,7 +91,7 @@ class PolicyConfig:
         _check_choice("kind", self.kind, ("ibc", "mse"))
         _check_choice("action_norm", self.action_norm, ("zscore", "minmax"))
         _check_positive(self, "num_targets", "history", "action_dim", "head_width",
-                        "state_width")
+                        "state_width", "state_layers")
         if self.head_blocks < 0:
             raise ValueError(f"head_blocks must be >= 0, got {self.head_blocks}")
         if not self.images and self.state_key is None:

@@ -46,8 +46,12 @@ class ObservationEncoder(nn.Module):
                       if config.images else None)
         self.state = None
         if config.state_key is not None:
-            self.state = nn.Sequential(nn.Linear(t * config.state_dim, config.state_width),
-                                       nn.ReLU())
+            layers: list[nn.Module] = []
+            width = t * config.state_dim
+            for _ in range(config.state_layers):
+                layers += [nn.Linear(width, config.state_width), nn.ReLU()]
+                width = config.state_width
+            self.state = nn.Sequential(*layers)
         self.out_dim = ((self.image.out_dim if self.image is not None else 0)
                         + (config.state_width if self.state is not None else 0)
                         + config.num_targets + (2 * t if config.use_effector else 0))
