@@ -38,6 +38,8 @@ from ibc_policy import (
 )
 from push_env.data import DemoDataset, open_demos
 from push_env.observations import (
+    BLOCK_WIDTH,
+    BLOCKS_OFFSET,
     SEGMENTATION_KEY,
     STATE_KEY,
     GroundTruthObservation,
@@ -104,7 +106,7 @@ def policy_inputs(representation: Representation, ds: DemoDataset,
     common = {"num_targets": n, "image_size": tuple(ds.image_size)}
     if representation == "state":
         return {**common, "images": (), "image_size": None, "state_key": STATE_KEY,
-                "state_dim": state_dim(n)}
+                "state_dim": state_dim(n), "goal_slice": (BLOCKS_OFFSET, BLOCK_WIDTH)}
     if representation in ENCODED:
         c, h, w = features.space.shape
         return {**common, "images": (ImageInput(features.key, c, "chw"),), "image_size": (h, w)}

@@ -58,6 +58,9 @@ class NetworkOptions:
     """Width of the state vector's embedding."""
     state_layers: int = 1
     """Hidden layers of the state vector's embedding (cheap: once per observation)."""
+    goal_object: bool = False
+    """state: also feed the goal block's entries (xy, sin and cos of yaw), gathered by the
+    target, beside the state vector."""
     history: int = 2
     """Observations per decision."""
     use_effector: bool = False
@@ -115,8 +118,11 @@ def main(args: Args) -> None:
     encoding = encoding_record(args.representation, args.encoder, ds,
                                None if args.feature_size == "frame" else args.feature_size)
     features = encoding and frozen_features(encoding, args.train.device)
-    config = PolicyConfig(**vars(args.network),
-                          **policy_inputs(args.representation, ds, features))
+    inputs = policy_inputs(args.representation, ds, features)
+    if not args.network.goal_object:
+        inputs.pop("goal_slice", None)
+    options = {k: v for k, v in vars(args.network).items() if k != "goal_object"}
+    config = PolicyConfig(**options, **inputs)
     with tqdm(desc="encoding", unit="frame", disable=not features) as b:
         data, key = policy_data(ds, config, features, encoding, args.cache, b.update)
     dataset = {"path": str(args.data), "env_id": ds.env_id, "episodes": ds.num_episodes,

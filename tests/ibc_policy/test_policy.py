@@ -206,3 +206,15 @@ def test_bf16_scoring_picks_nearly_the_same_actions(trained):
     bf16.seed(0)
     half, _ = bf16.predict(obs)
     assert half.dtype == np.float32 and np.abs(full - half).max() < 0.01
+
+
+def test_goal_slice_feeds_the_goal_objects_entries_again():
+    from ibc_policy.networks import ObservationEncoder
+    config = state_config(num_targets=2, goal_slice=(0, 2), history=2)
+    encoder = ObservationEncoder(config)
+    state = torch.arange(2 * 2 * 4, dtype=torch.float32).reshape(2, 8)  # [B, T * D]
+    goal = encoder._goal_object(state, torch.tensor([0, 1]))
+    # frame t of row b is state[b, 4t:4t+4]; object k is its entries 2k, 2k+1
+    assert goal.tolist() == [[0, 1, 4, 5], [10, 11, 14, 15]]
+    with pytest.raises(ValueError, match="does not fit"):
+        state_config(num_targets=2, goal_slice=(1, 2))

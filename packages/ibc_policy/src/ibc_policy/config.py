@@ -77,6 +77,10 @@ class PolicyConfig:
     """ConvMaxpool: one [conv 3x3, ReLU, maxpool 2] per entry, then a global average pool."""
     state_width: int = 256
     """Width of the MLP that embeds the state vector (a state-only policy's encoder)."""
+    goal_slice: tuple[int, int] | None = None
+    """(offset, width): the state holds num_targets objects of width entries each from
+    offset on; the goal object's entries (selected by target) are fed again beside the
+    state, so the network need not learn to gate 8 objects by a one-hot. None: off."""
     state_layers: int = 1
     """Hidden layers of that MLP (it runs once per observation, not per candidate action, so
     depth here is cheap where depth in the head is not)."""
@@ -103,6 +107,12 @@ class PolicyConfig:
                              f"(one halving per encoder stage), got {self.image_size}")
         if self.state_key is not None and self.state_dim <= 0:
             raise ValueError(f"state_dim must be > 0 with state_key={self.state_key!r}")
+        if self.goal_slice is not None:
+            offset, width = self.goal_slice
+            if (self.state_key is None or offset < 0 or width < 1
+                    or offset + width * self.num_targets > self.state_dim):
+                raise ValueError(f"goal_slice {self.goal_slice} does not fit "
+                                 f"{self.num_targets} objects into state_dim={self.state_dim}")
         if not (len(self.action_low) == len(self.action_high) == self.action_dim):
             raise ValueError(f"action_low/high must have action_dim={self.action_dim} entries, "
                              f"got {self.action_low} / {self.action_high}")
@@ -136,7 +146,7 @@ class PolicyConfig:
             raise ValueError(f"unknown PolicyConfig fields {unknown}")
         data = dict(data)
         data["images"] = tuple(ImageInput(**i) for i in data.get("images", ()))
-        for key in ("image_size", "action_low", "action_high", "encoder_channels"):
+        for key in ("image_size", "action_low", "action_high", "encoder_channels", "goal_slice"):
             if data.get(key) is not None:
                 data[key] = tuple(data[key])
         return cls(**data)

@@ -47,7 +47,8 @@ class ObservationEncoder(nn.Module):
         self.state = None
         if config.state_key is not None:
             layers: list[nn.Module] = []
-            width = t * config.state_dim
+            goal = config.goal_slice[1] if config.goal_slice else 0
+            width = t * (config.state_dim + goal)
             for _ in range(config.state_layers):
                 layers += [nn.Linear(width, config.state_width), nn.ReLU()]
                 width = config.state_width
@@ -62,12 +63,25 @@ class ObservationEncoder(nn.Module):
         if self.image is not None:
             parts.append(self.image(images))
         if self.state is not None:
+            if self.config.goal_slice is not None:
+                state = torch.cat([state, self._goal_object(state, target)], dim=-1)
             parts.append(self.state(state))
         parts.append(nn.functional.one_hot(target.long(), self.config.num_targets).to(
             parts[0].dtype if parts else torch.float32))
         if self.config.use_effector:
             parts.append(effector)
         return torch.cat(parts, dim=-1)
+
+
+    def _goal_object(self, state: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """The goal object's entries of each frame's state, ``[B, T * width]``."""
+        cfg = self.config
+        offset, width = cfg.goal_slice
+        frames = state.reshape(len(state), cfg.history, cfg.state_dim)
+        objects = frames[..., offset:offset + width * cfg.num_targets].reshape(
+            len(state), cfg.history, cfg.num_targets, width)
+        index = target.long().view(-1, 1, 1, 1).expand(-1, cfg.history, 1, width)
+        return objects.gather(2, index).reshape(len(state), -1)
 
 
 class ResidualBlock(nn.Module):

@@ -33,6 +33,10 @@ DEMO_KEYS = ("rgb", "target", "effector_translation", "effector_target_translati
 """The observation keys :func:`demo_observations` can build."""
 
 
+BLOCKS_OFFSET, BLOCK_WIDTH = 4, 4
+"""Where the blocks start in :func:`state_vector` and the entries of each (x, y, sin, cos)."""
+
+
 def state_dim(num_blocks: int) -> int:
     """Length of :func:`state_vector` for ``num_blocks`` blocks."""
     return 2 + 2 + 4 * num_blocks + 2 + num_blocks
