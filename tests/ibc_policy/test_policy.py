@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import image_config, image_data, state_config, state_data
+from policy_cases import image_config, image_data, state_config, state_data
 
 from ibc_policy import (
     IBCPolicy,

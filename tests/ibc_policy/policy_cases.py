@@ -1,7 +1,6 @@
-"""Tiny synthetic demonstrations for the policy tests (no simulator needed)."""
+"""Tiny synthetic demonstrations and configs for the policy tests (no simulator needed)."""
 
 import numpy as np
-import pytest
 
 from ibc_policy import ImageInput, PolicyConfig, PolicyData
 
@@ -41,8 +40,3 @@ def image_data(episodes: int = 4, steps: int = 5, seed: int = 0) -> PolicyData:
     rgb[..., :2] += ((actions + 0.1) / 0.2 * 220).astype(np.uint8)[:, None, None, :]
     return PolicyData({"rgb": rgb, "target": rng.integers(0, 2, n)}, actions,
                       np.repeat(np.arange(episodes), steps))
-
-
-@pytest.fixture
-def tiny_state_data():
-    return state_data()

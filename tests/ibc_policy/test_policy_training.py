@@ -4,7 +4,7 @@ import json
 
 import pytest
 import torch
-from conftest import image_config, image_data, state_config, state_data
+from policy_cases import image_config, image_data, state_config, state_data
 
 from ibc_policy import RunExistsError, TrainConfig, load_run_policy, train
 

@@ -13,7 +13,7 @@ from ibc_policy import load_run_policy
 SCRIPT = textwrap.dedent("""
     import sys, torch
     sys.path.insert(0, {tests!r})
-    from conftest import state_config, state_data
+    from policy_cases import state_config, state_data
     from ibc_policy import TrainConfig, train
     torch.set_num_threads(1)
     config = TrainConfig(steps=6, batch_size=8, counter_examples=8, log_every=3,
