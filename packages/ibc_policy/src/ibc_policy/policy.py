@@ -124,12 +124,7 @@ class BasePolicy(nn.Module):
                 "config": self.config.to_dict(), "sampler": asdict(self.sampler),
                 "counter_example_bounds": self.normalizer.bounds()}
         (tmp / CONFIG_FILE).write_text(json.dumps(meta, indent=1))
-        _fsync_dir_files(tmp)
-        old = path.with_name(f".{path.name}.{os.getpid()}.old")
-        if path.exists():
-            os.rename(path, old)
-        os.rename(tmp, path)
-        shutil.rmtree(old, ignore_errors=True)
+        replace_folder(tmp, path)
         return path
 
     @classmethod
@@ -230,7 +225,14 @@ def _update_history(obs: dict[str, np.ndarray], state: History | None,
     return history
 
 
-def _fsync_dir_files(folder: Path) -> None:
-    for p in folder.iterdir():
+def replace_folder(tmp: Path, path: Path) -> None:
+    """Make the finished folder ``tmp`` durable and put it at ``path`` in place of what was
+    there (a crash leaves the old folder or the new one, never a mix)."""
+    for p in tmp.iterdir():
         with open(p, "rb") as f:
             os.fsync(f.fileno())
+    old = path.with_name(f".{path.name}.{os.getpid()}.old")
+    if path.exists():
+        os.rename(path, old)
+    os.rename(tmp, path)
+    shutil.rmtree(old, ignore_errors=True)

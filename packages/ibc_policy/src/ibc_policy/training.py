@@ -31,7 +31,7 @@ from ibc_policy.data import PolicyData
 from ibc_policy.inference import langevin, uniform
 from ibc_policy.inputs import stack_inputs
 from ibc_policy.losses import gradient_penalty, info_nce
-from ibc_policy.policy import BasePolicy, load_policy, make_policy, pick_device
+from ibc_policy.policy import BasePolicy, load_policy, make_policy, pick_device, replace_folder
 
 logger = logging.getLogger(__name__)
 
@@ -227,8 +227,8 @@ def _prepare_folder(out: Path, settings: dict[str, Any], resume: bool, overwrite
     start, best = 0, None
     if resume and (out / CHECKPOINT_DIR / "trainer.json").is_file():
         saved = json.loads((out / RUN_FILE).read_text())
-        changed = sorted(k for k in settings if saved.get(k) != _jsonable(settings[k]))
-        changed = [k for k in changed if k not in ("train",)] + _train_changes(saved, settings)
+        changed = [k for k in sorted(settings) if k != "train"
+                   and saved.get(k) != _jsonable(settings[k])] + _train_changes(saved, settings)
         if changed:
             raise ValueError(f"{out} was trained with other settings ({', '.join(changed)}); "
                              f"use another folder or overwrite")
@@ -297,11 +297,7 @@ def _save_checkpoint(folder: Path, policy: BasePolicy, optimizer: torch.optim.Op
     save_file(tensors, str(tmp / "optimizer.safetensors"))
     _write_json(tmp / "trainer.json", {"step": step, "best_success": best,
                                        "param_groups": state["param_groups"]})
-    old = folder.with_name(f".{folder.name}.{os.getpid()}.old")
-    if folder.exists():
-        os.rename(folder, old)
-    os.rename(tmp, folder)
-    shutil.rmtree(old, ignore_errors=True)
+    replace_folder(tmp, folder)
 
 
 def _load_checkpoint(folder: Path, policy: BasePolicy, optimizer: torch.optim.Optimizer,
