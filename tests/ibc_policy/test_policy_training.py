@@ -61,13 +61,27 @@ def test_a_folder_with_a_run_is_refused_unless_resume_or_overwrite(tmp_path):
     (tmp_path / "r" / "notes.txt").write_text("mine")
     with pytest.raises(RunExistsError, match="already holds a training run"):
         train(state_config(), TrainConfig(steps=10, **FAST), data, tmp_path / "r")
-    with pytest.raises(ValueError, match="other settings \\(policy"):
+    with pytest.raises(ValueError, match="other settings \\(policy.head_width\\)"):
         train(state_config(head_width=32), TrainConfig(steps=20, **FAST), data,
               tmp_path / "r", resume=True)
     train(state_config(), TrainConfig(steps=10, seed=1, **FAST), data, tmp_path / "r",
           overwrite=True)
     assert (tmp_path / "r" / "notes.txt").read_text() == "mine"
     assert json.loads((tmp_path / "r" / "run.json").read_text())["train"]["seed"] == 1
+
+
+def test_a_run_saved_before_a_setting_existed_resumes_at_its_default(tmp_path):
+    data = state_data()
+    train(state_config(), TrainConfig(steps=10, **FAST), data, tmp_path / "r")
+    run_file = tmp_path / "r" / "run.json"
+    saved = json.loads(run_file.read_text())
+    del saved["policy"]["state_layers"], saved["sampler"]["bf16"]  # as an older version wrote
+    run_file.write_text(json.dumps(saved))
+    train(state_config(), TrainConfig(steps=20, **FAST), data, tmp_path / "r", resume=True)
+    run_file.write_text(json.dumps(saved))
+    with pytest.raises(ValueError, match="other settings \\(policy.state_layers\\)"):
+        train(state_config(state_layers=3), TrainConfig(steps=30, **FAST), data,
+              tmp_path / "r", resume=True)
 
 
 def test_the_best_checkpoint_is_the_best_evaluated_one(tmp_path):

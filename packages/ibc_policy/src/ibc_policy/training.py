@@ -16,7 +16,7 @@ import os
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import MISSING, asdict, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -227,8 +227,7 @@ def _prepare_folder(out: Path, settings: dict[str, Any], resume: bool, overwrite
     start, best = 0, None
     if resume and (out / CHECKPOINT_DIR / "trainer.json").is_file():
         saved = json.loads((out / RUN_FILE).read_text())
-        changed = [k for k in sorted(settings) if k != "train"
-                   and saved.get(k) != _jsonable(settings[k])] + _train_changes(saved, settings)
+        changed = _changed_settings(saved, _jsonable(settings))
         if changed:
             raise ValueError(f"{out} was trained with other settings ({', '.join(changed)}); "
                              f"use another folder or overwrite")
@@ -242,11 +241,36 @@ def _prepare_folder(out: Path, settings: dict[str, Any], resume: bool, overwrite
     return start, best
 
 
-def _train_changes(saved: dict[str, Any], settings: dict[str, Any]) -> list[str]:
-    """Train settings that would change the result (steps may grow on resume)."""
-    free = {"steps", "device", "log_every", "checkpoint_every", "eval_every"}
-    old, new = saved.get("train", {}), _jsonable(settings["train"])
-    return [f"train.{k}" for k in new if k not in free and old.get(k) != new[k]]
+# Train settings a resumed run may change: they do not alter the result (steps may grow).
+_RESUME_FREE = {"train": {"steps", "device", "log_every", "checkpoint_every", "eval_every"}}
+# Settings sections written from dataclasses: a field added after a run was saved reads as
+# its default there, so older runs stay resumable.
+_SECTIONS = {"policy": PolicyConfig, "train": TrainConfig, "sampler": SamplerConfig}
+
+
+def _changed_settings(saved: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """The settings of ``new`` that differ from those a run was saved with."""
+    changed = []
+    for section in sorted(new):
+        if section not in _SECTIONS:
+            changed += [section] if saved.get(section) != new[section] else []
+            continue
+        old = {**_field_defaults(_SECTIONS[section]), **saved.get(section, {})}
+        free = _RESUME_FREE.get(section, set())
+        changed += [f"{section}.{k}" for k in new[section]
+                    if k not in free and (k not in old or old[k] != new[section][k])]
+    return changed
+
+
+def _field_defaults(cls: type) -> dict[str, Any]:
+    return _jsonable({f.name: _plain(f.default) for f in fields(cls) if f.default is not MISSING})
+
+
+def _plain(value: Any) -> Any:
+    """A default as asdict writes it (tuples of dataclasses become lists of dicts)."""
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    return asdict(value) if is_dataclass(value) else value
 
 
 def _jsonable(value: Any) -> Any:
