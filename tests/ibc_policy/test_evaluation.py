@@ -8,7 +8,14 @@ import pytest
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from ibc_policy import ObservationActionPolicy, RandomPolicy, evaluate, summarise, wilson_interval
+from ibc_policy import (
+    ObservationActionPolicy,
+    RandomPolicy,
+    across_seeds,
+    evaluate,
+    summarise,
+    wilson_interval,
+)
 
 
 class Corridor(gym.Env):
@@ -82,3 +89,14 @@ def test_wilson_interval_matches_a_hand_computation():
     half = z * math.sqrt(0.8 * 0.2 / 10 + z * z / 400) / (1 + z * z / 10)
     assert math.isclose(low, centre - half) and math.isclose(high, centre + half)
     assert wilson_interval(0, 5)[0] == 0.0 and wilson_interval(5, 5)[1] == 1.0
+
+
+def test_across_seeds_gives_the_mean_the_sample_std_and_the_pooled_interval():
+    runs = [{"success_rate": 0.5, "successes": 5, "num_episodes": 10},
+            {"success_rate": 0.7, "successes": 7, "num_episodes": 10}]
+    summary = across_seeds(runs)
+    assert math.isclose(summary["mean"], 0.6) and math.isclose(summary["std"], math.sqrt(0.02))
+    assert summary["pooled_rate"] == 0.6 and summary["pooled_ci95"] == list(wilson_interval(12, 20))
+    assert across_seeds(runs[:1])["std"] == 0.0
+    with pytest.raises(ValueError, match="at least one"):
+        across_seeds([])

@@ -81,6 +81,19 @@ def summarise(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
                           "length": e.length} for e in sorted(episodes, key=lambda e: e.index)]}
 
 
+def across_seeds(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Mean and sample std of the success rates of several training seeds' evaluations
+    (each a :func:`summarise` dict), and every episode pooled with its Wilson interval."""
+    if not results:
+        raise ValueError("across_seeds needs at least one evaluation")
+    rates = np.array([r["success_rate"] for r in results], float)
+    wins, n = sum(r["successes"] for r in results), sum(r["num_episodes"] for r in results)
+    return {"seeds": len(results), "mean": float(rates.mean()),
+            "std": float(rates.std(ddof=1)) if len(rates) > 1 else 0.0,
+            "per_seed": rates.tolist(), "pooled_rate": wins / n if n else 0.0,
+            "pooled_ci95": list(wilson_interval(wins, n)), "episodes": n}
+
+
 def make_vector_env(env_fns: Sequence[Callable[[], gym.Env]]) -> gym.vector.VectorEnv:
     """Worker processes for several envs, this process for one; episodes end, not restart."""
     if len(env_fns) == 1:
