@@ -33,6 +33,6 @@ __version__ = "0.1.0"
 __all__ = [
     "BasePolicy", "IBCPolicy", "ImageInput", "MSEPolicy", "ObservationActionPolicy",
     "PolicyConfig", "PolicyData", "PolicyFileError", "RandomPolicy", "RunExistsError",
-    "SamplerConfig", "TrainConfig", "__version__", "across_seeds", "evaluate", "load_policy", "load_run_policy",
-    "make_policy", "make_vector_env", "summarise", "train", "wilson_interval",
+    "SamplerConfig", "TrainConfig", "__version__", "across_seeds", "evaluate", "load_policy",
+    "load_run_policy", "make_policy", "make_vector_env", "summarise", "train", "wilson_interval",
 ]
