@@ -1,0 +1,69 @@
+"""A rough CPU cost of a preset, from rates measured on this project's 2-core machine kind.
+
+Rates (results/*/README.md, ANCHORS.md): collection 0.46 s a BlockPush8 episode at 64x128
+(0.17 s for BlockPush1) with rendering about two thirds of a step; the official Slot
+Attention at 128x128, batch 8: 8.7 s an Adam step; pixel IBC at 64x128, batch 32, head 256:
+0.28 s a step; rollouts about 23 env steps/s at 180x320. Costs are scaled linearly with
+pixels x batch; they are orders of magnitude, not predictions.
+"""
+
+from __future__ import annotations
+
+from _reproduce.presets import BLOCK_COUNTS, Config
+
+EPISODE_S = {1: 0.17, 4: 0.3, 8: 0.46}  # at 64x128
+SLOT_STEP_S_PER_PIXEL_IMAGE = 8.7 / (128 * 128 * 8)
+IBC_STEP_S_PER_PIXEL_SAMPLE = 0.28 / (64 * 128 * 32)
+ROLLOUT_STEPS_PER_S = 23.0
+STEPS_PER_EPISODE = 100  # a rough mean of a policy's episode (200 when it fails)
+
+
+def _pixels(size) -> int:
+    return int(size[0]) * int(size[1])
+
+
+def _episode_s(blocks: int, size) -> float:
+    return EPISODE_S[blocks] * (1 / 3 + 2 / 3 * _pixels(size) / (64 * 128))
+
+
+def estimate(config: Config) -> list[tuple[str, str, float]]:
+    """(stage, what, CPU hours) rows."""
+    c, r, p = config.collect, config.repr, config.policy
+    collect_s = sum(c.localization_episodes * _episode_s(n, c.localization_image_size)
+                    for n in BLOCK_COUNTS)
+    collect_s += c.policy_episodes * _episode_s(8, c.policy_image_size)
+    loc_step = SLOT_STEP_S_PER_PIXEL_IMAGE * _pixels(r.localization_model.image_size) * \
+        r.localization_train.batch_size
+    pol_step = SLOT_STEP_S_PER_PIXEL_IMAGE * _pixels(r.policy_model.image_size) * \
+        r.policy_train.batch_size
+    repr_s = loc_step * r.localization_train.steps * len(BLOCK_COUNTS) * len(r.kinds)
+    repr_s += pol_step * r.policy_train.steps * (2 + len(config.ablation.slots))
+    t = p.training
+    ibc_step = IBC_STEP_S_PER_PIXEL_SAMPLE * _pixels(c.policy_image_size) * \
+        t.train.batch_size * max(1.0, t.network.head_width / 256)
+    runs = len(p.representations) * len(p.demos) * len(p.seeds)
+    ablation_runs = len(config.ablation.slots) * len(config.ablation.seeds)
+    rollout_s = t.eval_episodes * STEPS_PER_EPISODE / ROLLOUT_STEPS_PER_S
+    policy_s = runs * (ibc_step * t.train.steps + rollout_s)
+    action_runs = len(config.action.representations) * len(config.action.fractions) * \
+        len(config.action.seeds)
+    return [
+        ("collect", f"{3 * c.localization_episodes + c.policy_episodes} episodes",
+         collect_s / 3600),
+        ("repr", f"first step {loc_step:.0f} s; {r.localization_train.steps} + "
+         f"{r.policy_train.steps} steps per model", repr_s / 3600),
+        ("policy", f"{runs} IBC runs of {t.train.steps} steps ({ibc_step:.1f} s a step) + "
+         f"{t.eval_episodes} rollouts each", policy_s / 3600),
+        ("action", f"{action_runs} MSE runs", action_runs * ibc_step * config.action.train.steps
+         / 3600),
+        ("ablation", f"{ablation_runs} IBC runs", ablation_runs * (ibc_step * t.train.steps +
+                                                                  rollout_s) / 3600),
+    ]
+
+
+def describe(config: Config) -> str:
+    rows = estimate(config)
+    lines = [f"Rough cost of the {config.preset} preset on this CPU (no CUDA found):"]
+    lines += [f"  {stage:9s} {hours:12,.1f} h  {what}" for stage, what, hours in rows]
+    lines.append(f"  {'total':9s} {sum(h for *_, h in rows):12,.1f} h")
+    return "\n".join(lines)

@@ -1,0 +1,113 @@
+"""The job: run the stages in order, each skipped when its record matches, then the report.
+
+A stage's hash covers its own settings and the hashes of the stages it reads, so a changed
+setting recomputes its stage and the ones downstream of it, and no other. A stage that fails
+is reported with its error; the stages that read it are reported as not run; the others go on.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import platform
+import subprocess
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from _reproduce import cache, report
+from _reproduce.executor import make_executor
+from _reproduce.presets import STAGES, Config, as_dict
+from _reproduce.stages import INPUTS, STAGE_FUNCTIONS, Context, stage_settings
+from push_env.io import write_json_atomic
+
+logger = logging.getLogger(__name__)
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def stage_hashes(config: Config) -> dict[str, str]:
+    hashes: dict[str, str] = {}
+    for name in STAGES:  # in order: a stage's inputs come before it
+        hashes[name] = cache.digest({"stage": name, "settings": stage_settings(config, name),
+                                     "inputs": {i: hashes[i] for i in INPUTS[name]}})
+    return hashes
+
+
+def needed(selected: tuple[str, ...]) -> list[str]:
+    """The selected stages and every stage they read, in pipeline order."""
+    want = set(selected)
+    for name in reversed(STAGES):
+        if name in want:
+            want.update(INPUTS[name])
+    return [s for s in STAGES if s in want]
+
+
+def machine() -> dict[str, Any]:
+    import torch
+
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    return {"cpus": os.cpu_count(), "gpu": gpu, "platform": platform.platform(),
+            "python": platform.python_version(), "torch": torch.__version__}
+
+
+def git_commit() -> str | None:
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=ROOT, capture_output=True, text=True, timeout=10).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return f"{head}{' (uncommitted changes)' if dirty.strip() else ''}" if head else None
+
+
+def run(config: Config, echo=print) -> dict[str, Any]:
+    """Run the job into ``config.folder``; returns what results.json holds."""
+    out = config.folder.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "preset.json", as_dict(config), indent=1)
+    hashes, todo = stage_hashes(config), needed(config.stages)
+    ctx_executor = make_executor(config.executor, config.device)
+    stages: dict[str, dict[str, Any]] = {}
+    start = time.perf_counter()
+    for name in STAGES:
+        if name not in todo:
+            stages[name] = {"status": "not run", "reason": "not selected with --stages"}
+            continue
+        broken = [i for i in INPUTS[name] if stages[i]["status"] not in ("cached", "computed")]
+        if broken:
+            stages[name] = {"status": "not run", "reason": f"its input stage {broken[0]} "
+                            f"did not finish"}
+            continue
+        record = cache.stage_record(out, name, hashes[name])
+        if record is not None:
+            stages[name] = {**record, "status": "cached"}
+            echo(f"[{name}] cached ({record['wall_s']:.1f} s when computed)")
+            continue
+        echo(f"[{name}] running")
+        ctx = Context(config, out, ctx_executor)
+        began = time.perf_counter()
+        try:
+            result = STAGE_FUNCTIONS[name](ctx)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except Exception as error:
+            logger.debug("stage %s failed", name, exc_info=True)
+            stages[name] = {"status": "failed", "reason": f"{type(error).__name__}: {error}",
+                            "traceback": traceback.format_exc(), "items": ctx.items}
+            echo(f"[{name}] failed: {type(error).__name__}: {error}")
+            continue
+        wall = time.perf_counter() - began
+        record = cache.save_stage(out, name, hashes[name], stage_settings(config, name),
+                                  {i: hashes[i] for i in INPUTS[name]}, result, wall,
+                                  ctx.items)
+        stages[name] = {**record, "status": "computed"}
+        echo(f"[{name}] done in {wall:.1f} s ({sum(s == 'cached' for s in ctx.items.values())}"
+             f" of {len(ctx.items)} runs found cached)")
+    results = {"preset": config.preset, "config": as_dict(config), "git_commit": git_commit(),
+               "machine": machine(), "wall_s": time.perf_counter() - start, "stages": stages}
+    write_json_atomic(out / "results.json", results, indent=1)
+    report.write(out, results)
+    echo(f"wrote {out / 'report.md'}, {out / 'report.html'} and {out / 'results.json'}")
+    return results

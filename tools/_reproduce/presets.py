@@ -1,0 +1,383 @@
+"""What reproduce.py runs: one config dataclass a stage, the whole job's Config, four presets.
+
+A preset is a Config instance; tyro parses the command line on top of it, so any field can be
+overridden (``--policy.demos 100 200``). Fields that do not change a result (where to write,
+how many workers, the device, the executor) live on Config itself and are kept out of every
+hash.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+from train_policy import NetworkOptions
+
+from ibc_policy import SamplerConfig
+from ibc_policy import TrainConfig as PolicyTrainConfig
+from slot_repr.localization import ProbeConfig
+from slot_repr.training import TrainConfig as ReprTrainConfig
+
+PresetName = Literal["smoke", "cpu", "paper", "test"]
+StageName = Literal["collect", "repr", "localization", "policy", "action", "ablation"]
+STAGES: tuple[str, ...] = ("collect", "repr", "localization", "policy", "action", "ablation")
+BLOCK_COUNTS = (1, 4, 8)
+PolicyRepresentation = Literal["rgb", "rgb+gtseg", "slot", "rgb+slot", "ae", "rgb+ae", "moco"]
+EncoderKind = Literal["slot", "ae", "moco"]
+
+
+@dataclass(frozen=True)
+class CollectStage:
+    """Stage 1: oracle demonstrations for 1, 4 and 8 blocks (with GT segmentation)."""
+
+    localization_episodes: int = 600
+    """Episodes of each of BlockPush1/4/8 (the encoders and the localization probes)."""
+    localization_image_size: tuple[int, int] = (64, 128)
+    """Frame size (H, W) of those datasets."""
+    policy_episodes: int = 1000
+    """Episodes of the BlockPush8 policy dataset (at least the largest policy.demos); the
+    same dataset as the 8-block one above when the episodes and size agree."""
+    policy_image_size: tuple[int, int] = (64, 128)
+    """Frame size (H, W) of the policy dataset (the policy's camera)."""
+    seed: int = 0
+    """Collection seed."""
+    noise_std: float = 0.0
+    """Gaussian noise on the oracle's actions (m)."""
+    lossless: bool = False
+    """Store raw frames instead of JPEG."""
+
+
+@dataclass(frozen=True)
+class EncoderSize:
+    """Sizes shared by the Slot Attention, autoencoder and MoCo models of one role."""
+
+    image_size: tuple[int, int] = (48, 96)
+    """(H, W) the encoders take (frames are resized to it)."""
+    channels: int = 32
+    """Channels of the CNN encoder phi."""
+    slot_dim: int = 64
+    """Slot size."""
+    mlp_hidden: int = 128
+    """Slot Attention's MLP width."""
+    decoder_grid: tuple[int, int] = (6, 12)
+    """Grid the slots (and the autoencoder latent) are broadcast to."""
+    decoder_channels: int = 16
+    """Decoder channels."""
+    decoder_stride: int = 2
+    """Decode at 1/stride of the image size, then upsample (cheaper on CPUs)."""
+    latent_dim: int = 128
+    """Autoencoder bottleneck."""
+    moco_queue: int = 16384
+    """MoCo queue length (a multiple of the batch size)."""
+
+
+@dataclass(frozen=True)
+class ReprStage:
+    """Stage 2: the frozen encoders, per block count for localization and one set for the
+    policy (trained on the policy dataset)."""
+
+    kinds: tuple[EncoderKind, ...] = ("slot", "ae", "moco")
+    """Encoders trained for localization (slot, ae, moco)."""
+    localization_slots: tuple[int, int, int] = (6, 8, 11)
+    """K of the Slot Attention model for 1, 4 and 8 blocks (paper: 7, 11, 11)."""
+    localization_model: EncoderSize = field(default_factory=EncoderSize)
+    """Sizes of the localization encoders."""
+    localization_train: ReprTrainConfig = field(default_factory=ReprTrainConfig)
+    """Training of the localization encoders."""
+    policy_slots: int = 8
+    """K of the policy's Slot Attention model (paper: 16)."""
+    policy_model: EncoderSize = field(default_factory=EncoderSize)
+    """Sizes of the policy's encoders."""
+    policy_train: ReprTrainConfig = field(default_factory=ReprTrainConfig)
+    """Training of the policy's encoders."""
+    heldout: float = 0.1
+    """Fraction of the episodes (the last ones) the encoders never see."""
+
+
+@dataclass(frozen=True)
+class LocalizationStage:
+    """Stage 3: PCK@0.1 probes on the frozen encoders (paper Tables I-III)."""
+
+    representations: tuple[str, ...] = ("moco", "ae", "slot", "slot-matched", "pixels",
+                                        "gt-seg", "gt-matched")
+    """Probes to run (tools/eval_localization.py --only)."""
+    frame_stride: int = 6
+    """Every this many-th frame of an episode."""
+    val_fraction: float = 0.1
+    """Episodes the probe is validated on."""
+    test_fraction: float = 0.1
+    """Episodes the probe is scored on (the encoders' held-out ones at the same fraction)."""
+    pixel_size: tuple[int, int] = (48, 96)
+    """Frame size of the raw-pixel CNN."""
+    probe: ProbeConfig = field(default_factory=lambda: ProbeConfig(steps=2000))
+    """Probe training."""
+    pixel_probe: ProbeConfig = field(default_factory=lambda: ProbeConfig(steps=2000,
+                                                                         batch_size=64))
+    """Raw-pixel CNN training."""
+
+
+@dataclass(frozen=True)
+class PolicyTraining:
+    """How every IBC policy of stages 4 and 6 is trained and evaluated."""
+
+    network: NetworkOptions = field(default_factory=lambda: NetworkOptions(head_width=256))
+    """The policy's networks."""
+    train: PolicyTrainConfig = field(default_factory=lambda: PolicyTrainConfig(
+        steps=10_000, batch_size=64, counter_examples=64, eval_every=2500))
+    """Optimisation (train.seed is replaced by each training seed)."""
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    """DFO / Langevin at inference."""
+    feature_size: tuple[int, int] | Literal["native", "frame"] = (24, 48)
+    """Size of the frozen features fed to the policy: (h, w), the encoder's or the frame's."""
+    periodic_eval_episodes: int = 20
+    """Configurations of each periodic evaluation during training (0: none)."""
+    eval_episodes: int = 200
+    """Held-out configurations of the final evaluation (paper: 200)."""
+    videos: int = 1
+    """Rollout videos kept per final evaluation (the first episodes)."""
+
+
+@dataclass(frozen=True)
+class PolicyStage:
+    """Stage 4: IBC for each representation x demonstrations x training seed (Table IV)."""
+
+    representations: tuple[PolicyRepresentation, ...] = ("rgb", "rgb+gtseg", "ae", "rgb+ae",
+                                                         "slot", "rgb+slot")
+    """What the policies read."""
+    demos: tuple[int, ...] = (250, 500, 1000)
+    """Numbers of demonstrations (first episodes of the policy dataset)."""
+    seeds: tuple[int, ...] = (0, 1)
+    """Training seeds (mean and std over them)."""
+    training: PolicyTraining = field(default_factory=PolicyTraining)
+    """Training and evaluation of each policy."""
+
+
+@dataclass(frozen=True)
+class ActionStage:
+    """Stage 5: action prediction (Table V): an MSE policy, history 1, from the frame and the
+    target's one-hot, scored on the held-out episodes' steps."""
+
+    representations: tuple[PolicyRepresentation, ...] = ("rgb", "slot", "rgb+slot")
+    """Inputs compared (paper: RGB, Slot, Slot+RGB)."""
+    fractions: tuple[float, ...] = (0.0625, 0.125, 0.25, 0.5, 1.0)
+    """Fractions of the training episodes used."""
+    heldout: float = 0.2
+    """Fraction of the policy dataset's episodes (the last ones) scored (paper: 200/1080)."""
+    seeds: tuple[int, ...] = (0,)
+    """Training seeds."""
+    network: NetworkOptions = field(default_factory=lambda: NetworkOptions(
+        kind="mse", history=1, head_width=256))
+    """The regression network (kind mse, history 1)."""
+    train: PolicyTrainConfig = field(default_factory=lambda: PolicyTrainConfig(
+        steps=3000, batch_size=64))
+    """Its optimisation."""
+
+
+@dataclass(frozen=True)
+class AblationStage:
+    """Stage 6: IBC success against the number of slots K at one data size."""
+
+    slots: tuple[int, ...] = (4, 8, 12)
+    """K values (paper: up to 16 improves, 20 drops)."""
+    demos: int = 1000
+    """Demonstrations (paper: 1000)."""
+    representation: PolicyRepresentation = "slot"
+    """What the policies read (slot or rgb+slot)."""
+    seeds: tuple[int, ...] = (0,)
+    """Training seeds."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole job."""
+
+    preset: PresetName = "smoke"
+    """Scale: smoke (CPU, minutes), cpu (CPU, hours), paper (GPUs), test (seconds)."""
+    out: Path | None = None
+    """Run folder (default runs/reproduce-PRESET); a rerun into it resumes."""
+    stages: tuple[StageName, ...] = STAGES
+    """Stages to run (the ones they read are run too); the others are reported as not run."""
+    executor: Literal["local", "ray"] = "local"
+    """How the independent runs of a stage are executed: local (one after another) or ray."""
+    workers: int = 2
+    """Processes for collection and rollouts."""
+    device: str = "auto"
+    """Where models train and run (auto: CUDA when present)."""
+    yes: bool = False
+    """Start the paper preset on a machine without CUDA (it prints the cost first)."""
+    collect: CollectStage = field(default_factory=CollectStage)
+    repr: ReprStage = field(default_factory=ReprStage)
+    localization: LocalizationStage = field(default_factory=LocalizationStage)
+    policy: PolicyStage = field(default_factory=PolicyStage)
+    action: ActionStage = field(default_factory=ActionStage)
+    ablation: AblationStage = field(default_factory=AblationStage)
+
+    @property
+    def folder(self) -> Path:
+        return self.out if self.out is not None else Path(f"runs/reproduce-{self.preset}")
+
+
+def as_dict(obj: Any) -> Any:
+    """A config as plain JSON values (paths as strings)."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: as_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, dict):
+        return {str(k): as_dict(v) for k, v in obj.items()}
+    if isinstance(obj, tuple | list):
+        return [as_dict(v) for v in obj]
+    return str(obj) if isinstance(obj, Path) else obj
+
+
+def _repr_train(steps: int, batch: int, **kw) -> ReprTrainConfig:
+    every = max(1, steps // 4)
+    return ReprTrainConfig(**{"steps": steps, "batch_size": batch,
+                              "warmup_steps": min(500, steps // 10), "checkpoint_every": every,
+                              "eval_every": every, "image_every": steps, "eval_frames": 64,
+                              **kw})
+
+
+def test() -> Config:
+    """Seconds a stage: 16x32 frames, 4 episodes, a few steps of everything."""
+    size = EncoderSize(image_size=(16, 32), channels=4, slot_dim=8, mlp_hidden=8,
+                       decoder_grid=(4, 8), decoder_channels=4, decoder_stride=1,
+                       latent_dim=8, moco_queue=4)
+    repr_train = _repr_train(2, 2, eval_frames=4)
+    probe = ProbeConfig(hidden=16, steps=20, batch_size=32, eval_every=10)
+    training = PolicyTraining(
+        network=NetworkOptions(head_width=16, encoder_channels=(4, 4), state_width=16),
+        train=PolicyTrainConfig(steps=3, batch_size=8, counter_examples=8, log_every=1,
+                                checkpoint_every=3, eval_every=3),
+        sampler=SamplerConfig(samples=16, iterations=1), feature_size=(8, 16),
+        periodic_eval_episodes=0, eval_episodes=1, videos=1)
+    return Config(
+        preset="test", workers=1,
+        collect=CollectStage(localization_episodes=4, localization_image_size=(16, 32),
+                             policy_episodes=4, policy_image_size=(16, 32)),
+        repr=ReprStage(localization_slots=(2, 3, 3), localization_model=size,
+                       localization_train=repr_train, policy_slots=3, policy_model=size,
+                       policy_train=repr_train, heldout=0.25),
+        localization=LocalizationStage(frame_stride=4, val_fraction=0.25, test_fraction=0.25,
+                                       pixel_size=(16, 32), probe=probe, pixel_probe=probe),
+        policy=PolicyStage(representations=("rgb", "slot"), demos=(4,), seeds=(0, 1),
+                           training=training),
+        action=ActionStage(fractions=(0.5, 1.0), heldout=0.25,
+                           network=NetworkOptions(kind="mse", history=1, head_width=16,
+                                                  encoder_channels=(4, 4)),
+                           train=PolicyTrainConfig(steps=3, batch_size=8, log_every=1,
+                                                   checkpoint_every=3)),
+        ablation=AblationStage(slots=(2, 3), demos=4, seeds=(0,)))
+
+
+def smoke() -> Config:
+    """The whole pipeline at toy scale: 32x64 frames, 40 episodes, minutes of training."""
+    size = EncoderSize(image_size=(32, 64), channels=16, slot_dim=32, mlp_hidden=64,
+                       decoder_grid=(4, 8), decoder_channels=16, decoder_stride=2,
+                       latent_dim=32, moco_queue=256)
+    repr_train = _repr_train(150, 8)
+    probe = ProbeConfig(hidden=128, steps=300, batch_size=128, eval_every=50)
+    training = PolicyTraining(
+        network=NetworkOptions(head_width=128, encoder_channels=(16, 32, 32)),
+        train=PolicyTrainConfig(steps=300, batch_size=32, counter_examples=32,
+                                log_every=25, checkpoint_every=100, eval_every=150),
+        sampler=SamplerConfig(samples=256, iterations=2), feature_size=(16, 32),
+        periodic_eval_episodes=2, eval_episodes=4, videos=1)
+    return Config(
+        preset="smoke",
+        collect=CollectStage(localization_episodes=40, localization_image_size=(32, 64),
+                             policy_episodes=40, policy_image_size=(32, 64)),
+        repr=ReprStage(localization_slots=(3, 5, 5), localization_model=size,
+                       localization_train=repr_train, policy_slots=6, policy_model=size,
+                       policy_train=repr_train, heldout=0.1),
+        localization=LocalizationStage(frame_stride=3, pixel_size=(32, 64), probe=probe,
+                                       pixel_probe=replace(probe, batch_size=32)),
+        policy=PolicyStage(demos=(10, 30), seeds=(0, 1), training=training),
+        action=ActionStage(network=NetworkOptions(kind="mse", history=1, head_width=128,
+                                                  encoder_channels=(16, 32, 32)),
+                           train=PolicyTrainConfig(steps=200, batch_size=32, log_every=50,
+                                                   checkpoint_every=200)),
+        ablation=AblationStage(slots=(3, 6), demos=30, seeds=(0,)))
+
+
+def cpu() -> Config:
+    """The CPU-scale study of results/: 64x128 data, 48x96 encoders, hours on 2 cores."""
+    return Config(preset="cpu",
+                  repr=ReprStage(localization_train=_repr_train(3000, 8, eval_frames=256),
+                                 policy_train=_repr_train(3000, 8, eval_frames=256)))
+
+
+def paper() -> Config:
+    """The paper's settings (ANCHORS.md), meant for GPUs."""
+    loc = EncoderSize(image_size=(256, 256), channels=64, decoder_grid=(8, 8),
+                      decoder_channels=64, decoder_stride=1)
+    pol = replace(loc, image_size=(160, 320), decoder_grid=(10, 20))
+    return Config(
+        preset="paper",
+        collect=CollectStage(localization_episodes=160_000,
+                             localization_image_size=(256, 256), policy_episodes=10_000,
+                             policy_image_size=(160, 320)),
+        repr=ReprStage(localization_slots=(7, 11, 11), localization_model=loc,
+                       localization_train=_repr_train(150_000, 16, warmup_steps=10_000,
+                                                      eval_frames=256, image_every=10_000),
+                       policy_slots=16, policy_model=pol,
+                       policy_train=_repr_train(500_000, 8, warmup_steps=10_000,
+                                                eval_frames=256, image_every=10_000)),
+        localization=LocalizationStage(frame_stride=4, pixel_size=(128, 128),
+                                       probe=ProbeConfig(steps=4000)),
+        policy=PolicyStage(demos=(1000, 2000, 3000, 10_000), seeds=(0, 1, 2, 3),
+                           training=PolicyTraining(
+                               network=NetworkOptions(),
+                               train=PolicyTrainConfig(steps=100_000, eval_every=5000),
+                               feature_size="frame", periodic_eval_episodes=100,
+                               eval_episodes=200, videos=3)),
+        action=ActionStage(network=NetworkOptions(kind="mse", history=1),
+                           train=PolicyTrainConfig(steps=20_000)),
+        ablation=AblationStage(slots=(4, 8, 12, 16, 20), demos=1000, seeds=(0, 1, 2, 3)))
+
+
+PRESETS = {"smoke": smoke, "cpu": cpu, "paper": paper, "test": test}
+
+
+def preset(name: str) -> Config:
+    """The named preset; ValueError naming the choices for another name."""
+    if name not in PRESETS:
+        raise ValueError(f"--preset must be one of {list(PRESETS)}, got {name!r}")
+    return PRESETS[name]()
+
+
+def check(config: Config) -> None:
+    """Raise ValueError on settings the stages cannot run with."""
+    c = config
+    if not c.stages or len(set(c.stages)) != len(c.stages):
+        raise ValueError(f"--stages: give each stage at most once, got {list(c.stages)}")
+    if c.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {c.workers}")
+    if c.collect.policy_episodes < max(c.policy.demos + (c.ablation.demos,)):
+        raise ValueError(f"--collect.policy-episodes ({c.collect.policy_episodes}) must be at "
+                         f"least the largest of --policy.demos {list(c.policy.demos)} and "
+                         f"--ablation.demos {c.ablation.demos}")
+    for name, values in (("--policy.demos", c.policy.demos), ("--policy.seeds", c.policy.seeds),
+                         ("--action.fractions", c.action.fractions),
+                         ("--action.seeds", c.action.seeds),
+                         ("--ablation.slots", c.ablation.slots),
+                         ("--ablation.seeds", c.ablation.seeds)):
+        if not values:
+            raise ValueError(f"{name}: give at least one value")
+    if min(c.policy.demos) < 1 or min(c.ablation.slots) < 1:
+        raise ValueError(f"--policy.demos and --ablation.slots must be >= 1, got "
+                         f"{list(c.policy.demos)}, {list(c.ablation.slots)}")
+    if not all(0 < f <= 1 for f in c.action.fractions):
+        raise ValueError(f"--action.fractions must be in (0, 1], got {list(c.action.fractions)}")
+    if c.ablation.representation not in ("slot", "rgb+slot"):
+        raise ValueError(f"--ablation.representation must be slot or rgb+slot, got "
+                         f"{c.ablation.representation!r}")
+    unknown = sorted(set(c.localization.representations) - set(_probe_names()))
+    if unknown:
+        raise ValueError(f"--localization.representations: unknown {unknown}; choose from "
+                         f"{list(_probe_names())}")
+
+
+def _probe_names() -> tuple[str, ...]:
+    from slot_repr.probe_study import REPRESENTATIONS
+    return REPRESENTATIONS

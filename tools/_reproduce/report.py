@@ -1,0 +1,203 @@
+"""OUT/report.md and OUT/report.html from the stages' results: the paper's tables with its
+numbers beside ours and the difference, the figures, mask pictures and rollout videos."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from _reproduce import figures
+from _reproduce.doc import Doc
+from _reproduce.paper import ABLATION, ACTION, NAMES, POLICY, POLICY_NOTES
+from slot_repr.localization_results import PAPER as PAPER_PCK
+
+PAPER_ROWS = ("moco", "ae", "slot")
+"""The representations of the paper's Tables I-III (ours has more rows: probes it lacks)."""
+
+
+def _vs(ours: float | None, paper: float | None, digits: int = 1) -> str:
+    if ours is None:
+        return "—"
+    if paper is None:
+        return f"{ours:.{digits}f}"
+    return f"{ours:.{digits}f} ({paper:.{digits}f}, {ours - paper:+.{digits}f})"
+
+
+def _not_run(doc: Doc, stage: dict) -> bool:
+    if stage["status"] in ("cached", "computed"):
+        return False
+    doc.text(f"**{stage['status']}** ({stage.get('reason', '')})")
+    return True
+
+
+def _overview(doc: Doc, results: dict) -> None:
+    m = results["machine"]
+    doc.text(f"Preset **{results['preset']}**; git commit {results['git_commit']}; machine: "
+             f"{m['cpus']} CPUs, GPU {m['gpu'] or 'none'}, {m['platform']}, Python "
+             f"{m['python']}, torch {m['torch']}; this invocation took "
+             f"{results['wall_s']:.0f} s.")
+    rows = []
+    for name, s in results["stages"].items():
+        items = s.get("items", {})
+        runs = (f"{sum(v == 'computed' for v in items.values())} computed, "
+                f"{sum(v == 'cached' for v in items.values())} cached") if items else ""
+        wall = f"{s['wall_s']:.1f}" if "wall_s" in s else ""
+        rows.append([name, s["status"] + (f": {s['reason']}" if s.get("reason") else ""),
+                     wall, runs])
+    doc.table(["stage", "status", "wall time (s, when computed)", "runs"], rows)
+
+
+def _collect(doc: Doc, stage: dict) -> None:
+    doc.heading("1. Oracle demonstrations")
+    if _not_run(doc, stage):
+        return
+    doc.table(["dataset", "env", "episodes", "attempts", "oracle success", "folder"],
+              [[role, d["env"], str(d["episodes"]), str(d["attempts"]),
+                f"{100 * d['oracle_success_rate']:.1f}%", d["path"]]
+               for role, d in stage["result"]["datasets"].items()])
+
+
+def _repr(doc: Doc, stage: dict) -> None:
+    doc.heading("2. Encoders")
+    if _not_run(doc, stage):
+        return
+    encoders = stage["result"]["encoders"]
+    rows = []
+    for name, e in encoders.items():
+        last = e.get("final_eval") or {}
+        shown = ", ".join(f"{k.split('/')[-1]} {v:.4g}" for k, v in last.items()
+                          if k.startswith("eval/"))
+        rows.append([name, str(last.get("step", "")), shown, e["run"]])
+    doc.table(["encoder", "step", "held-out metrics", "run"], rows)
+    doc.text("Slot masks on held-out frames (per row: input, reconstruction, each slot's mask).")
+    for name, e in encoders.items():
+        if name.endswith("/slot"):
+            doc.media(e.get("masks"), f"{name}: masks")
+
+
+def _localization(doc: Doc, stage: dict) -> None:
+    doc.heading("3. Localization (paper Tables I-III)")
+    if _not_run(doc, stage):
+        return
+    result = stage["result"]
+    doc.text("PCK@0.1 (%) on the test episodes; each cell: ours (paper, ours - paper).")
+    for n, reps in sorted(result["pck"].items(), key=lambda kv: int(kv[0])):
+        objects = [k for k in next(iter(reps.values())) if k != "mean"]
+        paper = PAPER_PCK.get(int(n), {})
+        doc.heading(f"{n} block{'s' if n != '1' else ''}", 3)
+        rows = []
+        for name in (*PAPER_ROWS, *[r for r in reps if r not in PAPER_ROWS]):
+            if name not in reps:
+                continue
+            p = paper.get(name, {})
+            rows.append([NAMES.get(name, name)] + [_vs(reps[name].get(o), p.get(o))
+                                                   for o in ("mean", *objects)])
+        doc.table(["representation", "mean", *objects], rows)
+    doc.media(result.get("plot"), "mean PCK against the number of blocks (paper dashed)")
+
+
+def _policy(doc: Doc, stage: dict) -> None:
+    doc.heading("4. IBC policies (paper Table IV)")
+    if _not_run(doc, stage):
+        return
+    result, out = stage["result"], doc.out
+    demos = sorted({r["demonstrations"] for r in result["rows"]})
+    doc.text("Success (%) on held-out configurations, mean ± sample std over training seeds; "
+             "where the paper has the same number of demonstrations: [paper mean ± std, "
+             "ours - paper]. " + POLICY_NOTES)
+    rows = []
+    for rep in dict.fromkeys(r["representation"] for r in result["rows"]):
+        cells = [NAMES.get(rep, rep)]
+        for n in demos:
+            row = next((r for r in result["rows"] if r["representation"] == rep
+                        and r["demonstrations"] == n), None)
+            if row is None:
+                cells.append("—")
+                continue
+            cell = f"{100 * row['mean']:.1f} ± {100 * row['std']:.1f} (n={row['seeds']})"
+            if n in POLICY.get(rep, {}):
+                pm, ps = POLICY[rep][n]
+                cell += f" [{pm:.1f} ± {ps:.1f}, {100 * row['mean'] - pm:+.1f}]"
+            cells.append(cell)
+        rows.append(cells)
+    doc.table(["representation", *[f"{n} demos" for n in demos]], rows)
+    doc.text("The paper's Table IV (success %, mean, std):")
+    paper_n = sorted({n for v in POLICY.values() for n in v})
+    doc.table(["representation", *[f"{n} eps" for n in paper_n]],
+              [[NAMES[r], *[f"{v[n][0]}, {v[n][1]}" for n in paper_n]]
+               for r, v in POLICY.items()])
+    doc.media(_rel(figures.success_vs_demos(result["rows"], out / "figures" /
+                                            "success_vs_demos.png"), out),
+              "success against demonstrations (±std over seeds; paper dashed)")
+    doc.media(_rel(figures.validation_curves(result["runs"], out / "figures" /
+                                             "validation_success.png"), out),
+              "validation success during training (metrics.jsonl)")
+    _videos(doc, result["runs"])
+
+
+def _videos(doc: Doc, runs: list[dict]) -> None:
+    shown = set()
+    for run in sorted(runs, key=lambda r: (-r["demonstrations"], r["seed"])):
+        if run["representation"] in shown or not run.get("videos"):
+            continue
+        shown.add(run["representation"])
+        doc.media(run["videos"][0], f"{run['representation']}, {run['demonstrations']} demos, "
+                  f"seed {run['seed']}: first held-out episode")
+
+
+def _action(doc: Doc, stage: dict) -> None:
+    doc.heading("5. Action prediction (paper Table V)")
+    if _not_run(doc, stage):
+        return
+    rows = stage["result"]["rows"]
+    fractions = sorted({r["fraction"] for r in rows})
+    doc.text("MSE of the predicted action on the held-out episodes' steps, in cm² (ours, "
+             "simulated BlockPush8) beside the paper's (a real robot, no unit given), and "
+             "their difference; the numbers are not on one scale, the trend is what compares.")
+    table = []
+    for rep in dict.fromkeys(r["representation"] for r in rows):
+        cells = [NAMES.get(rep, rep)]
+        for f in fractions:
+            row = next(r for r in rows if r["representation"] == rep and r["fraction"] == f)
+            cells.append(_vs(row["mse_cm2"], ACTION.get(rep, {}).get(f), 2))
+        table.append(cells)
+    doc.table(["input", *[f"{f:g}" for f in fractions]], table)
+    runs = stage["result"]["runs"]
+    if runs:
+        doc.text(f"Predicting the held-out mean scores {runs[0]['mean_prediction_mse_cm2']:.2f}"
+                 f" cm² ({runs[0]['test_steps']} steps of {runs[0]['test_episodes']} episodes).")
+
+
+def _ablation(doc: Doc, stage: dict) -> None:
+    doc.heading("6. Slot-count ablation")
+    if _not_run(doc, stage):
+        return
+    rows = stage["result"]["rows"]
+    doc.text(ABLATION)
+    doc.table(["slots K", "success % (mean ± std)", "seeds"],
+              [[str(r["slots"]), f"{100 * r['mean']:.1f} ± {100 * r['std']:.1f}",
+                str(r["seeds"])] for r in rows])
+    doc.media(_rel(figures.slot_ablation(rows, doc.out / "figures" / "slot_ablation.png"),
+                   doc.out), "success against K")
+
+
+def _rel(path: Path | None, out: Path) -> str | None:
+    return None if path is None else str(path.relative_to(out))
+
+
+def write(out: Path, results: dict[str, Any]) -> None:
+    doc = Doc(out)
+    doc.heading(f"slots4robots: reproduction report ({results['preset']})", 1)
+    _overview(doc, results)
+    s = results["stages"]
+    _collect(doc, s["collect"])
+    _repr(doc, s["repr"])
+    _localization(doc, s["localization"])
+    _policy(doc, s["policy"])
+    _action(doc, s["action"])
+    _ablation(doc, s["ablation"])
+    doc.heading("Preset")
+    doc.code(json.dumps(results["config"], indent=1))
+    (out / "report.md").write_text(doc.markdown())
+    (out / "report.html").write_text(doc.html(f"slots4robots {results['preset']}"))

@@ -1,0 +1,103 @@
+"""What one item does: a call of an existing tool's main with its dataclass Args, resuming.
+
+Each function takes the item's folder first and returns the JSON result the stages read;
+paths in a result are relative to the run folder (``root``), so a moved run folder still
+reports. The tools are imported inside the functions: a Ray worker imports what it runs.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from _reproduce.cache import relative
+
+
+def collect(folder: Path, root: Path, env: str, episodes: int, image_size: tuple[int, int],
+            seed: int, noise_std: float, lossless: bool, workers: int) -> dict[str, Any]:
+    import collect_demos
+
+    from push_env.collect import CollectConfig
+
+    status = collect_demos.main(CollectConfig(
+        env=env, num_episodes=episodes, out=folder / "data", image_size=tuple(image_size),
+        workers=workers, seed=seed, segmentation=True, noise_std=noise_std, lossless=lossless))
+    return {"path": relative(folder / "data", root), "env": env, "episodes": status.episodes,
+            "attempts": status.attempts, "failures": status.failures,
+            "oracle_success_rate": status.success_rate}
+
+
+def train_repr(folder: Path, root: Path, data: Path, model, train, heldout: float,
+               device: str) -> dict[str, Any]:
+    import train_repr as tool
+
+    run = folder / "run"
+    tool.main(tool.Args(data=data, model=model, out=run, heldout=heldout, resume=True,
+                        train=replace(train, device=device)))
+    masks = sorted(run.glob("masks_*.png"))
+    metrics = _metrics(run / "metrics.jsonl")
+    evals = [m for m in metrics if any(k.startswith("eval/") for k in m)]
+    return {"run": relative(run, root), "masks": relative(masks[-1], root) if masks else None,
+            "final_eval": evals[-1] if evals else None}
+
+
+def localization(folder: Path, root: Path, data: list[Path], encoders: dict[str, list],
+                 stage, device: str) -> dict[str, Any]:
+    import eval_localization as tool
+
+    study = folder / "study"
+    results = tool.main(tool.Args(
+        data=tuple(data), out=study, **{k: tuple(str(p) if p else "-" for p in v)
+                                        for k, v in encoders.items()},
+        only=tuple(stage.representations), frame_stride=stage.frame_stride,
+        val_fraction=stage.val_fraction, test_fraction=stage.test_fraction,
+        pixel_size=tuple(stage.pixel_size), probe=stage.probe, pixel_probe=stage.pixel_probe,
+        device=device))
+    pck = {n: {name: record["pck"] for name, record in entry["representations"].items()}
+           for n, entry in results["datasets"].items()}
+    return {"pck": pck, "plot": relative(study / "pck_vs_blocks.png", root),
+            "tables": relative(study / "tables.md", root)}
+
+
+def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
+           encoder: Path | None, episodes: int, training, seed: int, workers: int,
+           device: str) -> dict[str, Any]:
+    """Train one IBC policy (train_policy.py), then evaluate it on held-out configurations
+    (eval_policy.py, evaluation seed 0; the periodic evaluations use seed 1)."""
+    import eval_policy
+    import train_policy
+
+    t = training
+    train_dir, eval_dir = folder / "train", folder / "eval"
+    train_policy.main(train_policy.Args(
+        data=data, out=train_dir, representation=representation, encoder=encoder,
+        feature_size=t.feature_size, num_episodes=episodes, network=t.network,
+        train=replace(t.train, seed=seed, device=device,
+                      eval_every=t.train.eval_every if t.periodic_eval_episodes else 0),
+        sampler=t.sampler, eval_episodes=t.periodic_eval_episodes, eval_seed=1,
+        eval_workers=workers, resume=True))
+    summary = eval_policy.main(eval_policy.Args(
+        policy=str(train_dir), env=env, num_episodes=t.eval_episodes, seed=0, workers=workers,
+        out=eval_dir, videos=t.videos, device=device))
+    curve = [(m["step"], m["eval/success_rate"]) for m in _metrics(train_dir / "metrics.jsonl")
+             if "eval/success_rate" in m]
+    videos = sorted((eval_dir / "videos").glob("*.mp4"))
+    return {"representation": representation, "demonstrations": episodes, "seed": seed,
+            "eval": relative(eval_dir, root),
+            **{k: summary[k] for k in ("num_episodes", "successes", "success_rate",
+                                       "success_rate_ci95", "mean_length")},
+            "validation_curve": curve, "videos": [relative(v, root) for v in videos]}
+
+
+def _metrics(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    lines = []
+    for line in path.read_text().splitlines():
+        try:
+            lines.append(json.loads(line))
+        except ValueError:
+            continue
+    return lines

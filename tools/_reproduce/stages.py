@@ -1,0 +1,249 @@
+"""The six stages: the items each needs (built from the config alone, so a stage finds its
+inputs' folders without running them again) and what it keeps of their results."""
+
+from __future__ import annotations
+
+import functools
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from _reproduce import runners
+from _reproduce.action import action_prediction
+from _reproduce.cache import Item, item_folder
+from _reproduce.presets import BLOCK_COUNTS, Config, EncoderSize, as_dict
+from ibc_policy import across_seeds
+
+POLICY_ENV = "BlockPush8-v0"
+ENCODER_KIND = {"slot": "slot", "rgb+slot": "slot", "ae": "ae", "rgb+ae": "ae", "moco": "moco"}
+"""The encoder each frozen-feature representation reads."""
+
+
+def settings(value: Any) -> Any:
+    """A config as hashed: plain JSON without the device (it does not change a result)."""
+    if isinstance(value, dict):
+        return {k: settings(v) for k, v in value.items() if k != "device"}
+    if isinstance(value, list):
+        return [settings(v) for v in value]
+    return value
+
+
+@dataclass
+class Context:
+    """What a stage reads: the config, the run folder, the executor; it records the status
+    of every item it asks for."""
+
+    config: Config
+    out: Path
+    executor: Any
+    items: dict[str, str] = field(default_factory=dict)
+
+    def run(self, items: list[Item]) -> list[dict]:
+        unique = list({item.key: item for item in items}.values())
+        results = dict(zip([i.key for i in unique], self.executor.map(self.out, unique),
+                           strict=True))
+        for key, (_, status) in results.items():
+            self.items[key] = status
+        return [results[item.key][0] for item in items]
+
+    def path(self, item: Item, *parts: str) -> Path:
+        return item_folder(self.out, item.key).joinpath(*parts)
+
+
+# ----------------------------------------------------------------------------- items
+def datasets(ctx: Context) -> dict[str, Item]:
+    """The BlockPush1/4/8 datasets (bp1, bp4, bp8) and the policy's (one item when equal)."""
+    c = ctx.config.collect
+
+    def item(env: str, episodes: int, size: tuple[int, int]) -> Item:
+        spec = {"tool": "collect_demos", "env": env, "episodes": episodes,
+                "image_size": list(size), "seed": c.seed, "segmentation": True,
+                "noise_std": c.noise_std, "lossless": c.lossless}
+        name = f"data-{env.split('-')[0].lower()}-{size[0]}x{size[1]}-{episodes}"
+        return Item(name, spec, functools.partial(
+            runners.collect, root=ctx.out, env=env, episodes=episodes, image_size=size,
+            seed=c.seed, noise_std=c.noise_std, lossless=c.lossless,
+            workers=ctx.config.workers))
+
+    out = {f"bp{n}": item(f"BlockPush{n}-v0", c.localization_episodes,
+                          c.localization_image_size) for n in BLOCK_COUNTS}
+    out["policy"] = item(POLICY_ENV, c.policy_episodes, c.policy_image_size)
+    return out
+
+
+def _model(kind: str, size: EncoderSize, slots: int | None):
+    from slot_repr.autoencoder import AutoencoderConfig
+    from slot_repr.moco import MoCoConfig
+    from slot_repr.slot_autoencoder import SlotAttentionConfig
+
+    common = {"image_size": tuple(size.image_size), "channels": size.channels}
+    if kind == "slot":
+        return SlotAttentionConfig(**common, num_slots=slots, slot_dim=size.slot_dim,
+                                   mlp_hidden=size.mlp_hidden,
+                                   decoder_grid=tuple(size.decoder_grid),
+                                   decoder_channels=size.decoder_channels,
+                                   decoder_stride=size.decoder_stride)
+    if kind == "ae":
+        return AutoencoderConfig(**common, latent_dim=size.latent_dim,
+                                 decoder_grid=tuple(size.decoder_grid),
+                                 decoder_channels=size.decoder_channels,
+                                 decoder_stride=size.decoder_stride)
+    return MoCoConfig(**common, queue_size=size.moco_queue)
+
+
+def encoder(ctx: Context, role: str, kind: str, slots: int | None = None) -> Item:
+    """A train_repr.py run of ``kind`` on dataset ``role`` (bp1/bp4/bp8 or policy)."""
+    r = ctx.config.repr
+    size, train = ((r.policy_model, r.policy_train) if role == "policy"
+                   else (r.localization_model, r.localization_train))
+    if kind == "slot" and slots is None:
+        slots = r.policy_slots if role == "policy" else \
+            r.localization_slots[BLOCK_COUNTS.index(int(role[2:]))]
+    model = _model(kind, size, slots if kind == "slot" else None)
+    data = datasets(ctx)[role]
+    spec = {"tool": "train_repr", "data": data.key, "model": kind, "heldout": r.heldout,
+            "model_config": as_dict(model), "train": settings(as_dict(train))}
+    # named by the data, not the role: the 8-block and the policy dataset may be one item
+    name = f"{kind}" + (f"-k{slots}" if kind == "slot" else "") + data.name.removeprefix("data")
+    return Item(name, spec, functools.partial(
+        runners.train_repr, root=ctx.out, data=ctx.path(data, "data"), model=model,
+        train=train, heldout=r.heldout, device=ctx.config.device))
+
+
+def policy_encoder(ctx: Context, representation: str, slots: int | None = None) -> Item | None:
+    kind = ENCODER_KIND.get(representation)
+    return None if kind is None else encoder(ctx, "policy", kind, slots)
+
+
+def policy(ctx: Context, representation: str, demos: int, seed: int,
+           slots: int | None = None) -> Item:
+    """Train and evaluate one IBC policy on the policy dataset."""
+    data, enc = datasets(ctx)["policy"], policy_encoder(ctx, representation, slots)
+    training = ctx.config.policy.training
+    spec = {"tool": "train_policy+eval_policy", "data": data.key, "env": POLICY_ENV,
+            "encoder": enc and enc.key, "representation": representation, "episodes": demos,
+            "seed": seed, "training": settings(as_dict(training))}
+    name = f"ibc-{representation.replace('+', '-')}-n{demos}-s{seed}"
+    return Item(name, spec, functools.partial(
+        runners.policy, root=ctx.out, data=ctx.path(data, "data"), env=POLICY_ENV,
+        representation=representation, encoder=enc and ctx.path(enc, "run"), episodes=demos,
+        training=training, seed=seed, workers=ctx.config.workers, device=ctx.config.device))
+
+
+def action(ctx: Context, representation: str, fraction: float, seed: int) -> Item:
+    a = ctx.config.action
+    data, enc = datasets(ctx)["policy"], policy_encoder(ctx, representation)
+    feature_size = ctx.config.policy.training.feature_size
+    spec = {"tool": "train_policy+mse", "data": data.key, "encoder": enc and enc.key,
+            "representation": representation, "fraction": fraction, "seed": seed,
+            "heldout": a.heldout, "network": as_dict(a.network),
+            "train": settings(as_dict(a.train)), "feature_size": as_dict(feature_size)}
+    name = f"action-{representation.replace('+', '-')}-f{fraction:g}-s{seed}"
+    return Item(name, spec, functools.partial(
+        action_prediction, root=ctx.out, data=ctx.path(data, "data"),
+        representation=representation, encoder=enc and ctx.path(enc, "run"),
+        fraction=fraction, heldout=a.heldout, network=a.network, train=a.train,
+        feature_size=feature_size, seed=seed, device=ctx.config.device))
+
+
+# ----------------------------------------------------------------------------- stages
+def collect(ctx: Context) -> dict:
+    items = datasets(ctx)
+    return {"datasets": dict(zip(items, ctx.run(list(items.values())), strict=True))}
+
+
+def _policy_encoders(ctx: Context) -> list[Item]:
+    c = ctx.config
+    reps = [*c.policy.representations, *c.action.representations]
+    return [e for e in (policy_encoder(ctx, r) for r in reps) if e is not None]
+
+
+def represent(ctx: Context) -> dict:
+    c = ctx.config
+    items = {f"bp{n}/{kind}": encoder(ctx, f"bp{n}", kind)
+             for n in BLOCK_COUNTS for kind in c.repr.kinds}
+    items.update({f"policy/{e.spec['model']}": e for e in _policy_encoders(ctx)})
+    results = ctx.run(list(items.values()))
+    return {"encoders": {name: {**result, "key": item.key}
+                         for (name, item), result in zip(items.items(), results, strict=True)}}
+
+
+def localization(ctx: Context) -> dict:
+    c = ctx.config
+    data = datasets(ctx)
+    roles = [f"bp{n}" for n in BLOCK_COUNTS]
+    encoders = {kind: [ctx.path(encoder(ctx, role, kind), "run") if kind in c.repr.kinds
+                       else None for role in roles] for kind in ("slot", "ae", "moco")}
+    spec = {"tool": "eval_localization", "data": [data[r].key for r in roles],
+            "encoders": {k: [encoder(ctx, r, k).key if k in c.repr.kinds else None
+                             for r in roles] for k in encoders},
+            "stage": settings(as_dict(c.localization))}
+    item = Item("localization", spec, functools.partial(
+        runners.localization, root=ctx.out, data=[ctx.path(data[r], "data") for r in roles],
+        encoders=encoders, stage=c.localization, device=c.device))
+    return ctx.run([item])[0]
+
+
+def _group(runs: list[dict], key: Callable[[dict], Any]) -> list[tuple[Any, dict]]:
+    groups: dict[Any, list[dict]] = defaultdict(list)
+    for run in runs:
+        groups[key(run)].append(run)
+    return [(k, {**across_seeds(v), "training_seeds": [r["seed"] for r in v]})
+            for k, v in sorted(groups.items())]
+
+
+def policies(ctx: Context) -> dict:
+    p = ctx.config.policy
+    runs = ctx.run([policy(ctx, r, n, s) for r in p.representations for n in p.demos
+                    for s in p.seeds])
+    rows = [{"representation": rep, "demonstrations": n, **stats} for (rep, n), stats
+            in _group(runs, lambda r: (r["representation"], r["demonstrations"]))]
+    return {"runs": runs, "rows": rows}
+
+
+def action_prediction_stage(ctx: Context) -> dict:
+    a = ctx.config.action
+    runs = ctx.run([action(ctx, r, f, s) for r in a.representations for f in a.fractions
+                    for s in a.seeds])
+    rows = []
+    for rep in a.representations:
+        for f in a.fractions:
+            mine = [r["mse_cm2"] for r in runs if r["representation"] == rep
+                    and r["fraction"] == f]
+            rows.append({"representation": rep, "fraction": f,
+                         "mse_cm2": sum(mine) / len(mine), "seeds": len(mine)})
+    return {"runs": runs, "rows": rows}
+
+
+def ablation(ctx: Context) -> dict:
+    a = ctx.config.ablation
+    encoders = ctx.run([encoder(ctx, "policy", "slot", k) for k in a.slots])
+    runs = ctx.run([policy(ctx, a.representation, a.demos, s, slots=k)
+                    for k in a.slots for s in a.seeds])
+    for run, (k, _) in zip(runs, [(k, s) for k in a.slots for s in a.seeds], strict=True):
+        run["slots"] = k
+    rows = [{"slots": k, **stats} for k, stats in _group(runs, lambda r: r["slots"])]
+    return {"runs": runs, "rows": rows,
+            "encoders": {str(k): e for k, e in zip(a.slots, encoders, strict=True)}}
+
+
+STAGE_FUNCTIONS: dict[str, Callable[[Context], dict]] = {
+    "collect": collect, "repr": represent, "localization": localization,
+    "policy": policies, "action": action_prediction_stage, "ablation": ablation}
+INPUTS: dict[str, tuple[str, ...]] = {
+    "collect": (), "repr": ("collect",), "localization": ("collect", "repr"),
+    "policy": ("collect", "repr"), "action": ("collect", "repr"),
+    "ablation": ("collect", "repr")}
+"""The stages whose outputs each stage reads."""
+
+
+def stage_settings(config: Config, name: str) -> Any:
+    """The part of the config a stage's result depends on (besides its inputs)."""
+    c = config
+    parts = {"collect": c.collect, "repr": c.repr, "localization": c.localization,
+             "policy": c.policy,
+             "action": {"action": c.action, "feature_size": c.policy.training.feature_size},
+             "ablation": {"ablation": c.ablation, "training": c.policy.training}}[name]
+    return settings(as_dict(parts))
