@@ -74,3 +74,30 @@ def run_tool(main: Callable[[T], object], config_type: type[T], description: str
             raise
         print(message(error), file=sys.stderr)
         sys.exit(exit_status(error))
+
+
+class StepBar:
+    """A tqdm bar fed by a training loop's ``progress(step, record)`` callback.
+
+    Opened at the first report, so a refused run prints no empty bar; use as a context
+    manager so it closes when the run ends or fails.
+    """
+
+    def __init__(self, total: int, desc: str):
+        self.total, self.desc, self.bar = total, desc, None
+
+    def __call__(self, step: int, record: dict[str, float]) -> None:
+        from tqdm import tqdm  # the tools that draw no bar do not import it
+        if self.bar is None:
+            self.bar = tqdm(total=self.total, desc=self.desc, unit="step")
+        self.bar.n = step
+        self.bar.set_postfix({k.split("/")[-1]: f"{v:.4g}" for k, v in record.items()},
+                             refresh=False)
+        self.bar.refresh()
+
+    def __enter__(self) -> StepBar:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.bar is not None:
+            self.bar.close()

@@ -27,8 +27,7 @@ from typing import Annotated
 
 import numpy as np
 import tyro
-from _cli import run_tool
-from tqdm import tqdm
+from _cli import StepBar, run_tool
 
 from push_env.data import open_demos
 from slot_repr.autoencoder import AutoencoderConfig
@@ -83,25 +82,11 @@ def main(args: Args):
     object_ids = np.array([layout[b] for b in ds.block_names])  # frames with >= 2 blocks count
     print(f"{name}: {len(train_frames)} training frames ({train_ds.num_episodes} "
           f"episodes), {len(eval_frames)} held-out, image {size}")
-    bar = None
-
-    def progress(step: int, record: dict[str, float]) -> None:
-        nonlocal bar
-        if bar is None:  # opened at the first step: a refused run prints no empty bar
-            bar = tqdm(total=args.train.steps, desc=f"train {name}", unit="step")
-        bar.n = step
-        bar.set_postfix({k.split("/")[-1]: f"{v:.4g}" for k, v in record.items()},
-                        refresh=False)
-        bar.refresh()
-
-    try:
+    with StepBar(args.train.steps, f"train {name}") as progress:
         return train(model_config, args.train, args.out, train_frames, eval_frames,
                      segmentation, object_ids, resume=args.resume, overwrite=args.overwrite,
                      progress=progress, data={"path": str(args.data), "env_id": ds.env_id,
                                               "split": split.record()})
-    finally:
-        if bar is not None:
-            bar.close()
 
 
 if __name__ == "__main__":

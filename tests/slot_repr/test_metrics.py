@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from slot_repr.metrics import adjusted_rand_index, best_overlap, fg_ari
+from slot_repr.metrics import adjusted_rand_index, best_overlap, fg_ari, region_masks
 
 
 def test_ari_hand_cases():
@@ -58,3 +58,13 @@ def test_best_overlap_hand_cases():
     assert overlap[0].tolist() == [0.5, 1.0]
     # Frame 1: one slot holds all 16 pixels -> 4 / 16; object 2 is not in view.
     assert overlap[1, 0] == 0.25 and np.isnan(overlap[1, 1])
+
+
+def test_region_masks_are_a_near_square_partition_of_the_frame():
+    masks = region_masks(6, 4, 6)
+    assert masks.shape == (6, 4, 6) and np.all(masks.sum(axis=0) == 1)
+    assert masks.sum(axis=(1, 2)).tolist() == [4.0] * 6  # 2 rows x 3 columns of 2x2
+    assert region_masks(6, 6, 4).argmax(axis=0)[:, 0].tolist() == [0, 0, 2, 2, 4, 4]
+    assert region_masks(3, 4, 9).argmax(axis=0)[0].tolist() == [0] * 3 + [1] * 3 + [2] * 3
+    with pytest.raises(ValueError, match="num_regions"):
+        region_masks(0, 4, 4)

@@ -15,6 +15,9 @@ from gymnasium import spaces
 from push_env.collect import CollectConfig, collect
 from push_env.data import open_demos
 from slot_repr import SlotAttentionAutoEncoder, SlotAttentionConfig, save_checkpoint
+from slot_repr.autoencoder import AutoencoderConfig
+from slot_repr.moco import MoCoConfig
+from slot_repr.registry import build
 from slot_repr.wrappers.vector import FeatureWrapper
 
 TOOLS = Path(__file__).resolve().parents[2] / "tools"
@@ -87,6 +90,32 @@ def test_a_slot_policy_trains_and_evaluates_from_its_folder_alone(demos, encoder
     assert missing.returncode == 2 and f"encoder {encoder} does not exist" in missing.stderr
 
 
+@pytest.fixture(scope="module")
+def baselines(tmp_path_factory):
+    """Tiny untrained autoencoder and MoCo encoders, by representation family."""
+    torch.manual_seed(0)
+    folder = tmp_path_factory.mktemp("baselines")
+    configs = {"ae": AutoencoderConfig(image_size=(16, 32), channels=4, latent_dim=4,
+                                       decoder_grid=(4, 8), decoder_channels=4),
+               "moco": MoCoConfig(image_size=(16, 32), channels=4, hidden_dim=8, embed_dim=4,
+                                  queue_size=8)}
+    for name, config in configs.items():
+        save_checkpoint(folder / name, build(config), step=0)
+    return {name: folder / name for name in configs}
+
+
+@pytest.mark.parametrize("representation, channels", [("rgb+ae", 3 + 4), ("moco", 4)])
+def test_autoencoder_and_moco_policies_train(demos, baselines, tmp_path, representation,
+                                             channels):
+    out = tmp_path / "run"
+    _run("train_policy", "--data", demos, "--representation", representation, "--encoder",
+         baselines[representation.split("+")[-1]], "--out", out, *TINY)
+    run = json.loads((out / "run.json").read_text())
+    key = representation.split("+")[-1] + "_features"
+    assert run["policy"]["images"] == [{"key": key, "channels": channels, "layout": "chw"}]
+    assert json.loads((out / "final" / pi.ENCODING_FILE).read_text())["output"] == key
+
+
 def test_an_encoded_representation_needs_the_encoder(demos, tmp_path):
     done = _run("train_policy", "--data", demos, "--representation", "rgb+slot", "--out",
                 tmp_path / "x", check=False)
@@ -124,18 +153,20 @@ class ReplayEnv(gym.Env):
         return {"rgb": self.frames[self.t], "target": 0}, 0.0, False, False, {}
 
 
-@pytest.mark.parametrize("representation", ["slot", "rgb+slot"])
-def test_dataset_frames_encode_in_an_env_as_in_the_cache(demos, encoder, tmp_path,
+@pytest.mark.parametrize("representation", ["slot", "rgb+slot", "ae", "rgb+ae", "moco"])
+def test_dataset_frames_encode_in_an_env_as_in_the_cache(demos, encoder, baselines, tmp_path,
                                                          representation):
     """The training path (policy_data's cache) and the evaluation path (load_predictor's
     FrozenFeatures around a vector env) give equal float16 values for the same frames."""
     ds = open_demos(demos)
-    record = pi.encoding_record(representation, encoder, ds, (16, 32))
+    family = representation.split("+")[-1]
+    record = pi.encoding_record(representation, baselines.get(family, encoder), ds, (16, 32))
     features = pi.frozen_features(record, "cpu")
+    output = f"{family}_features"
     config = pi.PolicyConfig(encoder_channels=(4, 4), **pi.policy_inputs(representation, ds,
                                                                           features))
     data, key = pi.policy_data(ds, config, features, record, tmp_path / "cache")
-    cached = data.observations["slot_features"]
+    cached = data.observations[output]
     assert cached.dtype == np.float16 and key is not None
     # the same steps' frames, replayed through the env-side path of a saved policy
     folder = tmp_path / "policy"
@@ -147,9 +178,9 @@ def test_dataset_frames_encode_in_an_env_as_in_the_cache(demos, encoder, tmp_pat
         [lambda e=e: ReplayEnv(e.rgb) for e in episodes]), env_side)
     steps = min(e.num_steps for e in episodes)
     obs, _ = envs.reset()
-    got = [obs["slot_features"]]
+    got = [obs[output]]
     for _ in range(steps - 1):
-        got.append(envs.step(np.zeros((2, 2), np.float32))[0]["slot_features"])
+        got.append(envs.step(np.zeros((2, 2), np.float32))[0][output])
     got = np.stack(got, 1)
     start = [0, episodes[0].num_steps]
     for i in range(2):

@@ -98,6 +98,22 @@ def best_overlap(true_segmentation: np.ndarray, masks: np.ndarray, ids) -> np.nd
     return out
 
 
+def region_masks(num_regions: int, height: int, width: int) -> np.ndarray:
+    """The trivial partition to read a segmentation score beside: ``[K, H, W]`` one-hot
+    masks of K fixed regions, a rows x columns grid as square as K allows (a prime K gives
+    stripes along the longer side)."""
+    if num_regions < 1:
+        raise ValueError(f"num_regions must be >= 1, got {num_regions}")
+    rows = max(d for d in range(1, int(num_regions ** 0.5) + 1) if num_regions % d == 0)
+    cols = num_regions // rows
+    if height > width:
+        rows, cols = cols, rows
+    row = np.minimum(np.arange(height) * rows // height, rows - 1)
+    col = np.minimum(np.arange(width) * cols // width, cols - 1)
+    region = row[:, None] * cols + col[None, :]
+    return (region[None] == np.arange(num_regions)[:, None, None]).astype(np.float32)
+
+
 @torch.no_grad()
 def binding(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray, ids,
             device: str | torch.device = "cpu", batch_size: int = 32) -> dict[str, np.ndarray]:

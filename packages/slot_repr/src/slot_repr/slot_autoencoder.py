@@ -48,7 +48,7 @@ class SlotAttentionConfig(EncoderSettings):
     them. The median is fitted when training starts (fit_background)."""
     foreground_scale: float = 0.25
     """Colour distance from the median (max over RGB, in [-1, 1] units) at which a pixel gets
-    the full ``foreground_weight``; the weight ramps linearly up to it."""
+    the full foreground_weight; the weight ramps linearly up to it."""
 
     def __post_init__(self) -> None:
         super().__post_init__()

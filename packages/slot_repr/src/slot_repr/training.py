@@ -10,6 +10,7 @@ import json
 import logging
 import math
 import os
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -185,6 +186,7 @@ def train(model_config: EncoderSettings, config: TrainConfig, out: str | Path,
     eval_idx = np.linspace(0, len(eval_frames) - 1, min(config.eval_frames, len(eval_frames)))
     eval_idx = eval_idx.astype(int)
     model.train()
+    clock, clock_step = time.perf_counter(), start_step  # training speed between evaluations
     for step in range(start_step, config.steps):
         idx = torch.randint(len(train_frames), (config.batch_size,), generator=sampler)
         batch = to_model_input(torch.from_numpy(train_frames[idx.numpy()])).to(device)
@@ -200,13 +202,15 @@ def train(model_config: EncoderSettings, config: TrainConfig, out: str | Path,
             group["lr"] = config.lr * learning_rate_factor(done, config)
         record: dict[str, float] = {}
         if world.main and (done % config.eval_every == 0 or done == config.steps):
+            speed = (done - clock_step) / (time.perf_counter() - clock)
             record = {"train/loss": float(loss.detach()),
-                      "train/lr": optimizer.param_groups[0]["lr"],
+                      "train/lr": optimizer.param_groups[0]["lr"], "perf/steps_per_s": speed,
                       **evaluate(model, eval_frames[eval_idx],
                                  None if eval_segmentation is None else eval_segmentation[eval_idx],
                                  object_ids, device, augment)}
             _log(out, writer, done, record)
             model.train()
+            clock, clock_step = time.perf_counter(), done
         if world.main and config.image_every and done % config.image_every == 0 \
                 and isinstance(model, ObjectCentricEncoder):
             write_mask_grid(model, eval_frames[eval_idx[:4]], out / f"masks_{done:08d}.png",
