@@ -7,11 +7,11 @@ tool's output and ``item.json`` (key, spec hash, result), written atomically at 
 done marker. Two stages that need the same run (the ablation's K=16 encoder and the policy's)
 share one item.
 
-A *stage record* ``OUT/stages/NAME.json`` holds the stage's hash (its config and the hashes of
-the stages it reads), its result and wall time, written atomically when the stage ends. A
-record or an item.json that does not parse, or whose hash is not the one expected, counts as
-missing: the stage or item runs again (the tools underneath resume, so finished work inside
-is found, not redone).
+A *stage record* ``OUT/stages/NAME.json`` holds the stage's hash (its settings and the keys of
+the items of earlier stages it reads), its result and wall time, written atomically when the
+stage ends. A record or an item.json that does not parse, or whose hash is not the one
+expected, counts as missing: the stage or item runs again (the tools underneath resume, so
+finished work inside is found, not redone).
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def stage_record(out: Path, name: str, stage_hash: str) -> dict | None:
     return read_record(stage_path(out, name), stage_hash)
 
 
-def save_stage(out: Path, name: str, stage_hash: str, config: Any, inputs: dict[str, str],
+def save_stage(out: Path, name: str, stage_hash: str, config: Any, inputs: list[str],
                result: dict[str, Any], wall_s: float, items: dict[str, str]) -> dict:
     record = {"stage": name, "hash": stage_hash, "config": config, "inputs": inputs,
               "result": result, "wall_s": wall_s, "items": items,

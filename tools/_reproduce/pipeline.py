@@ -1,7 +1,8 @@
 """The job: run the stages in order, each skipped when its record matches, then the report.
 
-A stage's hash covers its own settings and the hashes of the stages it reads, so a changed
-setting recomputes its stage and the ones downstream of it, and no other. A stage that fails
+A stage's hash covers its own settings and the keys of the items of earlier stages it reads
+(each key a hash of that item's settings and of its own inputs' keys), so a changed setting
+recomputes the stages whose inputs it changes, and no other. A stage that fails
 is reported with its error; the stages that read it are reported as not run; the others go on.
 """
 
@@ -19,19 +20,24 @@ from typing import Any
 from _reproduce import cache, report
 from _reproduce.executor import make_executor
 from _reproduce.presets import STAGES, Config, as_dict
-from _reproduce.stages import INPUTS, STAGE_FUNCTIONS, Context, stage_settings
+from _reproduce.stages import INPUTS, STAGE_FUNCTIONS, Context, input_items, stage_settings
 from push_env.io import write_json_atomic
 
 logger = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def stage_hashes(config: Config) -> dict[str, str]:
-    hashes: dict[str, str] = {}
-    for name in STAGES:  # in order: a stage's inputs come before it
-        hashes[name] = cache.digest({"stage": name, "settings": stage_settings(config, name),
-                                     "inputs": {i: hashes[i] for i in INPUTS[name]}})
-    return hashes
+def stage_inputs(config: Config, out: Path) -> dict[str, list[str]]:
+    """Per stage, the keys of the earlier stages' items it reads."""
+    ctx = Context(config, out, None)
+    return {name: sorted({i.key for i in input_items(ctx, name)}) for name in STAGES}
+
+
+def stage_hashes(config: Config, out: Path) -> dict[str, str]:
+    """Per stage, the hash of its settings and of the items it reads."""
+    inputs = stage_inputs(config, out)
+    return {name: cache.digest({"stage": name, "settings": stage_settings(config, name),
+                                "inputs": inputs[name]}) for name in STAGES}
 
 
 def needed(selected: tuple[str, ...]) -> list[str]:
@@ -67,7 +73,8 @@ def run(config: Config, echo=print) -> dict[str, Any]:
     out = config.folder.resolve()
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "preset.json", as_dict(config), indent=1)
-    hashes, todo = stage_hashes(config), needed(config.stages)
+    inputs, todo = stage_inputs(config, out), needed(config.stages)
+    hashes = stage_hashes(config, out)
     ctx_executor = make_executor(config.executor, config.device)
     stages: dict[str, dict[str, Any]] = {}
     start = time.perf_counter()
@@ -100,8 +107,7 @@ def run(config: Config, echo=print) -> dict[str, Any]:
             continue
         wall = time.perf_counter() - began
         record = cache.save_stage(out, name, hashes[name], stage_settings(config, name),
-                                  {i: hashes[i] for i in INPUTS[name]}, result, wall,
-                                  ctx.items)
+                                  inputs[name], result, wall, ctx.items)
         stages[name] = {**record, "status": "computed"}
         echo(f"[{name}] done in {wall:.1f} s ({sum(s == 'cached' for s in ctx.items.values())}"
              f" of {len(ctx.items)} runs found cached)")

@@ -235,8 +235,25 @@ STAGE_FUNCTIONS: dict[str, Callable[[Context], dict]] = {
 INPUTS: dict[str, tuple[str, ...]] = {
     "collect": (), "repr": ("collect",), "localization": ("collect", "repr"),
     "policy": ("collect", "repr"), "action": ("collect", "repr"),
-    "ablation": ("collect", "repr")}
-"""The stages whose outputs each stage reads."""
+    "ablation": ("collect",)}
+"""The stages whose outputs each stage reads (they run first)."""
+
+
+def input_items(ctx: Context, name: str) -> list[Item]:
+    """The items of earlier stages a stage reads: their keys (hashes of their specs, which
+    hold their own inputs' keys) go into the stage's hash, so a stage reruns when what it
+    reads changes, and not when another part of an earlier stage does."""
+    c, data = ctx.config, datasets(ctx)
+    if name == "collect":
+        return []
+    if name == "repr":
+        return list(data.values())
+    if name == "localization":
+        return [data[f"bp{n}"] for n in BLOCK_COUNTS] + [
+            encoder(ctx, f"bp{n}", kind) for n in BLOCK_COUNTS for kind in c.repr.kinds]
+    reps = {"policy": c.policy.representations, "action": c.action.representations,
+            "ablation": ()}[name]
+    return [data["policy"]] + [e for e in (policy_encoder(ctx, r) for r in reps) if e]
 
 
 def stage_settings(config: Config, name: str) -> Any:
@@ -245,5 +262,7 @@ def stage_settings(config: Config, name: str) -> Any:
     parts = {"collect": c.collect, "repr": c.repr, "localization": c.localization,
              "policy": c.policy,
              "action": {"action": c.action, "feature_size": c.policy.training.feature_size},
-             "ablation": {"ablation": c.ablation, "training": c.policy.training}}[name]
+             "ablation": {"ablation": c.ablation, "training": c.policy.training,
+                          "encoders": (c.repr.policy_model, c.repr.policy_train,
+                                       c.repr.heldout)}}[name]
     return settings(as_dict(parts))

@@ -1,0 +1,198 @@
+"""tools/reproduce.py end to end at the test preset: the report, resuming, caching, errors.
+
+One pipeline run (module fixture) is shared; the tests that change it run after the ones that
+read it, and each checks the stage statuses of its own rerun.
+"""
+
+import dataclasses
+import importlib
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import pytest
+from conftest import TOOLS
+
+STAGES = ("collect", "repr", "localization", "policy", "action", "ablation")
+
+
+@pytest.fixture(scope="module")
+def tool():
+    # load_tool is function-scoped; the shared run needs the module once per module, and
+    # tools/ is on sys.path (conftest), so it is imported by name here.
+    return importlib.import_module("reproduce")
+
+
+@pytest.fixture(scope="module")
+def run(tool, tmp_path_factory):
+    from _reproduce.presets import test
+
+    config = replace(test(), out=tmp_path_factory.mktemp("reproduce") / "run")
+    lines = []
+    results = tool.main(config, echo=lines.append)
+    return config, results, lines
+
+
+def rerun(tool, config, **changes):
+    lines = []
+    results = tool.main(replace(config, **changes), echo=lines.append)
+    return {name: s["status"] for name, s in results["stages"].items()}, results
+
+
+def test_the_report_has_every_table(run):
+    config, results, lines = run
+    out = config.out
+    assert {s["status"] for s in results["stages"].values()} == {"computed"}
+    assert json.loads(lines[0])["preset"] == "test"  # the preset is printed first
+    assert json.loads((out / "preset.json").read_text())["policy"]["demos"] == [4]
+    md = (out / "report.md").read_text()
+    for heading in ("1. Oracle demonstrations", "2. Encoders", "Tables I-III", "### 1 block",
+                    "### 4 blocks", "### 8 blocks", "Table IV", "Table V",
+                    "6. Slot-count ablation", "## Preset"):
+        assert heading in md, heading
+    assert "(95.8, " in md and "36.9, 5.8" in md and "(1.57, " in md  # the paper beside us
+    assert "not run" not in md
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") >= 5  # masks, PCK, success, ablation
+    assert "data:video/mp4;base64," in page and "src='items/" not in page
+    saved = json.loads((out / "results.json").read_text())
+    stage = saved["stages"]["policy"]["result"]
+    assert [(r["representation"], r["seeds"]) for r in stage["rows"]] == [("rgb", 2),
+                                                                          ("slot", 2)]
+    assert len(saved["stages"]["action"]["result"]["rows"]) == 3 * 2
+    assert [r["slots"] for r in saved["stages"]["ablation"]["result"]["rows"]] == [2, 3]
+    assert set(saved["stages"]["localization"]["result"]["pck"]) == {"1", "4", "8"}
+    assert saved["machine"]["cpus"] >= 1 and all(
+        saved["stages"][s]["wall_s"] >= 0 for s in STAGES)
+
+
+def test_a_rerun_skips_every_stage(tool, run):
+    config, first, _ = run
+    statuses, again = rerun(tool, config)
+    assert set(statuses.values()) == {"cached"}
+    assert again["stages"]["policy"]["result"] == first["stages"]["policy"]["result"]
+
+
+def test_selected_stages_run_with_what_they_read(tool, run):
+    statuses, _ = rerun(tool, run[0], stages=("localization",))
+    assert statuses == {"collect": "cached", "repr": "cached", "localization": "cached",
+                        "policy": "not run", "action": "not run", "ablation": "not run"}
+    assert "not run" in (run[0].out / "report.md").read_text()
+
+
+def test_a_changed_setting_recomputes_only_what_it_affects(tool, run):
+    config = run[0]
+    repr_stage = replace(config.repr, localization_train=replace(
+        config.repr.localization_train, steps=3))
+    statuses, results = rerun(tool, config, repr=repr_stage)
+    assert statuses == {"collect": "cached", "repr": "computed", "localization": "computed",
+                        "policy": "cached", "action": "cached", "ablation": "cached"}
+    items = results["stages"]["repr"]["items"]
+    # the localization encoders were retrained; the policy's (other settings) were found
+    assert sorted(items.values()).count("computed") == 9
+    assert items[results["stages"]["repr"]["result"]["encoders"]["policy/slot"]["key"]] \
+        == "cached"
+
+
+def test_a_killed_stage_resumes_and_skips_finished_work(tool, run, monkeypatch):
+    from _reproduce import runners
+
+    config = run[0]
+    training = replace(config.policy.training, eval_episodes=2)
+    changed = replace(config, policy=replace(config.policy, training=training))
+    original, calls = runners.policy, []
+
+    def killed_at_the_second(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # as if the job were killed here
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(runners, "policy", killed_at_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        tool.main(changed, echo=lambda _: None)
+    monkeypatch.setattr(runners, "policy", original)
+    statuses, results = rerun(tool, changed)
+    assert statuses["collect"] == statuses["repr"] == statuses["localization"] == "cached"
+    assert statuses["policy"] == "computed"
+    items = sorted(results["stages"]["policy"]["items"].values())
+    assert items == ["cached", "computed", "computed", "computed"]  # the first was done
+    assert all(r["num_episodes"] == 2 for r in results["stages"]["policy"]["result"]["runs"])
+
+
+def test_a_corrupt_cache_entry_is_recomputed(tool, run):
+    config = run[0]
+    out = config.out
+    before = json.loads((out / "stages" / "action.json").read_text())
+    (out / "stages" / "localization.json").write_text('{"stage": "localiz')  # cut short
+    key = next(iter(before["items"]))
+    item = out / "items" / key / "item.json"
+    record = json.loads(item.read_text())
+    item.write_text(json.dumps({**record, "hash": "0" * 64}))  # not the spec's hash
+    action = out / "stages" / "action.json"
+    action.write_text(json.dumps({**before, "hash": "f" * 64}))
+    statuses, results = rerun(tool, config)
+    assert statuses["localization"] == statuses["action"] == "computed"
+    assert statuses["collect"] == statuses["repr"] == "cached"
+    assert results["stages"]["action"]["items"][key] == "computed"
+    assert sorted(results["stages"]["action"]["items"].values()).count("computed") == 1
+    assert results["stages"]["action"]["result"]["rows"] == before["result"]["rows"]
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, str(TOOLS / "reproduce.py"), *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
+    done = _cli("--preset", "huge", "--out", str(tmp_path / "x"))
+    assert done.returncode == 2
+    errors = [line for line in done.stderr.splitlines() if "error" in line.lower()]
+    assert errors == [  # one line, no traceback (pybullet prints its build time too)
+        "error: --preset must be one of ['smoke', 'cpu', 'paper', 'test'], got 'huge'"]
+    assert not (tmp_path / "x").exists()
+    tool = load_tool("reproduce")
+    from _reproduce.presets import test
+
+    base = replace(test(), out=tmp_path / "y")
+    bad = {"--policy.demos": replace(base, policy=replace(base.policy, demos=(0,))),
+           "--collect.policy-episodes": replace(base, collect=replace(
+               base.collect, policy_episodes=2)),
+           "--action.fractions": replace(base, action=replace(base.action, fractions=(1.5,))),
+           "--stages": replace(base, stages=())}
+    for flag, config in bad.items():
+        with pytest.raises(ValueError, match=flag):
+            tool.main(config, echo=lambda _: None)
+    assert not (tmp_path / "y").exists()
+    with pytest.raises(SystemExit):  # tyro's own usage error for an unknown flag
+        tool.parse(["--preset", "test", "--no-such-flag"])
+    parsed = tool.parse(["--preset", "test", "--policy.demos", "2", "3"])
+    assert parsed.policy.demos == (2, 3) and parsed.repr == test().repr
+
+
+def test_the_paper_preset_asks_before_it_runs_on_a_cpu(load_tool, tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("CUDA is present: the paper preset starts without asking")
+    tool = load_tool("reproduce")
+    lines = []
+    config = dataclasses.replace(tool.parse(["--preset", "paper"]), out=tmp_path / "p")
+    assert config.policy.demos == (1000, 2000, 3000, 10_000) and config.repr.policy_slots == 16
+    with pytest.raises(ValueError, match="--yes"):
+        tool.main(config, echo=lines.append)
+    assert "Rough cost of the paper preset" in lines[-1] and "total" in lines[-1]
+    assert not (tmp_path / "p").exists()
+
+
+def test_the_ray_executor_needs_ray(load_tool, tmp_path):
+    from _reproduce.executor import make_executor
+
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        with pytest.raises(ValueError, match="pip install ray"):
+            make_executor("ray", "cpu")
+        return
+    pytest.skip("ray is installed: its path is exercised by running the job with it")
