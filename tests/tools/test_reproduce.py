@@ -116,7 +116,8 @@ def test_a_killed_stage_resumes_and_skips_finished_work(tool, run, monkeypatch):
     statuses, results = rerun(tool, changed)
     assert statuses["collect"] == statuses["repr"] == statuses["localization"] == "cached"
     assert statuses["policy"] == "computed"
-    items = sorted(results["stages"]["policy"]["items"].values())
+    items = sorted(v for k, v in results["stages"]["policy"]["items"].items()
+                   if k.startswith("ibc-"))
     assert items == ["cached", "computed", "computed", "computed"]  # the first was done
     assert all(r["num_episodes"] == 2 for r in results["stages"]["policy"]["result"]["runs"])
 
@@ -126,7 +127,7 @@ def test_a_corrupt_cache_entry_is_recomputed(tool, run):
     out = config.out
     before = json.loads((out / "stages" / "action.json").read_text())
     (out / "stages" / "localization.json").write_text('{"stage": "localiz')  # cut short
-    key = next(iter(before["items"]))
+    key = next(k for k in before["items"] if k.startswith("action-"))
     item = out / "items" / key / "item.json"
     record = json.loads(item.read_text())
     item.write_text(json.dumps({**record, "hash": "0" * 64}))  # not the spec's hash

@@ -101,14 +101,26 @@ def stage_record(out: Path, name: str, stage_hash: str) -> dict | None:
 
 
 def save_stage(out: Path, name: str, stage_hash: str, config: Any, inputs: list[str],
-               result: dict[str, Any], wall_s: float, items: dict[str, str]) -> dict:
+               result: dict[str, Any], wall_s: float, items: dict[str, str],
+               runs_wall_s: float) -> dict:
     record = {"stage": name, "hash": stage_hash, "config": config, "inputs": inputs,
-              "result": result, "wall_s": wall_s, "items": items,
+              "result": result, "wall_s": wall_s, "runs_wall_s": runs_wall_s, "items": items,
               "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
     path = stage_path(out, name)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_json_atomic(path, record, indent=1)
     return record
+
+
+def runs_wall_s(out: Path, keys) -> float:
+    """The time the items ``keys`` took when they were computed (cached ones included)."""
+    total = 0.0
+    for key in keys:
+        try:
+            total += json.loads((item_folder(out, key) / ITEM_FILE).read_text())["wall_s"]
+        except (OSError, ValueError, KeyError):
+            continue
+    return total
 
 
 def relative(path: Path, out: Path) -> str:

@@ -107,7 +107,8 @@ def run(config: Config, echo=print) -> dict[str, Any]:
             continue
         wall = time.perf_counter() - began
         record = cache.save_stage(out, name, hashes[name], stage_settings(config, name),
-                                  inputs[name], result, wall, ctx.items)
+                                  inputs[name], result, wall, ctx.items,
+                                  cache.runs_wall_s(out, ctx.items))
         stages[name] = {**record, "status": "computed"}
         echo(f"[{name}] done in {wall:.1f} s ({sum(s == 'cached' for s in ctx.items.values())}"
              f" of {len(ctx.items)} runs found cached)")

@@ -271,7 +271,12 @@ def test() -> Config:
 
 
 def smoke() -> Config:
-    """The whole pipeline at toy scale: 32x64 frames, 40 episodes, minutes of training."""
+    """The whole pipeline at toy scale: 32x64 frames, 40 episodes, minutes of training.
+
+    Rollouts dominate on a CPU (an untrained policy runs all 200 steps of an episode), so
+    the policies are evaluated on 4 configurations, without periodic evaluations, and the
+    autoencoder policies are left to the cpu preset (add them with --policy.representations).
+    """
     size = EncoderSize(image_size=(32, 64), channels=16, slot_dim=32, mlp_hidden=64,
                        decoder_grid=(4, 8), decoder_channels=16, decoder_stride=2,
                        latent_dim=32, moco_queue=256)
@@ -282,7 +287,7 @@ def smoke() -> Config:
         train=PolicyTrainConfig(steps=300, batch_size=32, counter_examples=32,
                                 log_every=25, checkpoint_every=100, eval_every=150),
         sampler=SamplerConfig(samples=256, iterations=2), feature_size=(16, 32),
-        periodic_eval_episodes=2, eval_episodes=4, videos=1)
+        periodic_eval_episodes=0, eval_episodes=4, videos=1)
     return Config(
         preset="smoke",
         collect=CollectStage(localization_episodes=40, localization_image_size=(32, 64),
@@ -292,11 +297,12 @@ def smoke() -> Config:
                        policy_train=repr_train, heldout=0.1),
         localization=LocalizationStage(frame_stride=3, pixel_size=(32, 64), probe=probe,
                                        pixel_probe=replace(probe, batch_size=32)),
-        policy=PolicyStage(demos=(10, 30), seeds=(0, 1), training=training),
+        policy=PolicyStage(representations=("rgb", "rgb+gtseg", "slot", "rgb+slot"),
+                           demos=(10, 30), seeds=(0, 1), training=training),
         action=ActionStage(network=NetworkOptions(kind="mse", history=1, head_width=128,
                                                   encoder_channels=(16, 32, 32)),
-                           train=PolicyTrainConfig(steps=200, batch_size=32, log_every=50,
-                                                   checkpoint_every=200)),
+                           train=PolicyTrainConfig(steps=150, batch_size=32, log_every=50,
+                                                   checkpoint_every=150)),
         ablation=AblationStage(slots=(3, 6), demos=30, seeds=(0,)))
 
 

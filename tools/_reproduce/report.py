@@ -43,9 +43,11 @@ def _overview(doc: Doc, results: dict) -> None:
         runs = (f"{sum(v == 'computed' for v in items.values())} computed, "
                 f"{sum(v == 'cached' for v in items.values())} cached") if items else ""
         wall = f"{s['wall_s']:.1f}" if "wall_s" in s else ""
+        work = f"{s['runs_wall_s']:.1f}" if "runs_wall_s" in s else ""
         rows.append([name, s["status"] + (f": {s['reason']}" if s.get("reason") else ""),
-                     wall, runs])
-    doc.table(["stage", "status", "wall time (s, when computed)", "runs"], rows)
+                     wall, work, runs])
+    doc.table(["stage", "status", "wall time (s, when computed)",
+               "its runs' time (s, when each was computed)", "runs"], rows)
 
 
 def _collect(doc: Doc, stage: dict) -> None:

@@ -196,6 +196,7 @@ def _group(runs: list[dict], key: Callable[[dict], Any]) -> list[tuple[Any, dict
 
 def policies(ctx: Context) -> dict:
     p = ctx.config.policy
+    ctx.run([e for e in (policy_encoder(ctx, r) for r in p.representations) if e])  # cached
     runs = ctx.run([policy(ctx, r, n, s) for r in p.representations for n in p.demos
                     for s in p.seeds])
     rows = [{"representation": rep, "demonstrations": n, **stats} for (rep, n), stats
@@ -205,6 +206,7 @@ def policies(ctx: Context) -> dict:
 
 def action_prediction_stage(ctx: Context) -> dict:
     a = ctx.config.action
+    ctx.run([e for e in (policy_encoder(ctx, r) for r in a.representations) if e])  # cached
     runs = ctx.run([action(ctx, r, f, s) for r in a.representations for f in a.fractions
                     for s in a.seeds])
     rows = []
@@ -259,7 +261,10 @@ def input_items(ctx: Context, name: str) -> list[Item]:
 def stage_settings(config: Config, name: str) -> Any:
     """The part of the config a stage's result depends on (besides its inputs)."""
     c = config
-    parts = {"collect": c.collect, "repr": c.repr, "localization": c.localization,
+    kinds = sorted({ENCODER_KIND[r] for r in (*c.policy.representations,
+                                              *c.action.representations) if r in ENCODER_KIND})
+    parts = {"collect": c.collect, "repr": {"repr": c.repr, "policy_encoders": kinds},
+             "localization": c.localization,
              "policy": c.policy,
              "action": {"action": c.action, "feature_size": c.policy.training.feature_size},
              "ablation": {"ablation": c.ablation, "training": c.policy.training,
