@@ -51,7 +51,8 @@ def message(error: BaseException) -> str:
 
 
 def run_tool(main: Callable[[T], object], config_type: type[T], description: str | None = None,
-             log_level: int = logging.WARNING, config: tuple = ()) -> None:
+             log_level: int = logging.WARNING, config: tuple = (),
+             parse: Callable[[list[str]], T] | None = None) -> None:
     """Parse ``config_type`` from the command line and call ``main`` with it.
 
     Args:
@@ -60,15 +61,18 @@ def run_tool(main: Callable[[T], object], config_type: type[T], description: str
         description: the ``--help`` text (the tool's module docstring).
         log_level: level of the root logger for the run.
         config: tyro markers for the whole command line (e.g. subcommand layout).
+        parse: builds the config from the arguments instead (e.g. on top of a preset); its
+            errors end in the one-line form too.
     """
     debug = "--debug" in sys.argv[1:]
     argv = [a for a in sys.argv[1:] if a != "--debug"]
     logging.basicConfig(level=logging.DEBUG if debug else log_level)
     if description:
         description = f"{description.rstrip()}\n\nAdd --debug to see tracebacks."
-    parsed = tyro.cli(config_type, args=argv, description=description, config=config)
+    if parse is None:
+        parsed = tyro.cli(config_type, args=argv, description=description, config=config)
     try:
-        main(parsed)
+        main(parse(argv) if parse is not None else parsed)
     except (Exception, KeyboardInterrupt) as error:
         if debug:
             raise

@@ -21,12 +21,10 @@ OUT/report.md, a self-contained OUT/report.html and every number in OUT/results.
 from __future__ import annotations
 
 import json
-import logging
-import sys
 from collections.abc import Sequence
 
 import tyro
-from _cli import exit_status, message
+from _cli import run_tool
 from _reproduce import pipeline, presets
 from _reproduce.estimate import describe
 from _reproduce.presets import Config, as_dict
@@ -65,20 +63,5 @@ def main(config: Config, echo=print) -> dict:
     return pipeline.run(config, echo)
 
 
-def cli(argv: Sequence[str] | None = None) -> None:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    debug = "--debug" in argv
-    argv = [a for a in argv if a != "--debug"]
-    logging.basicConfig(level=logging.DEBUG if debug else logging.WARNING)
-    try:
-        config = parse(argv)
-        main(config)
-    except (Exception, KeyboardInterrupt) as error:
-        if debug:
-            raise
-        print(message(error), file=sys.stderr)
-        sys.exit(exit_status(error))
-
-
 if __name__ == "__main__":
-    cli()
+    run_tool(main, Config, parse=parse)

@@ -21,6 +21,17 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _success_axes(ax, xlabel: str, ylabel: str = "success (%)",
+                  legend: str | None = None) -> None:
+    """The styling every success plot shares: a 0-100 axis, a light grid, a small legend."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
+    if legend is not None:
+        ax.legend(fontsize=7, title=legend, title_fontsize=7)
+
+
 def success_vs_demos(rows: list[dict], path: Path) -> Path | None:
     """Mean success over seeds against demonstrations, a +-std band; paper dashed."""
     if not rows:
@@ -39,11 +50,7 @@ def success_vs_demos(rows: list[dict], path: Path) -> Path | None:
             ax.plot(pn, [POLICY[rep][k][0] for k in pn], ls="--", marker="x", color=f"C{i}",
                     alpha=0.6)
     ax.set_xscale("log")
-    ax.set_xlabel("demonstrations")
-    ax.set_ylabel("success (%)")
-    ax.set_ylim(-2, 102)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, title="ours (solid, ±std), paper (dashed)", title_fontsize=7)
+    _success_axes(ax, "demonstrations", legend="ours (solid, ±std), paper (dashed)")
     return _save(fig, path)
 
 
@@ -61,11 +68,8 @@ def validation_curves(runs: list[dict], path: Path) -> Path | None:
                                                      == run["representation"]) else None
         ax.plot(steps, [100 * v for v in rates], marker=".", color=f"C{i}", alpha=0.7,
                 label=label)
-    ax.set_xlabel("training step")
-    ax.set_ylabel("validation success (%)")
-    ax.set_ylim(-2, 102)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, title="one line per (demos, seed)", title_fontsize=7)
+    _success_axes(ax, "training step", "validation success (%)",
+                  legend="one line per (demos, seed)")
     return _save(fig, path)
 
 
@@ -77,9 +81,6 @@ def slot_ablation(rows: list[dict], path: Path) -> Path | None:
     m = [100 * r["mean"] for r in rows]
     s = [100 * r["std"] for r in rows]
     ax.errorbar(k, m, yerr=s, marker="o", capsize=3)
-    ax.set_xlabel("slots K")
-    ax.set_ylabel("success (%)")
     ax.set_xticks(k)
-    ax.set_ylim(-2, 102)
-    ax.grid(alpha=0.3)
+    _success_axes(ax, "slots K")
     return _save(fig, path)
