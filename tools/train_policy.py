@@ -61,6 +61,9 @@ class NetworkOptions:
     goal_object: bool = False
     """state: also feed the goal block's entries (xy, sin and cos of yaw), gathered by the
     target, beside the state vector."""
+    goal_film: bool = False
+    """images: condition each image-encoder stage on the target (FiLM), so the encoder can
+    look for the goal block."""
     history: int = 2
     """Observations per decision."""
     use_effector: bool = False

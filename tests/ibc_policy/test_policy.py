@@ -218,3 +218,20 @@ def test_goal_slice_feeds_the_goal_objects_entries_again():
     assert goal.tolist() == [[0, 1, 4, 5], [10, 11, 14, 15]]
     with pytest.raises(ValueError, match="does not fit"):
         state_config(num_targets=2, goal_slice=(1, 2))
+
+
+def test_goal_film_starts_as_the_plain_encoder_and_learns_a_target_dependent_image_code():
+    from ibc_policy.networks import ConvMaxpool
+    torch.manual_seed(0)
+    plain, film = ConvMaxpool(3, (4, 8)), ConvMaxpool(3, (4, 8), conditions=2)
+    film.net.load_state_dict(plain.net.state_dict())  # the same names as a saved policy's
+    x, target = torch.randn(2, 3, 16, 16), torch.tensor([0, 1])
+    torch.testing.assert_close(film(x, target), plain(x))  # identity at initialisation
+    with torch.no_grad():
+        film.films[0].weight[1, 0] = 1.0  # target 1 doubles channel 0 of the first stage
+    same = torch.cat([x[:1], x[:1]])
+    out = film(same, target)
+    assert not torch.allclose(out[0], out[1])  # one frame, two goals: two codes
+    torch.testing.assert_close(out[0], plain(x[:1])[0])
+    with pytest.raises(ValueError, match="goal_film conditions the image encoder"):
+        state_config(goal_film=True)

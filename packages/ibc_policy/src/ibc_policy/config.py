@@ -81,6 +81,10 @@ class PolicyConfig:
     """(offset, width): the state holds num_targets objects of width entries each from
     offset on; the goal object's entries (selected by target) are fed again beside the
     state, so the network need not learn to gate 8 objects by a one-hot. None: off."""
+    goal_film: bool = False
+    """Condition every image-encoder stage on the target (FiLM: a per-channel scale and shift
+    looked up by the goal block's index, starting at identity), so the encoder can look for
+    the goal block rather than encode every block for the head to choose from."""
     state_layers: int = 1
     """Hidden layers of that MLP (it runs once per observation, not per candidate action, so
     depth here is cheap where depth in the head is not)."""
@@ -107,6 +111,8 @@ class PolicyConfig:
                              f"(one halving per encoder stage), got {self.image_size}")
         if self.state_key is not None and self.state_dim <= 0:
             raise ValueError(f"state_dim must be > 0 with state_key={self.state_key!r}")
+        if self.goal_film and not self.images:
+            raise ValueError("goal_film conditions the image encoder: the policy has no images")
         if self.goal_slice is not None:
             offset, width = self.goal_slice
             if (self.state_key is None or offset < 0 or width < 1

@@ -15,20 +15,33 @@ from ibc_policy.config import PolicyConfig
 class ConvMaxpool(nn.Module):
     """[conv 3x3, ReLU, maxpool 2] per entry of ``channels``, then a global average pool.
 
-    ``[B, C, H, W] -> [B, channels[-1]]``.
+    ``[B, C, H, W] -> [B, channels[-1]]``. With ``conditions`` > 0 each stage is FiLM-
+    conditioned on a condition index ``[B]``: ``conv(x) * (1 + gamma) + beta`` before the
+    ReLU, gamma and beta looked up per index and initialised to 0 (the plain encoder).
     """
 
-    def __init__(self, in_channels: int, channels: tuple[int, ...]):
+    def __init__(self, in_channels: int, channels: tuple[int, ...], conditions: int = 0):
         super().__init__()
         layers: list[nn.Module] = []
+        self.films = nn.ModuleList()
         for c in channels:
             layers += [nn.Conv2d(in_channels, c, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2)]
+            if conditions:
+                film = nn.Embedding(conditions, 2 * c)
+                nn.init.zeros_(film.weight)
+                self.films.append(film)
             in_channels = c
-        self.net = nn.Sequential(*layers)
+        self.net = nn.Sequential(*layers)  # the parameter names saved policies carry
         self.out_dim = in_channels
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x).mean(dim=(2, 3))
+    def forward(self, x: torch.Tensor, condition: torch.Tensor | None = None) -> torch.Tensor:
+        if not self.films:
+            return self.net(x).mean(dim=(2, 3))
+        for i, film in enumerate(self.films):
+            conv, relu, pool = self.net[3 * i:3 * i + 3]
+            gamma, beta = film(condition.long()).to(x.dtype)[..., None, None].chunk(2, dim=1)
+            x = pool(relu(conv(x) * (1 + gamma) + beta))
+        return x.mean(dim=(2, 3))
 
 
 class ObservationEncoder(nn.Module):
@@ -42,7 +55,8 @@ class ObservationEncoder(nn.Module):
         super().__init__()
         self.config = config
         t = config.history
-        self.image = (ConvMaxpool(t * config.image_channels, config.encoder_channels)
+        self.image = (ConvMaxpool(t * config.image_channels, config.encoder_channels,
+                                  config.num_targets if config.goal_film else 0)
                       if config.images else None)
         self.state = None
         if config.state_key is not None:
@@ -61,7 +75,7 @@ class ObservationEncoder(nn.Module):
                 effector: torch.Tensor | None, target: torch.Tensor) -> torch.Tensor:
         parts = []
         if self.image is not None:
-            parts.append(self.image(images))
+            parts.append(self.image(images, target))
         if self.state is not None:
             if self.config.goal_slice is not None:
                 state = torch.cat([state, self._goal_object(state, target)], dim=-1)
@@ -71,7 +85,6 @@ class ObservationEncoder(nn.Module):
         if self.config.use_effector:
             parts.append(effector)
         return torch.cat(parts, dim=-1)
-
 
     def _goal_object(self, state: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """The goal object's entries of each frame's state, ``[B, T * width]``."""
