@@ -98,3 +98,9 @@ def test_the_best_checkpoint_is_the_best_evaluated_one(tmp_path):
     assert torch.equal(best.state_dict()["network.head.out.bias"], seen[1])
     evals = [m["eval/success_rate"] for m in _metrics(tmp_path / "r") if "eval/success_rate" in m]
     assert evals == [0.2, 0.9, 0.5, 0.1]
+    # on a tie the later (longer-trained) policy is kept: all 0% early on means the last
+    scores, seen = iter([0.0, 0.3, 0.3, 0.0]), []
+    train(state_config(), TrainConfig(steps=40, eval_every=10, **FAST), state_data(),
+          tmp_path / "t", evaluate=evaluate)
+    best = load_run_policy(tmp_path / "t")
+    assert torch.equal(best.state_dict()["network.head.out.bias"], seen[2])

@@ -118,7 +118,7 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
 
     Args:
         evaluate: rollout scoring run every ``config.eval_every`` steps and at the end; the
-            policy with the best ``success_rate`` is kept in ``out/best``.
+            policy with the best ``success_rate`` (the later one on a tie) is kept in ``out/best``.
         resume: continue ``out/checkpoint`` exactly (a new run when there is none).
         overwrite: remove this run's files from ``out`` first.
         extra: JSON-able facts saved in ``run.json`` (the data, the representation...).
@@ -186,7 +186,8 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
             result = evaluate(policy)
             _log(out, {"step": step, **{f"eval/{k}": v for k, v in result.items()
                                         if isinstance(v, int | float)}}, on_metrics)
-            if best is None or result["success_rate"] > best:
+            # a tie goes to the later, longer-trained policy (all at 0% early on: the last)
+            if best is None or result["success_rate"] >= best:
                 best = result["success_rate"]
                 policy.save(out / BEST_DIR)
         if main and (step % config.checkpoint_every == 0 or step == config.steps):
