@@ -8,8 +8,9 @@ The frames (slot_repr.sprites: 2-5 coloured squares, circles, triangles and diam
 another seed, so the run needs no dataset. The model is SlotAttentionAutoEncoder with the
 paper's settings (learned fixed slots, 64 channels, 3 iterations) at K = the most sprites
 in a frame + 1. OUT/metrics.jsonl logs the held-out loss and FG-ARI (every frame holds >= 2
-sprites) with the training speed, so the curve can be read against minutes; --resume and
---overwrite work as in train_repr.py.
+sprites) with the training speed, so the curve can be read against minutes, and
+OUT/baseline.json the FG-ARI of K fixed regions on the same frames (the trivial partition to
+read it beside); --resume and --overwrite work as in train_repr.py.
 """
 
 from __future__ import annotations
@@ -17,9 +18,11 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
 from _cli import StepBar, run_tool
 
-from slot_repr.checkpoint import plan_run
+from slot_repr.checkpoint import plan_run, write_json
+from slot_repr.metrics import fg_ari, region_masks
 from slot_repr.slot_autoencoder import SlotAttentionConfig
 from slot_repr.sprites import SpriteConfig, make_sprites
 from slot_repr.training import RUN_FILES, TrainConfig, train
@@ -55,14 +58,20 @@ def main(args: Args):
     model = replace(args.model, image_size=(size, size), num_slots=args.sprites.num_slots)
     train_frames, _ = make_sprites(args.num_frames, args.sprites, seed=args.seed)
     eval_frames, eval_ids = make_sprites(args.train.eval_frames, args.sprites, seed=args.seed + 1)
+    baseline = {"fixed_regions_fg_ari": float(fg_ari(eval_ids, np.broadcast_to(
+        region_masks(model.num_slots, size, size), (len(eval_ids), model.num_slots, size, size)
+    )).mean()), "num_slots": model.num_slots, "eval_frames": len(eval_frames)}
     print(f"sprites: {len(train_frames)} training frames, {len(eval_frames)} held-out, "
-          f"{size}x{size}, K={model.num_slots}")
+          f"{size}x{size}, K={model.num_slots}; {model.num_slots} fixed regions score FG-ARI "
+          f"{baseline['fixed_regions_fg_ari']:.3f} there (OUT/baseline.json)")
     with StepBar(args.train.steps, f"slot on sprites -> {args.out}") as progress:
-        return train(model, args.train, args.out,
+        model = train(model, args.train, args.out,
                      train_frames, eval_frames, eval_ids, resume=args.resume,
                      overwrite=args.overwrite, progress=progress,
                      data={"sprites": asdict(args.sprites), "num_frames": args.num_frames,
                            "seed": args.seed})
+    write_json(args.out / "baseline.json", baseline)  # after train: a refused rerun writes none
+    return model
 
 
 if __name__ == "__main__":

@@ -16,6 +16,8 @@ def test_a_tiny_sprite_run_logs_fg_ari_and_speed_and_refuses_a_rerun(load_tool, 
     assert model.config.image_size == (16, 16) and model.config.num_slots == 4  # 3 + 1
     record = json.loads((tmp_path / "run" / "metrics.jsonl").read_text().splitlines()[-1])
     assert 0 <= record["eval/fg_ari"] <= 1 and record["perf/steps_per_s"] > 0
+    baseline = json.loads((tmp_path / "run" / "baseline.json").read_text())
+    assert baseline["num_slots"] == 4 and 0 < baseline["fixed_regions_fg_ari"] < 1
     with pytest.raises(ValueError, match="already holds"):
         tool.main(args)
     with pytest.raises(ValueError, match="--num-frames must be >= 1, got 0"):
