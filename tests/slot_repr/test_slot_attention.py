@@ -49,6 +49,20 @@ def test_gradients_reach_the_learned_slot_vectors(implicit):
     assert (grad.abs().sum(dim=1) > 0).all()
 
 
+def test_sampled_slots_learn_their_gaussian_and_are_fixed_in_eval_mode():
+    torch.manual_seed(0)
+    model = SlotAttentionAutoEncoder(_tiny(slot_init="sampled"))
+    x = torch.rand(2, 3, 16, 32) * 2 - 1
+    loss, _ = model.loss(x)
+    loss.backward()
+    for name in ("mu", "log_sigma"):
+        grad = getattr(model.slots_init, name).grad
+        assert grad is not None and grad.abs().sum() > 0, name
+    assert not torch.equal(model.slots_init(2), model.slots_init(2))  # a draw per call
+    model.eval()
+    torch.testing.assert_close(model(x)["masks"], model(x)["masks"], rtol=0, atol=0)
+
+
 def test_slot_attention_is_a_weighted_mean_over_inputs():
     """The GRU's input is the mean of the values weighted by attention renormalised over inputs,
     the attention a softmax over slots; both computed here by hand from the weights."""
@@ -80,6 +94,8 @@ def test_slot_attention_is_a_weighted_mean_over_inputs():
 def test_bad_configs_raise():
     with pytest.raises(ValueError, match="num_slots"):
         SlotAttentionConfig(num_slots=0)
+    with pytest.raises(ValueError, match="slot_init must be learned or sampled, got 'fixed'"):
+        SlotAttentionConfig(slot_init="fixed")
     with pytest.raises(ValueError, match="decoder grid"):
         SlotAttentionAutoEncoder(_tiny(decoder_grid=(3, 8)))
     with pytest.raises(ValueError, match="expected images"):

@@ -84,3 +84,33 @@ class LearnedSlots(nn.Module):
 
     def forward(self, batch_size: int) -> torch.Tensor:
         return self.slots.unsqueeze(0).expand(batch_size, -1, -1)
+
+
+class SampledSlots(nn.Module):
+    """The original paper's initialisation: K slots drawn from one learned Gaussian
+    ``mu + sigma * N(0, 1)`` at every call, so the slots are exchangeable and must compete
+    for objects by content (learned fixed slots can settle on fixed regions instead).
+
+    Training draws from torch's global generator (seeded by the training loop); in eval mode
+    the draw is fixed (a generator seeded with 0 at each call), so an encoder's features and
+    masks are a function of the frame.
+    """
+
+    def __init__(self, num_slots: int, slot_dim: int):
+        super().__init__()
+        if num_slots < 1:
+            raise ValueError(f"num_slots must be >= 1, got {num_slots}")
+        self.num_slots = num_slots
+        self.mu = nn.Parameter(torch.empty(1, 1, slot_dim))
+        self.log_sigma = nn.Parameter(torch.empty(1, 1, slot_dim))
+        nn.init.xavier_uniform_(self.mu)
+        nn.init.xavier_uniform_(self.log_sigma)
+
+    def forward(self, batch_size: int) -> torch.Tensor:
+        shape = (batch_size, self.num_slots, self.mu.shape[-1])
+        generator = None
+        if not self.training:
+            generator = torch.Generator(self.mu.device).manual_seed(0)
+        noise = torch.randn(shape, generator=generator, device=self.mu.device,
+                            dtype=self.mu.dtype)
+        return self.mu + self.log_sigma.exp() * noise

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -18,7 +19,7 @@ from slot_repr.modules import (
     SoftPositionEmbed,
     to_model_input,
 )
-from slot_repr.slot_attention import LearnedSlots, SlotAttention
+from slot_repr.slot_attention import LearnedSlots, SampledSlots, SlotAttention
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,9 @@ class SlotAttentionConfig(EncoderSettings):
     """Decode at 1/stride of the image size, then upsample bilinearly (cheaper on CPUs)."""
     implicit: bool = False
     """Implicit differentiation through the last iteration (Chang et al. 2022)."""
+    slot_init: Literal["learned", "sampled"] = "learned"
+    """learned: K learnable fixed vectors (the paper's change); sampled: K draws from one
+    learned Gaussian at every call (the original Slot Attention's)."""
     position_keys: bool = True
     """Keys see the position embedding (the official). False: the slots attend by appearance
     alone and the values still carry position, so each slot learns where its object is; meant
@@ -53,6 +57,8 @@ class SlotAttentionConfig(EncoderSettings):
     def __post_init__(self) -> None:
         super().__post_init__()
         object.__setattr__(self, "decoder_grid", tuple(int(v) for v in self.decoder_grid))
+        if self.slot_init not in ("learned", "sampled"):
+            raise ValueError(f"slot_init must be learned or sampled, got {self.slot_init!r}")
         for name in ("num_slots", "slot_dim", "iters"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -75,7 +81,8 @@ class SlotAttentionAutoEncoder(nn.Module):
         self.encoder = CNNEncoder.from_settings(c)
         self.encoder_pos = SoftPositionEmbed(c.channels)
         self.encoder_mlp = FeatureMLP(c.channels, c.channels)
-        self.slots_init = LearnedSlots(c.num_slots, c.slot_dim)
+        self.slots_init = (LearnedSlots if c.slot_init == "learned" else SampledSlots)(
+            c.num_slots, c.slot_dim)
         self.slot_attention = SlotAttention(c.channels, c.slot_dim, c.iters, c.mlp_hidden,
                                             implicit=c.implicit)
         self.decoder = BroadcastDecoder(c.slot_dim, c.image_size, c.decoder_grid,
