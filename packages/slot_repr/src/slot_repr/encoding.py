@@ -50,7 +50,7 @@ class FrozenEncoding:
     def __call__(self, rgb: np.ndarray, fn: EncodeFn) -> np.ndarray | dict[str, np.ndarray]:
         outputs: list[Output] = []
         for start in range(0, len(rgb), self.batch_size):
-            batch = np.ascontiguousarray(rgb[start:start + self.batch_size])
+            batch = np.array(rgb[start:start + self.batch_size])  # a copy: inputs may be read-only
             x = to_model_input(torch.from_numpy(batch))
             if tuple(x.shape[-2:]) != self.size:
                 x = F.interpolate(x, size=self.size, mode="area")
