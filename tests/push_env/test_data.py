@@ -254,7 +254,9 @@ def test_killed_collection_resumes_to_exactly_n_episodes(tmp_path, sig, dataset_
     cmd = [sys.executable, str(ROOT / "tools" / "collect_demos.py"), "--env", "BlockPush4-v0",
            "--num-episodes", "4", "--image-size", *map(str, SIZE), "--segmentation",
            "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # a suite started in the background (`cmd &`) ignores SIGINT, and children inherit that
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     state = out / "collection.json"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:

@@ -100,8 +100,10 @@ def test_ctrl_c_exits_130_in_one_line_and_the_same_command_resumes(tmp_path):
     out = tmp_path / "interrupted"
     args = [sys.executable, str(TOOL), *ARGS, "--num-episodes", "6", "--workers", "2",
             "--out", str(out)]
+    # a suite started in the background (`cmd &`) ignores SIGINT, and children inherit that
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     state = out / "collection.json"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
