@@ -63,6 +63,26 @@ def test_sampled_slots_learn_their_gaussian_and_are_fixed_in_eval_mode():
     torch.testing.assert_close(model(x)["masks"], model(x)["masks"], rtol=0, atol=0)
 
 
+def test_learned_slot_noise_anneals_to_the_fixed_vectors_and_resumes():
+    torch.manual_seed(0)
+    slots = LearnedSlots(3, 8, noise_steps=4)
+    mu = slots.slots.detach().clone()
+    spreads = []
+    for _ in range(6):
+        spreads.append(float((slots(2) - mu).abs().max()))
+    # sigma 1, 0.75, 0.5, 0.25, then 0: the noise shrinks and stops at noise_steps.
+    assert spreads[0] > spreads[3] > 0 and spreads[4] == spreads[5] == 0.0
+    state = slots.state_dict()
+    assert int(state["calls"]) == 6  # saved with the model: a resumed run goes on from here
+    slots.eval()
+    fresh = LearnedSlots(3, 8, noise_steps=4)
+    fresh.load_state_dict({"slots": mu, "calls": torch.tensor(1)})
+    fresh.eval()
+    torch.testing.assert_close(fresh(2), mu.expand(2, -1, -1))  # never noise in eval mode
+    assert fresh.noise_scale() == 0.75
+    assert "calls" not in LearnedSlots(3, 8).state_dict()  # the paper's: names unchanged
+
+
 def test_slot_attention_is_a_weighted_mean_over_inputs():
     """The GRU's input is the mean of the values weighted by attention renormalised over inputs,
     the attention a softmax over slots; both computed here by hand from the weights."""
@@ -96,6 +116,8 @@ def test_bad_configs_raise():
         SlotAttentionConfig(num_slots=0)
     with pytest.raises(ValueError, match="slot_init must be learned or sampled, got 'fixed'"):
         SlotAttentionConfig(slot_init="fixed")
+    with pytest.raises(ValueError, match="slot_noise_steps.*5.*sampled"):
+        SlotAttentionConfig(slot_noise_steps=5, slot_init="sampled")
     with pytest.raises(ValueError, match="decoder grid"):
         SlotAttentionAutoEncoder(_tiny(decoder_grid=(3, 8)))
     with pytest.raises(ValueError, match="expected images"):

@@ -73,17 +73,43 @@ class SlotAttention(nn.Module):
 
 
 class LearnedSlots(nn.Module):
-    """K learnable fixed slot vectors, one parameter each (the paper's initialisation)."""
+    """K learnable fixed slot vectors, one parameter each (the paper's initialisation).
 
-    def __init__(self, num_slots: int, slot_dim: int):
+    With ``noise_steps`` > 0, training adds BO-QSA's noise to them, ``mu + z * sigma *
+    |mu|`` (``|mu|`` detached, ``z ~ N(0, 1)`` from torch's global generator), with sigma
+    annealed linearly from 1 to 0 over the first ``noise_steps`` training calls: early on the
+    slots must compete for objects by content, as sampled slots do, and by the end they are
+    the fixed vectors the paper uses. Evaluation never adds noise. The count of training calls
+    is a buffer, so a resumed run continues the schedule.
+    """
+
+    def __init__(self, num_slots: int, slot_dim: int, noise_steps: int = 0):
         super().__init__()
         if num_slots < 1:
             raise ValueError(f"num_slots must be >= 1, got {num_slots}")
+        if noise_steps < 0:
+            raise ValueError(f"noise_steps must be >= 0, got {noise_steps}")
         self.slots = nn.Parameter(torch.empty(num_slots, slot_dim))
         nn.init.xavier_uniform_(self.slots)
+        self.noise_steps = noise_steps
+        if noise_steps:  # only then, so checkpoints without noise keep their parameter names
+            self.register_buffer("calls", torch.zeros((), dtype=torch.long))
+
+    def noise_scale(self) -> float:
+        """sigma of the next training call (0 once annealed, or without noise)."""
+        if not self.noise_steps:
+            return 0.0
+        return max(0.0, 1.0 - float(self.calls) / self.noise_steps)
 
     def forward(self, batch_size: int) -> torch.Tensor:
-        return self.slots.unsqueeze(0).expand(batch_size, -1, -1)
+        slots = self.slots.unsqueeze(0).expand(batch_size, -1, -1)
+        if not (self.training and self.noise_steps):
+            return slots
+        sigma = self.noise_scale()
+        self.calls += 1
+        if sigma == 0.0:
+            return slots
+        return slots + torch.randn_like(slots) * sigma * self.slots.detach().abs()
 
 
 class SampledSlots(nn.Module):

@@ -41,6 +41,10 @@ class SlotAttentionConfig(EncoderSettings):
     slot_init: Literal["learned", "sampled"] = "learned"
     """learned: K learnable fixed vectors (the paper's change); sampled: K draws from one
     learned Gaussian at every call (the original Slot Attention's)."""
+    slot_noise_steps: int = 0
+    """BO-QSA's training trick for learned slots: noise ``z * sigma * |mu|`` on them, sigma
+    annealed from 1 to 0 over this many steps (0: off, the paper's; only with slot_init
+    learned). Pair it with implicit (the straight-through last iteration) as BO-QSA does."""
     position_keys: bool = True
     """Keys see the position embedding (the official). False: the slots attend by appearance
     alone and the values still carry position, so each slot learns where its object is; meant
@@ -59,6 +63,9 @@ class SlotAttentionConfig(EncoderSettings):
         object.__setattr__(self, "decoder_grid", tuple(int(v) for v in self.decoder_grid))
         if self.slot_init not in ("learned", "sampled"):
             raise ValueError(f"slot_init must be learned or sampled, got {self.slot_init!r}")
+        if self.slot_noise_steps < 0 or (self.slot_noise_steps and self.slot_init != "learned"):
+            raise ValueError(f"slot_noise_steps must be >= 0 and needs slot_init learned, got "
+                             f"{self.slot_noise_steps} with {self.slot_init!r}")
         for name in ("num_slots", "slot_dim", "iters"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -81,8 +88,8 @@ class SlotAttentionAutoEncoder(nn.Module):
         self.encoder = CNNEncoder.from_settings(c)
         self.encoder_pos = SoftPositionEmbed(c.channels)
         self.encoder_mlp = FeatureMLP(c.channels, c.channels)
-        self.slots_init = (LearnedSlots if c.slot_init == "learned" else SampledSlots)(
-            c.num_slots, c.slot_dim)
+        self.slots_init = LearnedSlots(c.num_slots, c.slot_dim, c.slot_noise_steps) \
+            if c.slot_init == "learned" else SampledSlots(c.num_slots, c.slot_dim)
         self.slot_attention = SlotAttention(c.channels, c.slot_dim, c.iters, c.mlp_hidden,
                                             implicit=c.implicit)
         self.decoder = BroadcastDecoder(c.slot_dim, c.image_size, c.decoder_grid,
