@@ -6,7 +6,7 @@ Sizes: "cpu" = 64x128 RGB, head width 256, batch 64 with 64 counter-examples (th
 recipe of results/ibc-cpu); "paper" = IBC's pixel setting: 180x240 RGB, head width 1024,
 batch 128 with 256 counter-examples. Both: 2-frame history, ConvMaxpool 32/64/128/256, 8
 targets. Latency is one predict for 1 observation and for a batch of 8 (a VectorEnv's),
-with DFO (2048 samples, 3 iterations, re-scored at the end: 4 x 2048 scored candidates),
+with DFO (2048 samples, 3 scoring rounds: 3 x 2048 scored candidates, the floor's count),
 in float32 and under bfloat16 autocast, and Langevin (100 steps).
 
 The floor of an action is the head's matrix multiplies for 6,144 candidates (2048 x 3) as

@@ -19,13 +19,21 @@ def quadratic(actions):
 
 def test_dfo_finds_the_argmax_of_a_known_energy():
     g = torch.Generator().manual_seed(0)
-    best = dfo(quadratic, 3, LOW, HIGH, SamplerConfig(samples=512), g)
-    assert torch.allclose(best, PEAKS, atol=0.02)
+    best = dfo(quadratic, 3, LOW, HIGH, SamplerConfig(), g)  # IBC's 2048 x 3
+    assert torch.allclose(best, PEAKS, atol=0.015)
 
 
-def test_dfo_without_iterations_returns_the_best_uniform_sample():
+def test_dfo_scores_iterations_x_samples_candidates():
+    seen = []
+    counting = lambda a: (seen.append(a.shape[1]), quadratic(a))[1]  # noqa: E731
+    dfo(counting, 3, LOW, HIGH, SamplerConfig(samples=128, iterations=3),
+        torch.Generator().manual_seed(0))
+    assert seen == [128, 128, 128]  # the floor of an action: no extra re-scoring round
+
+
+def test_dfo_with_one_iteration_returns_the_best_uniform_sample():
     g = torch.Generator().manual_seed(1)
-    config = SamplerConfig(samples=64, iterations=0)
+    config = SamplerConfig(samples=64, iterations=1)
     best = dfo(quadratic, 3, LOW, HIGH, config, g)
     g = torch.Generator().manual_seed(1)
     candidates = LOW + torch.rand(3, 64, 2, generator=g) * (HIGH - LOW)

@@ -147,6 +147,18 @@ def test_mse_and_ibc_load_as_their_own_class(tmp_path):
         IBCPolicy.load(tmp_path / "m")
 
 
+def test_a_version_1_file_loads_with_the_same_dfo(tmp_path):
+    """Version 1 counted DFO's resampling rounds, each followed by a scoring, after a first
+    scoring: its iterations=3 is version 2's iterations=4."""
+    make_policy(state_config(), SamplerConfig(iterations=3)).save(tmp_path / "p")
+    meta = json.loads((tmp_path / "p" / "policy.json").read_text())
+    meta["format_version"] = 1
+    (tmp_path / "p" / "policy.json").write_text(json.dumps(meta))
+    assert load_policy(tmp_path / "p").sampler.iterations == 4
+    assert load_policy(tmp_path / "p", sampler=SamplerConfig(iterations=2)).sampler.iterations \
+        == 2  # an explicit sampler still wins
+
+
 def test_bad_files_get_clear_errors(tmp_path):
     with pytest.raises(PolicyFileError, match="is not a saved policy"):
         load_policy(tmp_path / "nothing")

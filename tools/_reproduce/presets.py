@@ -249,7 +249,7 @@ def test() -> Config:
         network=NetworkOptions(head_width=16, encoder_channels=(4, 4), state_width=16),
         train=PolicyTrainConfig(steps=3, batch_size=8, counter_examples=8, log_every=1,
                                 checkpoint_every=3, eval_every=3),
-        sampler=SamplerConfig(samples=16, iterations=1), feature_size=(8, 16),
+        sampler=SamplerConfig(samples=16, iterations=2), feature_size=(8, 16),
         periodic_eval_episodes=0, eval_episodes=1, videos=1)
     return Config(
         preset="test", workers=1,
@@ -286,7 +286,7 @@ def smoke() -> Config:
         network=NetworkOptions(head_width=128, encoder_channels=(16, 32, 32)),
         train=PolicyTrainConfig(steps=300, batch_size=32, counter_examples=32,
                                 log_every=25, checkpoint_every=100, eval_every=150),
-        sampler=SamplerConfig(samples=256, iterations=2), feature_size=(16, 32),
+        sampler=SamplerConfig(samples=256, iterations=3), feature_size=(16, 32),
         periodic_eval_episodes=0, eval_episodes=4, videos=1)
     return Config(
         preset="smoke",

@@ -167,7 +167,8 @@ class SamplerConfig:
     samples: int = 2048
     """Candidate actions per observation."""
     iterations: int = 3
-    """DFO: resample-and-perturb rounds."""
+    """DFO: rounds that score the candidates (resampled and perturbed between rounds; the
+    last round's argmax is the action)."""
     noise: float = 0.33
     """DFO: initial perturbation std, in normalised action units, halved each round."""
     noise_shrink: float = 0.5
@@ -188,8 +189,8 @@ class SamplerConfig:
         _check_choice("method", self.method, ("dfo", "langevin"))
         _check_positive(self, "samples", "langevin_steps", "langevin_step_start",
                         "langevin_step_end")
-        if self.iterations < 0 or self.noise < 0 or not 0 < self.noise_shrink <= 1:
-            raise ValueError(f"need iterations >= 0, noise >= 0, 0 < noise_shrink <= 1; got "
+        if self.iterations < 1 or self.noise < 0 or not 0 < self.noise_shrink <= 1:
+            raise ValueError(f"need iterations >= 1, noise >= 0, 0 < noise_shrink <= 1; got "
                              f"{self.iterations}, {self.noise}, {self.noise_shrink}")
 
 
@@ -243,4 +244,7 @@ class TrainConfig:
 
 WEIGHTS_FILE = "policy.safetensors"
 CONFIG_FILE = "policy.json"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: DFO's iterations count scoring rounds (in 1 they counted resampling rounds, each
+followed by a scoring, after a first one: version-1 files load with iterations + 1, the same
+sampler)."""

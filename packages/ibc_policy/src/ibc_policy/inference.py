@@ -29,22 +29,26 @@ def dfo(score: ScoreFn, batch: int, low: torch.Tensor, high: torch.Tensor,
         config: SamplerConfig, generator: torch.Generator) -> torch.Tensor:
     """IBC's derivative-free optimiser: the best of ``config.samples`` candidates, ``[B, A]``.
 
-    Each round resamples the candidates by softmax of their logits and perturbs them with
-    Gaussian noise that shrinks each round; the final candidates are scored again and the
-    argmax of that score is returned (so the answer is the best candidate actually scored).
+    ``config.iterations`` rounds each score the candidates; between rounds they are resampled
+    by softmax of their logits and perturbed with Gaussian noise that shrinks each round. The
+    answer is the argmax of the last round's scores over the candidates those scores belong to
+    (IBC's public code takes the argmax of probabilities misaligned with the resampled set),
+    so an action costs ``iterations x samples`` scored candidates.
     """
     samples = uniform(batch, config.samples, low, high, generator)
     noise = config.noise
     rows = torch.arange(batch, device=low.device)[:, None]
-    for _ in range(config.iterations):
-        probs = torch.softmax(score(samples).float(), dim=-1)
+    for i in range(config.iterations):
+        logits = score(samples).float()
+        if i == config.iterations - 1:
+            break
+        probs = torch.softmax(logits, dim=-1)
         idx = torch.multinomial(probs.to(generator.device), config.samples, replacement=True,
                                 generator=generator).to(low.device)
         samples = samples[rows, idx]
         samples = torch.clamp(samples + noise * _normal(samples, generator), low, high)
         noise *= config.noise_shrink
-    best = score(samples).float().argmax(dim=-1)
-    return samples[torch.arange(batch, device=low.device), best]
+    return samples[rows[:, 0], logits.argmax(dim=-1)]
 
 
 def langevin_step_sizes(config: SamplerConfig) -> list[float]:

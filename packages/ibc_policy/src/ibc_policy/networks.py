@@ -106,7 +106,9 @@ class ResidualBlock(nn.Module):
         self.fc2 = nn.Linear(width, width)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x + self.fc2(torch.relu(self.fc1(torch.relu(x))))
+        # In-place ReLU on fresh tensors: the head runs on thousands of candidates, where each
+        # extra [N, width] buffer is a pass over memory (and, on CPUs, page faults).
+        return x + self.fc2(torch.relu_(self.fc1(torch.relu(x))))
 
 
 class EnergyHead(nn.Module):
@@ -114,7 +116,7 @@ class EnergyHead(nn.Module):
 
     Higher is better (a logit; the energy is its negative). The first layer acts on the
     concatenation (embedding, action); it is split so the embedding's part is computed once
-    per observation, not once per candidate.
+    per observation, not once per candidate, and added inside the action part's GEMM.
     """
 
     def __init__(self, embed_dim: int, action_dim: int, width: int, blocks: int):
@@ -124,9 +126,27 @@ class EnergyHead(nn.Module):
         self.blocks = nn.Sequential(*[ResidualBlock(width) for _ in range(blocks)])
         self.out = nn.Linear(width, 1)
 
+    chunk_rows = 512
+    """Without gradients, candidates are scored ``chunk_rows`` (observation, action) pairs at
+    a time: the [rows, width] buffers then stay in cache (measured ~2x faster than 2048 at
+    once on one CPU thread; benchmarks/ibc_throughput.py)."""
+
     def forward(self, embedding: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        h = self.embed_in(embedding)[:, None, :] + self.action_in(actions)
-        return self.out(torch.relu(self.blocks(h))).squeeze(-1)
+        e = self.embed_in(embedding)[:, None, :]  # [B, 1, W]
+        b, n = actions.shape[:2]
+        if torch.is_grad_enabled() or b * n <= self.chunk_rows:
+            return self._score(e, actions)
+        step = max(1, self.chunk_rows // b)
+        return torch.cat([self._score(e, actions[:, i:i + step]) for i in range(0, n, step)],
+                         dim=1)
+
+    def _score(self, e: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        if torch.is_autocast_enabled(actions.device.type) or e.dtype != actions.dtype:
+            h = e + self.action_in(actions)
+        else:  # one pass: e + actions @ W^T
+            w = self.action_in.weight.t().expand(len(actions), -1, -1)
+            h = torch.baddbmm(e, actions, w)
+        return self.out(torch.relu_(self.blocks(h))).squeeze(-1)
 
 
 class RegressionHead(nn.Module):

@@ -182,7 +182,7 @@ def load_policy(path: str | Path, device: str = "cpu",
         raise PolicyFileError(f"{path} is not a saved policy: it needs {CONFIG_FILE} and "
                               f"{WEIGHTS_FILE}")
     try:
-        meta = json.loads(config_path.read_text())
+        meta = _upgrade(json.loads(config_path.read_text()))
         if meta.get("format_version") != FORMAT_VERSION:
             raise PolicyFileError(f"{config_path} has format version "
                                   f"{meta.get('format_version')!r}; this code reads "
@@ -202,6 +202,16 @@ def load_policy(path: str | Path, device: str = "cpu",
     except RuntimeError as err:
         raise PolicyFileError(f"{weights_path} does not match {config_path}: {err}") from err
     return policy.to(pick_device(device))
+
+
+def _upgrade(meta: dict) -> dict:
+    """A version-1 policy.json read as version 2 (the same sampler, counted the new way)."""
+    if meta.get("format_version") == 1 and isinstance(meta.get("sampler"), dict):
+        sampler = dict(meta["sampler"])
+        if sampler.get("method", "dfo") == "dfo":
+            sampler["iterations"] = sampler.get("iterations", 3) + 1
+        meta = {**meta, "format_version": 2, "sampler": sampler}
+    return meta
 
 
 def _update_history(obs: dict[str, np.ndarray], state: History | None,
