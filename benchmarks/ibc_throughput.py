@@ -41,6 +41,8 @@ class Args:
     """Timed repeats of each measurement (the median is printed)."""
     device: str = "auto"
     """Where to run: auto (CUDA when present), cpu, cuda."""
+    methods: tuple[str, ...] = ("dfo", "dfo-bf16", "langevin")
+    """Which samplers to time (Langevin at the paper size takes minutes)."""
 
 
 def _median_time(fn, repeats: int, sync) -> float:
@@ -80,7 +82,13 @@ def floor_seconds(width: int, blocks: int, candidates: int, device, repeats, syn
     return _median_time(gemms, repeats, sync)
 
 
-def measure(name: str, repeats: int, device: torch.device, sync) -> None:
+SAMPLERS = {"dfo": ("dfo 2048x3", SamplerConfig()),
+            "dfo-bf16": ("dfo bf16", SamplerConfig(bf16=True)),
+            "langevin": ("langevin 100", SamplerConfig(method="langevin"))}
+
+
+def measure(name: str, repeats: int, device: torch.device, sync,
+            methods: tuple[str, ...] = tuple(SAMPLERS)) -> None:
     s = SIZES[name]
     config = PolicyConfig(images=(ImageInput("rgb", 3, "hwc"),), image_size=s["image_size"],
                           num_targets=8, head_width=s["head_width"])
@@ -109,9 +117,7 @@ def measure(name: str, repeats: int, device: torch.device, sync) -> None:
                                sync, torch.bfloat16)
     print(f"  floor: head GEMMs for 6,144 candidates {floor * 1e3:.2f} ms in float32, "
           f"{floor_bf16 * 1e3:.2f} ms in bfloat16")
-    for method, sampler in (("dfo 2048x3", SamplerConfig()),
-                            ("dfo bf16", SamplerConfig(bf16=True)),
-                            ("langevin 100", SamplerConfig(method="langevin"))):
+    for method, sampler in (SAMPLERS[m] for m in methods):
         policy.sampler = sampler
         for batch in (1, 8):
             obs = {"rgb": data.observations["rgb"][:batch],
@@ -126,8 +132,12 @@ def main(args: Args) -> None:
     device = pick_device(args.device)
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     print(f"device {device}, torch threads {torch.get_num_threads()}")
+    unknown = set(args.sizes) - set(SIZES) | set(args.methods) - set(SAMPLERS)
+    if unknown:
+        raise SystemExit(f"error: unknown size or method {sorted(unknown)}; sizes "
+                         f"{sorted(SIZES)}, methods {sorted(SAMPLERS)}")
     for name in args.sizes:
-        measure(name, args.repeats, device, sync)
+        measure(name, args.repeats, device, sync, args.methods)
 
 
 if __name__ == "__main__":

@@ -141,6 +141,21 @@ def test_a_corrupt_cache_entry_is_recomputed(tool, run):
     assert results["stages"]["action"]["result"]["rows"] == before["result"]["rows"]
 
 
+def test_prune_deletes_only_the_runs_of_earlier_settings(tool, run):
+    config = run[0]
+    items = config.out / "items"
+    before = {p.name for p in items.iterdir()}
+    statuses, _ = rerun(tool, config, stages=("policy",), prune=True)
+    assert {p.name for p in items.iterdir()} == before  # not every stage ran: nothing goes
+    statuses, results = rerun(tool, config, prune=True)
+    assert set(statuses.values()) == {"cached"}
+    used = {k for s in results["stages"].values() for k in s["items"]}
+    left = {p.name for p in items.iterdir()}
+    assert left == used and len(before - left) > 0  # the earlier tests' other settings
+    statuses, _ = rerun(tool, config)
+    assert set(statuses.values()) == {"cached"}  # nothing the configuration needs was lost
+
+
 def _cli(*args):
     return subprocess.run([sys.executable, str(TOOLS / "reproduce.py"), *args],
                           capture_output=True, text=True, timeout=300)

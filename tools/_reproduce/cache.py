@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -126,3 +127,14 @@ def runs_wall_s(out: Path, keys) -> float:
 def relative(path: Path, out: Path) -> str:
     """A path inside the run folder as the report and results.json name it."""
     return str(Path(path).resolve().relative_to(out.resolve()))
+
+
+def prune(out: Path, keep: set[str]) -> list[str]:
+    """Delete the item folders of ``out`` whose key is not in ``keep`` (runs of settings no
+    longer used); returns the keys deleted."""
+    items = out / ITEMS_DIR
+    gone = sorted(p.name for p in items.iterdir() if p.is_dir() and p.name not in keep) \
+        if items.is_dir() else []
+    for key in gone:
+        shutil.rmtree(items / key)
+    return gone

@@ -114,7 +114,19 @@ def run(config: Config, echo=print) -> dict[str, Any]:
              f" of {len(ctx.items)} runs found cached)")
     results = {"preset": config.preset, "config": as_dict(config), "git_commit": git_commit(),
                "machine": machine(), "wall_s": time.perf_counter() - start, "stages": stages}
+    if config.prune:
+        _prune(out, stages, echo)
     write_json_atomic(out / "results.json", results, indent=1)
     report.write(out, results)
     echo(f"wrote {out / 'report.md'}, {out / 'report.html'} and {out / 'results.json'}")
     return results
+
+
+def _prune(out: Path, stages: dict[str, dict[str, Any]], echo) -> None:
+    unfinished = [n for n, s in stages.items() if s["status"] not in ("cached", "computed")]
+    if unfinished:
+        echo(f"not pruning: stage {unfinished[0]} did not finish in this run, so the runs it "
+             f"would use are unknown")
+        return
+    gone = cache.prune(out, {key for s in stages.values() for key in s.get("items", {})})
+    echo(f"pruned {len(gone)} runs of earlier settings from {out / cache.ITEMS_DIR}")

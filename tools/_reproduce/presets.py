@@ -207,6 +207,9 @@ class Config:
     """Where models train and run (auto: CUDA when present)."""
     yes: bool = False
     """Start the paper preset on a machine without CUDA (it prints the cost first)."""
+    prune: bool = False
+    """After a run in which every stage finished, delete the runs under OUT/items that this
+    configuration did not use (those of earlier settings); nothing is deleted otherwise."""
     collect: CollectStage = field(default_factory=CollectStage)
     repr: ReprStage = field(default_factory=ReprStage)
     localization: LocalizationStage = field(default_factory=LocalizationStage)
