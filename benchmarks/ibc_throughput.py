@@ -10,8 +10,9 @@ with DFO (2048 samples, 3 scoring rounds: 3 x 2048 scored candidates, the floor'
 in float32 and under bfloat16 autocast, and Langevin (100 steps).
 
 The floor of an action is the head's matrix multiplies for 6,144 candidates (2048 x 3) as
-bare float32 GEMMs of the same shapes (and, printed beside it, in bfloat16); latency / floor
-(float32) says how close inference is to that.
+bare float32 GEMMs of the same shapes, in the head's row chunks, into preallocated outputs
+(and, printed beside it, in bfloat16); latency / floor (float32) says how close inference is
+to that.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import torch
 import tyro
 
 from ibc_policy import ImageInput, PolicyConfig, PolicyData, SamplerConfig, TrainConfig
+from ibc_policy.networks import EnergyHead
 from ibc_policy.policy import make_policy, pick_device
 from ibc_policy.training import fit_statistics, loss_fn
 
@@ -47,14 +49,7 @@ class Args:
 
 def _median_time(fn, repeats: int, sync) -> float:
     fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        sync()
-        start = time.perf_counter()
-        fn()
-        sync()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
+    return float(np.median([_once(fn, sync) for _ in range(repeats)]))
 
 
 def _data(size, n=256) -> PolicyData:
@@ -64,22 +59,47 @@ def _data(size, n=256) -> PolicyData:
                       rng.uniform(-0.1, 0.1, (n, 2)).astype(np.float32), np.arange(n) // 16)
 
 
-def floor_seconds(width: int, blocks: int, candidates: int, device, repeats, sync,
-                  dtype=torch.float32) -> float:
-    """The head's GEMMs for candidates actions: action-in, 2 per block, out."""
-    a = torch.randn(candidates, 2, device=device, dtype=dtype)
+def floor_gemms(width: int, blocks: int, candidates: int, device, dtype=torch.float32):
+    """The head's GEMMs for candidates actions: action-in, 2 per block, out; in the row
+    chunks the head scores them in (EnergyHead.chunk_elements, its fastest measured blocking)
+    and into preallocated outputs, so the floor is the arithmetic alone. Returns the call."""
+    rows = min(candidates, max(1, EnergyHead.chunk_elements // width))
+    a = torch.randn(rows, 2, device=device, dtype=dtype)
     w_in = torch.randn(2, width, device=device, dtype=dtype)
-    h = torch.randn(candidates, width, device=device, dtype=dtype)
+    h = torch.randn(rows, width, device=device, dtype=dtype)
     w = torch.randn(width, width, device=device, dtype=dtype)
     w_out = torch.randn(width, 1, device=device, dtype=dtype)
+    out, score = torch.empty_like(h), torch.empty(rows, 1, device=device, dtype=dtype)
 
     def gemms():
-        a @ w_in
-        for _ in range(2 * blocks):
-            h @ w
-        h @ w_out
+        for _ in range(-(-candidates // rows)):
+            torch.mm(a, w_in, out=out)
+            for _ in range(2 * blocks):
+                torch.mm(h, w, out=out)
+            torch.mm(h, w_out, out=score)
 
-    return _median_time(gemms, repeats, sync)
+    return gemms
+
+
+def _paired(fn, floor, repeats: int, sync) -> tuple[float, float]:
+    """Median seconds of ``fn`` and median of its time over the floor's, each repeat timing
+    the floor right before ``fn``: on a shared machine the load drifts, and a ratio of two
+    neighbouring timings is steadier than a ratio of two medians taken minutes apart."""
+    fn()
+    times, ratios = [], []
+    for _ in range(repeats):
+        below = _once(floor, sync)
+        times.append(_once(fn, sync))
+        ratios.append(times[-1] / below)
+    return float(np.median(times)), float(np.median(ratios))
+
+
+def _once(fn, sync) -> float:
+    sync()
+    start = time.perf_counter()
+    fn()
+    sync()
+    return time.perf_counter() - start
 
 
 SAMPLERS = {"dfo": ("dfo 2048x3", SamplerConfig()),
@@ -112,20 +132,21 @@ def measure(name: str, repeats: int, device: torch.device, sync,
     print(f"\n[{name}] {s['image_size'][0]}x{s['image_size'][1]} rgb, head width "
           f"{s['head_width']}, batch {s['batch']} x {s['negatives']} counter-examples: "
           f"{1 / step_s:.2f} train steps/s ({step_s * 1e3:.0f} ms/step)")
-    floor = floor_seconds(s["head_width"], config.head_blocks, 6144, device, repeats, sync)
-    floor_bf16 = floor_seconds(s["head_width"], config.head_blocks, 6144, device, repeats,
-                               sync, torch.bfloat16)
-    print(f"  floor: head GEMMs for 6,144 candidates {floor * 1e3:.2f} ms in float32, "
-          f"{floor_bf16 * 1e3:.2f} ms in bfloat16")
+    floor = floor_gemms(s["head_width"], config.head_blocks, 6144, device)
+    floor_bf16 = floor_gemms(s["head_width"], config.head_blocks, 6144, device, torch.bfloat16)
+    print(f"  floor: head GEMMs for 6,144 candidates "
+          f"{_median_time(floor, repeats, sync) * 1e3:.2f} ms in float32, "
+          f"{_median_time(floor_bf16, repeats, sync) * 1e3:.2f} ms in bfloat16 "
+          f"(ratios below: each timing over the float32 floor timed just before it)")
     for method, sampler in (SAMPLERS[m] for m in methods):
         policy.sampler = sampler
         for batch in (1, 8):
             obs = {"rgb": data.observations["rgb"][:batch],
                    "target": data.observations["target"][:batch]}
-            latency = _median_time(lambda o=obs: policy.predict(o), repeats, sync)
+            latency, ratio = _paired(lambda o=obs: policy.predict(o), floor, repeats, sync)
             print(f"  {method:13s} batch {batch}: {latency * 1e3:8.1f} ms per call, "
                   f"{latency / batch * 1e3:8.1f} ms per action, "
-                  f"{latency / batch / floor:6.2f}x the floor")
+                  f"{ratio / batch:6.2f}x the floor")
 
 
 def main(args: Args) -> None:

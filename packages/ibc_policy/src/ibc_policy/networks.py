@@ -35,12 +35,14 @@ class ConvMaxpool(nn.Module):
         self.out_dim = in_channels
 
     def forward(self, x: torch.Tensor, condition: torch.Tensor | None = None) -> torch.Tensor:
-        if not self.films:
-            return self.net(x).mean(dim=(2, 3))
-        for i, film in enumerate(self.films):
+        for i in range(len(self.net) // 3):
             conv, relu, pool = self.net[3 * i:3 * i + 3]
-            gamma, beta = film(condition.long()).to(x.dtype)[..., None, None].chunk(2, dim=1)
-            x = pool(relu(conv(x) * (1 + gamma) + beta))
+            x = conv(x)
+            if self.films:
+                gamma, beta = self.films[i](condition.long()).to(x.dtype)[..., None, None] \
+                    .chunk(2, dim=1)
+                x = x * (1 + gamma) + beta
+            x = relu(pool(x))  # = pool(relu(x)) (ReLU is monotonic), on a 4x smaller map
         return x.mean(dim=(2, 3))
 
 
@@ -126,10 +128,15 @@ class EnergyHead(nn.Module):
         self.blocks = nn.Sequential(*[ResidualBlock(width) for _ in range(blocks)])
         self.out = nn.Linear(width, 1)
 
-    chunk_rows = 512
-    """Without gradients, candidates are scored ``chunk_rows`` (observation, action) pairs at
-    a time: the [rows, width] buffers then stay in cache (measured ~2x faster than 2048 at
-    once on one CPU thread; benchmarks/ibc_throughput.py)."""
+    chunk_elements = 2 ** 19
+    """Without gradients, candidates are scored in chunks of ``chunk_elements // width``
+    (observation, action) pairs: [rows, width] buffers of 2 MB stay in cache (at width 1024,
+    512 rows at a time were 1.3x faster than 2048 on this 2-core CPU; at width 256 the 2048
+    candidates of one observation fit in one chunk)."""
+
+    @property
+    def chunk_rows(self) -> int:
+        return max(1, self.chunk_elements // self.out.in_features)
 
     def forward(self, embedding: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         e = self.embed_in(embedding)[:, None, :]  # [B, 1, W]
@@ -141,11 +148,10 @@ class EnergyHead(nn.Module):
                          dim=1)
 
     def _score(self, e: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        if torch.is_autocast_enabled(actions.device.type) or e.dtype != actions.dtype:
-            h = e + self.action_in(actions)
-        else:  # one pass: e + actions @ W^T
-            w = self.action_in.weight.t().expand(len(actions), -1, -1)
-            h = torch.baddbmm(e, actions, w)
+        # One pass, e + actions @ W^T, in the dtype the embedding came out in (bfloat16 under
+        # autocast, which has no rule for baddbmm).
+        w = self.action_in.weight.t().to(e.dtype).expand(len(actions), -1, -1)
+        h = torch.baddbmm(e, actions.to(e.dtype), w)
         return self.out(torch.relu_(self.blocks(h))).squeeze(-1)
 
 
