@@ -55,7 +55,8 @@ def test_the_report_has_every_table(run):
     assert "not run" not in md
     page = (out / "report.html").read_text()
     assert page.count("data:image/png;base64,") >= 5  # masks, PCK, success, ablation
-    assert "data:video/mp4;base64," in page and "src='items/" not in page
+    assert "data:image/gif;base64," in page and "src='items/" not in page
+    assert "](figures/rollout-rgb.gif)" in md  # rollouts as GIFs: inline in Markdown too
     saved = json.loads((out / "results.json").read_text())
     stage = saved["stages"]["policy"]["result"]
     assert [(r["representation"], r["seeds"]) for r in stage["rows"]] == [("rgb", 2),

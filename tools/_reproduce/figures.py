@@ -11,6 +11,7 @@ matplotlib.use("Agg")  # files only, no display
 import matplotlib.pyplot as plt  # noqa: E402
 
 from _reproduce.paper import POLICY  # noqa: E402
+from push_env.viz import save_video  # noqa: E402
 
 
 def _save(fig, path: Path) -> Path:
@@ -84,3 +85,16 @@ def slot_ablation(rows: list[dict], path: Path) -> Path | None:
     ax.set_xticks(k)
     _success_axes(ax, "slots K")
     return _save(fig, path)
+
+
+def rollout_gif(video: Path, path: Path, every: int = 2, max_frames: int = 100) -> Path | None:
+    """An MP4 rollout as a GIF (every ``every``-th frame, at most ``max_frames``, played at
+    the env's 10 Hz), which Markdown viewers show inline; None when the video is unreadable."""
+    import imageio.v3 as iio
+
+    try:
+        frames = iio.imread(video)
+    except (OSError, ValueError, RuntimeError):
+        return None
+    save_video(path, frames[::every][:max_frames], fps=max(1, 10 // every))
+    return path

@@ -139,13 +139,18 @@ def _policy(doc: Doc, stage: dict) -> None:
 
 
 def _videos(doc: Doc, runs: list[dict]) -> None:
+    """A rollout GIF per representation (its largest data size, first seed); the MP4s stay
+    in the policy items' eval folders."""
     shown = set()
     for run in sorted(runs, key=lambda r: (-r["demonstrations"], r["seed"])):
-        if run["representation"] in shown or not run.get("videos"):
+        rep = run["representation"]
+        if rep in shown or not run.get("videos"):
             continue
-        shown.add(run["representation"])
-        doc.media(run["videos"][0], f"{run['representation']}, {run['demonstrations']} demos, "
-                  f"seed {run['seed']}: first held-out episode")
+        shown.add(rep)
+        gif = figures.rollout_gif(doc.out / run["videos"][0], doc.out / "figures" /
+                                  f"rollout-{rep.replace('+', '-')}.gif")
+        doc.media(_rel(gif, doc.out), f"{rep}, {run['demonstrations']} demos, seed "
+                  f"{run['seed']}: first held-out episode")
 
 
 def _action(doc: Doc, stage: dict) -> None:
