@@ -16,7 +16,7 @@ def _plain(head: EnergyHead, embedding: torch.Tensor, actions: torch.Tensor) -> 
 def test_chunked_scoring_equals_the_plain_head_with_and_without_gradients():
     torch.manual_seed(0)
     head = EnergyHead(12, 2, 32, 2)
-    head.chunk_rows = 64  # 3 x 1000 candidates: 47 chunks of 21, the last one shorter
+    head.chunk_elements = 64 * 32  # 64 rows: 3 x 1000 candidates in chunks of 21
     embedding, actions = torch.randn(3, 12), torch.randn(3, 1000, 2)
     expected = _plain(head, embedding, actions)
     with torch.no_grad():
