@@ -203,13 +203,42 @@ def test_the_paper_preset_asks_before_it_runs_on_a_cpu(load_tool, tmp_path):
     assert not (tmp_path / "p").exists()
 
 
-def test_the_ray_executor_needs_ray(load_tool, tmp_path):
+def test_the_ray_executor_needs_ray(load_tool, monkeypatch):
+    import builtins
+
     from _reproduce.executor import make_executor
 
+    real_import = builtins.__import__
+
+    def no_ray(name, *args, **kwargs):
+        if name == "ray" or name.startswith("ray."):
+            raise ImportError("No module named 'ray'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)  # as on an install without the extra
+    with pytest.raises(ValueError, match="pip install ray"):
+        make_executor("ray", "cpu")
+
+
+@pytest.mark.slow
+def test_the_job_runs_its_items_as_ray_tasks(tool, run, tmp_path, monkeypatch):
+    """The test preset through a local Ray instance (2 CPUs): every stage's items run as
+    tasks in Ray's worker processes and the report has the tables of the local run."""
+    # Workers run this interpreter: Ray's uv integration would build each worker a venv of
+    # its own from the repo (minutes), which a cluster needs and one machine does not.
+    monkeypatch.setenv("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
+    ray = pytest.importorskip("ray")
+    config = replace(run[0], out=tmp_path / "ray", executor="ray")
     try:
-        import ray  # noqa: F401
-    except ImportError:
-        with pytest.raises(ValueError, match="pip install ray"):
-            make_executor("ray", "cpu")
-        return
-    pytest.skip("ray is installed: its path is exercised by running the job with it")
+        ray.init(num_cpus=2, include_dashboard=False)
+        statuses, results = rerun(tool, config)
+    finally:
+        ray.shutdown()
+    assert set(statuses.values()) == {"computed"}
+    local = run[1]["stages"]
+    for name in ("policy", "action", "ablation"):
+        assert [(r.get("representation"), r.get("slots")) for r in
+                results["stages"][name]["result"]["rows"]] == \
+            [(r.get("representation"), r.get("slots")) for r in local[name]["result"]["rows"]]
+    assert set(results["stages"]["localization"]["result"]["pck"]) == {"1", "4", "8"}
+    assert "Table IV" in (tmp_path / "ray" / "report.md").read_text()

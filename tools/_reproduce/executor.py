@@ -32,13 +32,19 @@ class RayExecutor:
             raise ValueError("--executor ray needs Ray, which is not installed: pip install "
                              "ray (or use --executor local)") from e
         self.ray = ray
-        path = os.pathsep.join(p for p in (str(TOOLS), os.environ.get("PYTHONPATH")) if p)
-        ray.init(ignore_reinit_error=True, runtime_env={"env_vars": {"PYTHONPATH": path}})
+        if not ray.is_initialized():  # else: the caller's instance or cluster, as it is
+            ray.init()
+        # The tasks import the tools' modules: tools/ by its path here (a local instance) and
+        # relative to the working directory (where Ray's uv integration unpacks the repo).
+        path = os.pathsep.join(p for p in (str(TOOLS), "tools", os.environ.get("PYTHONPATH"))
+                               if p)
+        self.runtime_env = {"env_vars": {"PYTHONPATH": path}}
         gpus = ray.cluster_resources().get("GPU", 0)
         self.gpus = 1 if gpus and device != "cpu" else 0
 
     def map(self, out: Path, items: list[Item]) -> list[tuple[dict, str]]:
-        task = self.ray.remote(num_cpus=1, num_gpus=self.gpus)(execute)
+        task = self.ray.remote(num_cpus=1, num_gpus=self.gpus,
+                               runtime_env=self.runtime_env)(execute)
         return self.ray.get([task.remote(out, item) for item in items])
 
 
