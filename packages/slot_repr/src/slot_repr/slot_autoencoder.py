@@ -42,7 +42,7 @@ class SlotAttentionConfig(EncoderSettings):
     """learned: K learnable fixed vectors (the paper's change); sampled: K draws from one
     learned Gaussian at every call (the original Slot Attention's)."""
     slot_noise_steps: int = 0
-    """BO-QSA's training trick for learned slots: noise ``z * sigma * |mu|`` on them, sigma
+    """BO-QSA's training trick for learned slots: noise z * sigma * |mu| on them, sigma
     annealed from 1 to 0 over this many steps (0: off, the paper's; only with slot_init
     learned). Pair it with implicit (the straight-through last iteration) as BO-QSA does."""
     position_keys: bool = True
