@@ -61,9 +61,9 @@ def _data(size, n=256) -> PolicyData:
 
 def floor_gemms(width: int, blocks: int, candidates: int, device, dtype=torch.float32):
     """The head's GEMMs for candidates actions: action-in, 2 per block, out; in the row
-    chunks the head scores them in (EnergyHead.chunk_elements, its fastest measured blocking)
+    chunks the head scores them in (EnergyHead.rows_per_chunk, its fastest measured blocking)
     and into preallocated outputs, so the floor is the arithmetic alone. Returns the call."""
-    rows = min(candidates, max(1, EnergyHead.chunk_elements // width))
+    rows = min(candidates, EnergyHead.rows_per_chunk(width))
     a = torch.randn(rows, 2, device=device, dtype=dtype)
     w_in = torch.randn(2, width, device=device, dtype=dtype)
     h = torch.randn(rows, width, device=device, dtype=dtype)

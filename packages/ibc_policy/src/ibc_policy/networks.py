@@ -134,9 +134,14 @@ class EnergyHead(nn.Module):
     512 rows at a time were 1.3x faster than 2048 on this 2-core CPU; at width 256 the 2048
     candidates of one observation fit in one chunk)."""
 
+    @classmethod
+    def rows_per_chunk(cls, width: int) -> int:
+        """(observation, action) pairs scored at once by a head of ``width``."""
+        return max(1, cls.chunk_elements // width)
+
     @property
     def chunk_rows(self) -> int:
-        return max(1, self.chunk_elements // self.out.in_features)
+        return self.rows_per_chunk(self.out.in_features)
 
     def forward(self, embedding: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         e = self.embed_in(embedding)[:, None, :]  # [B, 1, W]
