@@ -35,12 +35,34 @@ class EncoderSettings:
             raise ValueError(f"encoder_kernel must be odd and >= 1, got {self.encoder_kernel}")
 
 
-def position_grid(height: int, width: int, device=None) -> torch.Tensor:
-    """``[H, W, 4]`` grid of (y, x, 1 - y, 1 - x), each in [0, 1]."""
-    ys = torch.linspace(0.0, 1.0, height, device=device)
-    xs = torch.linspace(0.0, 1.0, width, device=device)
-    y, x = torch.meshgrid(ys, xs, indexing="ij")
+def position_grid(height: int, width: int, device=None,
+                  window: torch.Tensor | None = None) -> torch.Tensor:
+    """``[H, W, 4]`` grid of (y, x, 1 - y, 1 - x), each in [0, 1] over the frame.
+
+    With ``window`` ``[B, 4]`` (top, left, bottom, right of each crop in those frame
+    coordinates) the grid is ``[B, H, W, 4]`` and spans each crop's part of the frame, so a
+    model trained on crops sees the positions it will see on whole frames.
+    """
+    ramp_y = torch.linspace(0.0, 1.0, height, device=device)
+    ramp_x = torch.linspace(0.0, 1.0, width, device=device)
+    if window is None:
+        y, x = torch.meshgrid(ramp_y, ramp_x, indexing="ij")
+        return torch.stack([y, x, 1.0 - y, 1.0 - x], dim=-1)
+    top, left, bottom, right = window.to(ramp_y).unbind(dim=1)
+    y = (top[:, None] + (bottom - top)[:, None] * ramp_y)[:, :, None].expand(-1, -1, width)
+    x = (left[:, None] + (right - left)[:, None] * ramp_x)[:, None, :].expand(-1, height, -1)
     return torch.stack([y, x, 1.0 - y, 1.0 - x], dim=-1)
+
+
+def crop_window(offset: torch.Tensor, size: tuple[int, int], frame: tuple[int, int]
+                ) -> torch.Tensor:
+    """The :func:`position_grid` window ``[B, 4]`` of crops of ``size`` (h, w) whose top-left
+    corners sit at ``offset`` ``[B, 2]`` (row, column) of a ``frame`` (H, W) grid, all in
+    grid cells (pixels for an image, cells for the decoder's broadcast grid)."""
+    offset = offset.float()
+    span = torch.tensor([max(frame[0] - 1, 1), max(frame[1] - 1, 1)], device=offset.device)
+    extent = torch.tensor([size[0] - 1, size[1] - 1], device=offset.device)
+    return torch.cat([offset / span, (offset + extent) / span], dim=1)  # top, left, bottom, right
 
 
 class SoftPositionEmbed(nn.Module):
@@ -50,9 +72,14 @@ class SoftPositionEmbed(nn.Module):
         super().__init__()
         self.proj = nn.Linear(4, channels)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        grid = position_grid(x.shape[-2], x.shape[-1], device=x.device).to(x.dtype)
-        return x + self.proj(grid).permute(2, 0, 1).unsqueeze(0)
+    def forward(self, x: torch.Tensor, window: torch.Tensor | None = None) -> torch.Tensor:
+        """``window`` ``[B, 4]``: the part of the frame each map covers (see
+        :func:`position_grid`); None: the whole frame."""
+        grid = position_grid(x.shape[-2], x.shape[-1], x.device, window).to(x.dtype)
+        embedding = self.proj(grid)
+        if window is None:
+            return x + embedding.permute(2, 0, 1).unsqueeze(0)
+        return x + embedding.permute(0, 3, 1, 2)
 
 
 def relu_conv(in_channels: int, out_channels: int, kernel: int) -> nn.Conv2d:
@@ -125,18 +152,41 @@ class BroadcastDecoder(nn.Module):
                    nn.Conv2d(channels, out_channels, 3, padding=1)]
         self.net = nn.Sequential(*stages)
 
-    def forward(self, latents: torch.Tensor) -> torch.Tensor:
+    def forward(self, latents: torch.Tensor, offset: torch.Tensor | None = None,
+                size: tuple[int, int] | None = None) -> torch.Tensor:
         """``[N, D]`` -> ``[N, out_channels, H, W]``.
+
+        ``size`` (default the image size) with ``offset`` ``[N, 2]`` (each crop's top-left
+        pixel, row and column) decodes crops of the frame there: the broadcast grid keeps its
+        pixels per cell, so ``size`` and ``offset`` must be multiples of a cell, and each cell
+        gets the position it has in the whole frame's grid.
 
         With ``output_stride`` s > 1 the convolutions stop at ``H/s x W/s`` and the output is
         upsampled bilinearly: the full-resolution convolutions, run once per slot, are most of
         a training step, and this is the knob that makes CPU-sized runs affordable.
         """
-        x = latents[:, :, None, None].expand(-1, -1, *self.grid)
-        y = self.net(self.pos(x))
+        size = self.image_size if size is None else tuple(size)
+        grid = self.grid_for(size)
+        window = None
+        if offset is not None:
+            cell = self.image_size[0] // self.grid[0]
+            if bool((offset % cell).any()):
+                raise ValueError(f"crop offsets must be multiples of {cell} pixels (a decoder "
+                                 f"cell), got {offset.tolist()}")
+            window = crop_window(offset // cell, grid, self.grid)
+        x = latents[:, :, None, None].expand(-1, -1, *grid)
+        y = self.net(self.pos(x, window))
         if self.output_stride > 1:
-            y = F.interpolate(y, size=self.image_size, mode="bilinear", align_corners=False)
+            y = F.interpolate(y, size=size, mode="bilinear", align_corners=False)
         return y
+
+    def grid_for(self, size: tuple[int, int]) -> tuple[int, int]:
+        """The broadcast grid that decodes to ``size`` (H, W); ValueError if none does."""
+        cell = self.image_size[0] // self.grid[0]  # image pixels per grid cell, per side
+        if size[0] % cell or size[1] % cell:
+            raise ValueError(f"decoded size {tuple(size)} must be a multiple of {cell} pixels "
+                             f"(output stride x the decoder's upsampling)")
+        return size[0] // cell, size[1] // cell
 
 
 class FeatureMLP(nn.Module):

@@ -17,6 +17,7 @@ from slot_repr.modules import (
     EncoderSettings,
     FeatureMLP,
     SoftPositionEmbed,
+    crop_window,
     to_model_input,
 )
 from slot_repr.slot_attention import LearnedSlots, SampledSlots, SlotAttention
@@ -57,10 +58,26 @@ class SlotAttentionConfig(EncoderSettings):
     foreground_scale: float = 0.25
     """Colour distance from the median (max over RGB, in [-1, 1] units) at which a pixel gets
     the full foreground_weight; the weight ramps linearly up to it."""
+    train_crop: tuple[int, int] | None = None
+    """Train on random crops of this (h, w) of each frame instead of whole frames (None: whole
+    frames, the paper's). A crop is centred near a pixel drawn with the foreground weight's
+    ramp (pixels unlike the median frame), its positions are those of the frame, and the model
+    runs on whole frames at test time with the same slots. Each side must be a multiple of a
+    decoder cell (image size / decoder grid). Makes a step cost a crop's pixels and gives
+    small objects a larger share of what each step reconstructs."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         object.__setattr__(self, "decoder_grid", tuple(int(v) for v in self.decoder_grid))
+        if self.train_crop is not None:
+            crop = tuple(int(v) for v in self.train_crop)
+            cell = self.image_size[0] // self.decoder_grid[0]
+            if len(crop) != 2 or not all(cell <= c <= full and c % cell == 0
+                                         for c, full in zip(crop, self.image_size, strict=True)):
+                raise ValueError(f"train_crop must be (h, w) within image_size "
+                                 f"{self.image_size} and multiples of the decoder cell "
+                                 f"({cell} px), got {self.train_crop}")
+            object.__setattr__(self, "train_crop", crop)
         if self.slot_init not in ("learned", "sampled"):
             raise ValueError(f"slot_init must be learned or sampled, got {self.slot_init!r}")
         if self.slot_noise_steps < 0 or (self.slot_noise_steps and self.slot_init != "learned"):
@@ -95,13 +112,18 @@ class SlotAttentionAutoEncoder(nn.Module):
         self.decoder = BroadcastDecoder(c.slot_dim, c.image_size, c.decoder_grid,
                                         c.decoder_channels, out_channels=4,
                                         output_stride=c.decoder_stride)
-        if c.foreground_weight > 0:  # the median frame, in model input units; saved with it
+        if self.uses_background:  # the median frame, in model input units; saved with it
             self.register_buffer("background", torch.zeros(3, *c.image_size))
+
+    @property
+    def uses_background(self) -> bool:
+        """Whether the loss needs the median frame (foreground weights, crop centres)."""
+        return self.config.foreground_weight > 0 or self.config.train_crop is not None
 
     @torch.no_grad()
     def fit_background(self, frames: np.ndarray, max_frames: int = 2000) -> None:
         """Set the median frame from uint8 frames ``[N, H, W, 3]`` (evenly spaced subset)."""
-        if self.config.foreground_weight <= 0:
+        if not self.uses_background:
             return
         idx = np.linspace(0, len(frames) - 1, min(max_frames, len(frames))).astype(int)
         median = torch.from_numpy(np.median(frames[idx], axis=0).astype(np.uint8))
@@ -111,19 +133,28 @@ class SlotAttentionAutoEncoder(nn.Module):
         """phi(I): the CNN map before the position embedding, ``[B, C, H, W]``."""
         return self.encoder(image)
 
-    def forward(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
+    def forward(self, image: torch.Tensor, offset: torch.Tensor | None = None
+                ) -> dict[str, torch.Tensor]:
         """Returns ``recon [B, 3, H, W]``, ``masks [B, K, H, W]``, ``slot_rgb
-        [B, K, 3, H, W]``, ``slots [B, K, D]`` and ``attn [B, K, H*W]``."""
+        [B, K, 3, H, W]``, ``slots [B, K, D]`` and ``attn [B, K, H*W]``.
+
+        ``image`` is whole frames, or with ``offset`` ``[B, 2]`` (top-left pixel of each
+        crop in its frame) crops of ``config.train_crop``."""
         b, _, h, w = image.shape
-        if (h, w) != self.config.image_size:
-            raise ValueError(f"expected images of {self.config.image_size}, got {(h, w)}")
+        c = self.config
+        expected = c.image_size if offset is None else c.train_crop
+        if (h, w) != expected:
+            raise ValueError(f"expected images of {expected}, got {(h, w)}")
         features = self.features(image)
-        x = self.encoder_pos(features).flatten(2).transpose(1, 2)  # [B, N, C]
+        window = None if offset is None else crop_window(offset, (h, w), c.image_size)
+        x = self.encoder_pos(features, window).flatten(2).transpose(1, 2)  # [B, N, C]
         keys = None if self.config.position_keys else \
             self.encoder_mlp(features.flatten(2).transpose(1, 2))
         slots, attn = self.slot_attention(self.encoder_mlp(x), self.slots_init(b), keys)
         k = slots.shape[1]
-        decoded = self.decoder(slots.reshape(b * k, -1)).reshape(b, k, 4, h, w)
+        decoded = self.decoder(slots.reshape(b * k, -1),
+                               None if offset is None else offset.repeat_interleave(k, dim=0),
+                               (h, w)).reshape(b, k, 4, h, w)
         slot_rgb, logits = decoded[:, :, :3], decoded[:, :, 3]
         masks = logits.softmax(dim=1)
         recon = (masks.unsqueeze(2) * slot_rgb).sum(dim=1)
@@ -143,13 +174,45 @@ class SlotAttentionAutoEncoder(nn.Module):
 
     def loss(self, image: torch.Tensor, generator: torch.Generator | None = None
              ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Reconstruction MSE (foreground-weighted when configured); deterministic, so
-        ``generator`` is unused."""
-        out = self(image)
+        """Reconstruction MSE (foreground-weighted when configured) of whole frames, or in
+        training mode with ``train_crop`` of random crops drawn with ``generator``."""
         c = self.config
+        background = self.background.expand_as(image) if self.uses_background else None
+        offset = None
+        if self.training and c.train_crop is not None:
+            offset = self._crop_offsets(image, generator)
+            image, background = (_crop(x, offset, c.train_crop) for x in (image, background))
+        out = self(image, offset)
         if c.foreground_weight <= 0:
             return F.mse_loss(out["recon"], image), out
-        distance = (image - self.background).abs().amax(dim=1, keepdim=True)
-        weight = 1.0 + c.foreground_weight * (distance / c.foreground_scale).clamp(max=1.0)
+        weight = 1.0 + c.foreground_weight * self._foreground(image, background)
         error = (out["recon"] - image).pow(2) * weight  # normalised: the scale of an MSE
         return error.sum() / (weight.sum() * image.shape[1]), out
+
+    def _foreground(self, image: torch.Tensor, background: torch.Tensor) -> torch.Tensor:
+        """``[B, 1, H, W]`` in [0, 1]: how unlike the median frame each pixel is."""
+        distance = (image - background).abs().amax(dim=1, keepdim=True)
+        return (distance / self.config.foreground_scale).clamp(max=1.0)
+
+    def _crop_offsets(self, image: torch.Tensor, generator: torch.Generator | None
+                      ) -> torch.Tensor:
+        """``[B, 2]`` top-left corners of crops centred near a pixel drawn from each frame's
+        foreground (uniformly where a frame has none), on the decoder's cell lattice."""
+        c = self.config
+        b, _, h, w = image.shape
+        weight = self._foreground(image, self.background.expand_as(image)).flatten(1)
+        pixel = torch.multinomial(weight + 1e-6, 1, generator=generator)[:, 0]
+        centre = torch.stack([pixel // w, pixel % w], dim=1)
+        cell = c.image_size[0] // c.decoder_grid[0]
+        size = torch.tensor(c.train_crop, device=image.device)
+        last = torch.tensor([h, w], device=image.device) - size  # the last top-left that fits
+        top_left = (centre - size // 2 + cell // 2) // cell * cell  # the nearest lattice point
+        return torch.minimum(top_left.clamp(min=0), last)
+
+
+
+def _crop(x: torch.Tensor, offset: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """``[B, C, h, w]``: each frame's crop of ``size`` at its ``offset`` (top, left)."""
+    h, w = size
+    return torch.stack([frame[:, top:top + h, left:left + w]
+                        for frame, (top, left) in zip(x, offset.tolist(), strict=True)])
