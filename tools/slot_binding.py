@@ -8,7 +8,10 @@ dataset's layout (background, each block, rod, effector, arm): the IoU of its pi
 the slot that overlaps it best, averaged over the frames where it is in view, from the
 decoder's masks and from the last attention map; and the reconstruction's squared error on
 its pixels (inputs in [-1, 1]). FG-ARI can be high from splitting the arm from the board
-alone; this shows which objects are bound, and whether they are drawn at all. Prints a
+alone; this shows which objects are bound, and whether they are drawn at all. Beside each
+run, the same scores of K fixed regions (a grid, K = the run's slots) on the same frames,
+the trivial partition to read them against; and FG-ARI over the blocks, rod and effector
+only (frames with >= 2 of them in view), of the run and of the fixed regions. Prints a
 table; --out writes JSON.
 """
 
@@ -63,31 +66,48 @@ def main(args: Args) -> dict:
     for run, model in models.items():
         if not isinstance(model, ObjectCentricEncoder):
             raise ValueError(f"{run} holds a {model_name(model)} model, which has no slot masks")
+    scored = [n for n in names if n not in ("background", "arm")]  # blocks, rod, effector
+    report["fg_ari_over"] = scored
     for run, model in models.items():
         size = model.config.image_size
         scores = binding(model, resize_frames(all_frames[pick], size),
                          resize_frames(all_ids[pick], size, nearest=True),
-                         list(layout.values()), device)
+                         list(layout.values()), device, ari_ids=[layout[n] for n in scored])
+        aris = {k: scores.pop(k) for k in ("fg_ari", "fixed_regions_fg_ari")}
         report["runs"][str(run)] = {  # None: never in view
-            k: {n: None if np.isnan(x) else float(x) for n, x in zip(names, v, strict=True)}
-            for k, v in scores.items()}
+            **{k: {n: _number(x) for n, x in zip(names, v, strict=True)}
+               for k, v in scores.items()},
+            "fg_ari": {"masks": _number(aris["fg_ari"]),
+                       "fixed_regions": _number(aris["fixed_regions_fg_ari"])}}
     print(format_table(report))
     if args.out is not None:
         write_json(args.out, report)
     return report
 
 
+def _number(x) -> float | None:
+    return None if np.isnan(x) else float(x)
+
+
+def _cell(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
 def format_table(report: dict) -> str:
     names = report["objects"]
-    lines = [f"best-slot IoU (masks, attention) and reconstruction MSE on {report['frames']} "
-             f"held-out frames of {report['data']}",
+    lines = [f"best-slot IoU (masks, attention, K fixed regions) and reconstruction MSE on "
+             f"{report['frames']} held-out frames of {report['data']}",
              "| run | from | " + " | ".join(names) + " |",
              "|---|---|" + "---|" * len(names)]
     for run, scores in report["runs"].items():
         for source, per_object in scores.items():
-            lines.append(f"| {run} | {source} | "
-                         + " | ".join("-" if per_object[n] is None else f"{per_object[n]:.2f}"
-                                      for n in names) + " |")
+            if source != "fg_ari":
+                lines.append(f"| {run} | {source} | "
+                             + " | ".join(_cell(per_object[n]) for n in names) + " |")
+    lines += ["", f"FG-ARI over {', '.join(report['fg_ari_over'])}",
+              "| run | masks | fixed regions |", "|---|---|---|"]
+    lines += [f"| {run} | {_cell(s['fg_ari']['masks'])} | {_cell(s['fg_ari']['fixed_regions'])} |"
+              for run, s in report["runs"].items()]
     return "\n".join(lines)
 
 

@@ -11,7 +11,7 @@ from push_env.collect import CollectConfig, collect
 from push_env.data import open_demos
 from slot_repr import SlotAttentionConfig, save_checkpoint
 from slot_repr.autoencoder import AutoencoderConfig, ConvAutoencoder
-from slot_repr.metrics import binding
+from slot_repr.metrics import best_overlap, binding, fg_ari, region_masks
 
 
 class _OracleSlots(nn.Module):
@@ -67,6 +67,33 @@ def test_perfect_masks_score_one_and_a_single_slot_scores_the_area():
     np.testing.assert_allclose(scores["attention"], [(11 + 12 + 12) / 48, 0.25, 1 / 16])
     np.testing.assert_allclose(scores["recon_mse"], [0.0, 3 / 12, 0.0])  # 1 of 4 id-1 pixels
     assert np.isnan(binding(_OracleSlots(seg, 4), frames, seg, [3])["masks"][0])
+    # 3 fixed regions of a 4x4 frame are column stripes of widths 2, 1, 1 (region_masks):
+    # object 1 (rows 0-1, columns 0-1) is half of the first stripe.
+    np.testing.assert_allclose(scores["fixed_regions"][1], 0.5)
+    assert "fg_ari" not in scores
+
+
+def test_fg_ari_is_scored_on_the_chosen_ids_beside_fixed_regions():
+    seg = np.zeros((2, 4, 4), dtype=np.int64)
+    seg[:, :, :2] = 1  # two objects side by side: the left half and one pixel on the right
+    seg[:, 0, 3] = 2
+    seg[:, 3, 3] = 3  # a third id left out of the score (the arm, say)
+    frames = np.zeros((2, 4, 4, 3), np.uint8)
+    scores = binding(_OracleSlots(seg, 4), frames, seg, [1, 2, 3], ari_ids=[1, 2])
+    assert float(scores["fg_ari"]) == 1.0  # perfect masks
+    # 4 fixed regions = 2x2 quadrants: object 1 (left half) is split in two; the pixel of id
+    # 2 shares the top-right quadrant with nothing else that is scored.
+    regions = np.broadcast_to(region_masks(4, 4, 4), (2, 4, 4, 4))
+    expected = fg_ari(seg, regions, object_ids=[1, 2], scored_ids=[1, 2]).mean()
+    assert float(scores["fixed_regions_fg_ari"]) == pytest.approx(expected)
+    assert expected < 0.5
+    # Scoring only ids 1 and 2 ignores id 3, which the perfect masks also get right, but a
+    # partition that merges 3 into 2's slot scores 1.0 only when 3 is left out.
+    merged = seg.copy()
+    merged[merged == 3] = 2
+    masks = np.eye(4)[merged].transpose(0, 3, 1, 2)
+    assert fg_ari(seg, masks, scored_ids=[1, 2]).mean() == 1.0
+    assert fg_ari(seg, masks).mean() < 1.0
 
 
 def test_reports_every_object_of_the_datasets_layout_on_its_held_out_split(load_tool,
@@ -97,6 +124,16 @@ def test_reports_every_object_of_the_datasets_layout_on_its_held_out_split(load_
         assert scores["attention"][name] == pytest.approx(share[seen].mean())
         assert scores["recon_mse"][name] == 0.0  # the input redrawn exactly
     assert scores["masks"]["background"] > 0.5 and scores["masks"]["effector"] > 0
+    regions = np.broadcast_to(region_masks(3, 32, 48), (len(seg), 3, 32, 48))
+    fixed = best_overlap(seg, regions, range(len(report["objects"])))
+    for object_id, name in enumerate(report["objects"]):
+        seen = ~np.isnan(fixed[:, object_id])
+        if seen.any():
+            assert scores["fixed_regions"][name] == pytest.approx(fixed[seen, object_id].mean())
+    assert report["fg_ari_over"] == ["blue_cube", "rod", "effector"]
+    assert scores["fg_ari"]["masks"] == pytest.approx(0.0)  # one slot: no grouping at all
+    assert scores["fg_ari"]["fixed_regions"] is not None
+    assert "FG-ARI over blue_cube, rod, effector" in tool.format_table(report)
     assert json.loads(out.read_text()) == report
     monkeypatch.undo()
     tiny = {"image_size": (16, 32), "channels": 8}

@@ -49,7 +49,8 @@ def _matching(true_segmentation, masks) -> tuple[np.ndarray, np.ndarray]:
 
 
 def fg_ari(true_segmentation: np.ndarray, masks: np.ndarray, background: int = 0,
-           min_objects: int = 2, object_ids: np.ndarray | None = None) -> np.ndarray:
+           min_objects: int = 2, object_ids: np.ndarray | None = None,
+           scored_ids: np.ndarray | None = None) -> np.ndarray:
     """Foreground ARI per frame of predicted soft masks against GT instance ids.
 
     Args:
@@ -59,6 +60,8 @@ def fg_ari(true_segmentation: np.ndarray, masks: np.ndarray, background: int = 0
             object FG-ARI is trivially 0 or 1).
         object_ids: the ids that count as objects for ``min_objects`` (default: every
             non-background id).
+        scored_ids: only these ids' pixels are scored (default: every non-background id),
+            e.g. the blocks, rod and effector without the arm.
 
     Returns:
         ``[M]`` float64 FG-ARI of the M frames kept.
@@ -72,7 +75,7 @@ def fg_ari(true_segmentation: np.ndarray, masks: np.ndarray, background: int = 0
             np.intersect1d(present, object_ids)
         if len(objects) < min_objects:
             continue
-        fg = truth != background
+        fg = truth != background if scored_ids is None else np.isin(truth, scored_ids)
         scores.append(adjusted_rand_index(truth[fg], guess[fg]))
     return np.array(scores, dtype=np.float64)
 
@@ -116,25 +119,36 @@ def region_masks(num_regions: int, height: int, width: int) -> np.ndarray:
 
 @torch.no_grad()
 def binding(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray, ids,
-            device: str | torch.device = "cpu", batch_size: int = 32) -> dict[str, np.ndarray]:
+            device: str | torch.device = "cpu", batch_size: int = 32,
+            ari_ids=None) -> dict[str, np.ndarray]:
     """Which objects a Slot Attention model gives a slot of their own, over many frames.
 
     ``frames [N, H, W, 3]`` uint8 and ``segmentation [N, H, W]`` at the model's image size.
     Returns, per id ``[len(ids)]`` (NaN: never in view), the mean over the frames where the id
-    is in view of :func:`best_overlap` of the decoder's ``masks`` and of the last
-    ``attention`` map, and ``recon_mse``, the reconstruction's squared error on the id's
-    pixels (inputs in [-1, 1]).
+    is in view of :func:`best_overlap` of the decoder's ``masks``, of the last ``attention``
+    map and of ``fixed_regions`` (:func:`region_masks`, as many as the model has slots: the
+    trivial partition to read the others beside), and ``recon_mse``, the reconstruction's
+    squared error on the id's pixels (inputs in [-1, 1]). With ``ari_ids`` also ``fg_ari``
+    and ``fixed_regions_fg_ari`` (0-d: means of :func:`fg_ari` over the frames with >= 2 of
+    those ids in view, scoring only their pixels; NaN if none).
     """
     h, w = model.config.image_size
-    scores: dict[str, list[np.ndarray]] = {"masks": [], "attention": []}
+    scores: dict[str, list[np.ndarray]] = {"masks": [], "attention": [], "fixed_regions": []}
+    aris: dict[str, list[np.ndarray]] = {"fg_ari": [], "fixed_regions_fg_ari": []}
     error_sum, pixels = np.zeros(len(ids)), np.zeros(len(ids))
     for start in range(0, len(frames), batch_size):
         x = to_model_input(torch.from_numpy(frames[start:start + batch_size])).to(device)
         out = model(x)
         truth = segmentation[start:start + batch_size]
+        masks = out["masks"].float().cpu().numpy()
+        regions = np.broadcast_to(region_masks(masks.shape[1], h, w), masks.shape)
         attention = out["attn"].reshape(len(x), -1, h, w)  # phi keeps the image size
-        scores["masks"].append(best_overlap(truth, out["masks"].float().cpu().numpy(), ids))
+        scores["masks"].append(best_overlap(truth, masks, ids))
         scores["attention"].append(best_overlap(truth, attention.float().cpu().numpy(), ids))
+        scores["fixed_regions"].append(best_overlap(truth, regions, ids))
+        if ari_ids is not None:
+            for key, guess in (("fg_ari", masks), ("fixed_regions_fg_ari", regions)):
+                aris[key].append(fg_ari(truth, guess, object_ids=ari_ids, scored_ids=ari_ids))
         error = (out["recon"].float() - x).pow(2).mean(dim=1).cpu().numpy()  # [B, H, W]
         for j, object_id in enumerate(ids):
             error_sum[j] += error[truth == object_id].sum()
@@ -145,4 +159,8 @@ def binding(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray, ids,
         seen = (~np.isnan(iou)).sum(axis=0)
         result[source] = np.where(seen > 0, np.nansum(iou, axis=0) / np.maximum(seen, 1), np.nan)
     result["recon_mse"] = np.where(pixels > 0, error_sum / np.maximum(pixels, 1), np.nan)
+    if ari_ids is not None:
+        for key, parts in aris.items():
+            ari = np.concatenate(parts)
+            result[key] = np.array(ari.mean() if len(ari) else np.nan)
     return result
