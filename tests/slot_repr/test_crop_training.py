@@ -68,11 +68,27 @@ def test_training_mode_reconstructs_crops_around_the_foreground_and_eval_whole_f
         model(image, offset)
 
 
+def test_crop_uniform_places_that_share_of_the_crops_anywhere():
+    frames = np.zeros((400, 16, 32, 3), dtype=np.uint8)
+    frames[:, 2:4, 3:5] = 255  # the same object in every frame, at the top left
+    image = to_model_input(torch.from_numpy(frames))
+    offsets = {}
+    for share in (0.0, 1.0):
+        model = build(_config(crop_uniform=share))
+        model.fit_background(frames[:1] * 0)  # an empty board
+        offsets[share] = model._crop_offsets(image, torch.Generator().manual_seed(0))
+    assert (offsets[0.0] == 0).all()  # every crop holds the object
+    assert (offsets[1.0][:, 1] > 0).float().mean() > 0.6  # most uniform crops do not
+    assert set(offsets[1.0][:, 0].tolist()) == {0, 4, 8}
+
+
 def test_bad_crops_are_refused():
     for crop in [(6, 8), (8, 40), (0, 8), (8,)]:
         with pytest.raises(ValueError, match="train_crop"):
             _config(train_crop=crop)
     assert _config(train_crop=[8, 16]).train_crop == (8, 16)
+    with pytest.raises(ValueError, match="crop_uniform"):
+        _config(crop_uniform=1.5)
 
 
 def test_a_crop_trained_model_learns_and_runs_on_whole_frames(tmp_path):

@@ -65,6 +65,10 @@ class SlotAttentionConfig(EncoderSettings):
     runs on whole frames at test time with the same slots. Each side must be a multiple of a
     decoder cell (image size / decoder grid). Makes a step cost a crop's pixels and gives
     small objects a larger share of what each step reconstructs."""
+    crop_uniform: float = 0.0
+    """Share of the crops placed uniformly at random instead of near the foreground, so that
+    every part of the frame (e.g. the floor beside the board) is seen in training; parts
+    never seen make out-of-distribution slots on whole frames."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -78,6 +82,8 @@ class SlotAttentionConfig(EncoderSettings):
                                  f"{self.image_size} and multiples of the decoder cell "
                                  f"({cell} px), got {self.train_crop}")
             object.__setattr__(self, "train_crop", crop)
+        if not 0.0 <= self.crop_uniform <= 1.0:
+            raise ValueError(f"crop_uniform must be in [0, 1], got {self.crop_uniform}")
         if self.slot_init not in ("learned", "sampled"):
             raise ValueError(f"slot_init must be learned or sampled, got {self.slot_init!r}")
         if self.slot_noise_steps < 0 or (self.slot_noise_steps and self.slot_init != "learned"):
@@ -197,10 +203,13 @@ class SlotAttentionAutoEncoder(nn.Module):
     def _crop_offsets(self, image: torch.Tensor, generator: torch.Generator | None
                       ) -> torch.Tensor:
         """``[B, 2]`` top-left corners of crops centred near a pixel drawn from each frame's
-        foreground (uniformly where a frame has none), on the decoder's cell lattice."""
+        foreground (uniformly where a frame has none; a ``crop_uniform`` share of the draws
+        uniformly anyway), on the decoder's cell lattice."""
         c = self.config
         b, _, h, w = image.shape
         weight = self._foreground(image, self.background.expand_as(image)).flatten(1)
+        weight = weight / weight.sum(dim=1, keepdim=True).clamp(min=1e-12)
+        weight = (1 - c.crop_uniform) * weight + c.crop_uniform / weight.shape[1]
         pixel = torch.multinomial(weight + 1e-6, 1, generator=generator)[:, 0]
         centre = torch.stack([pixel // w, pixel % w], dim=1)
         cell = c.image_size[0] // c.decoder_grid[0]
