@@ -82,6 +82,27 @@ def test_crop_uniform_places_that_share_of_the_crops_anywhere():
     assert set(offsets[1.0][:, 0].tolist()) == {0, 4, 8}
 
 
+def test_the_background_layer_draws_the_median_frame_behind_the_slots():
+    model = build(_config(background_layer=True))
+    frames = np.full((4, 16, 32, 3), 40, dtype=np.uint8)
+    frames[:, 5:9, 5:9] = 200  # the same square in every frame: part of the median
+    model.fit_background(frames)
+    image = to_model_input(torch.from_numpy(frames))
+    with torch.no_grad():
+        model.background_logit.fill_(50.0)  # the layer wins everywhere
+        out = model.eval()(image)
+    assert out["masks"].shape == (4, 4, 16, 32) and out["slot_rgb"].shape == (4, 4, 3, 16, 32)
+    torch.testing.assert_close(out["recon"], image)  # the median frame itself
+    model.train()
+    _, crops = model.loss(image, torch.Generator().manual_seed(0))
+    offset = model._crop_offsets(image, torch.Generator().manual_seed(0))
+    for i, (top, left) in enumerate(offset.tolist()):  # each crop's own part of the median
+        torch.testing.assert_close(crops["slot_rgb"][i, -1], model.background[:, top:top + 8,
+                                                                              left:left + 8])
+    probe = model.eval().probe_inputs(image)
+    assert probe["centres"].shape == (4, 3, 2)  # the K slots', not the layer's
+
+
 def test_bad_crops_are_refused():
     for crop in [(6, 8), (8, 40), (0, 8), (8,)]:
         with pytest.raises(ValueError, match="train_crop"):

@@ -65,6 +65,11 @@ class SlotAttentionConfig(EncoderSettings):
     runs on whole frames at test time with the same slots. Each side must be a multiple of a
     decoder cell (image size / decoder grid). Makes a step cost a crop's pixels and gives
     small objects a larger share of what each step reconstructs."""
+    background_layer: bool = False
+    """Composite the slots over the median frame: one more component of the mixture with the
+    median's colours and a learned constant logit, after the K slots in the masks. The static
+    board and floor then need no slot, and slots trained on crops need not learn to span a
+    whole frame's background."""
     crop_uniform: float = 0.0
     """Share of the crops placed uniformly at random instead of near the foreground, so that
     every part of the frame (e.g. the floor beside the board) is seen in training; parts
@@ -120,11 +125,14 @@ class SlotAttentionAutoEncoder(nn.Module):
                                         output_stride=c.decoder_stride)
         if self.uses_background:  # the median frame, in model input units; saved with it
             self.register_buffer("background", torch.zeros(3, *c.image_size))
+        if c.background_layer:
+            self.background_logit = nn.Parameter(torch.zeros(()))
 
     @property
     def uses_background(self) -> bool:
         """Whether the loss needs the median frame (foreground weights, crop centres)."""
-        return self.config.foreground_weight > 0 or self.config.train_crop is not None
+        c = self.config
+        return c.foreground_weight > 0 or c.train_crop is not None or c.background_layer
 
     @torch.no_grad()
     def fit_background(self, frames: np.ndarray, max_frames: int = 2000) -> None:
@@ -142,7 +150,8 @@ class SlotAttentionAutoEncoder(nn.Module):
     def forward(self, image: torch.Tensor, offset: torch.Tensor | None = None
                 ) -> dict[str, torch.Tensor]:
         """Returns ``recon [B, 3, H, W]``, ``masks [B, K, H, W]``, ``slot_rgb
-        [B, K, 3, H, W]``, ``slots [B, K, D]`` and ``attn [B, K, H*W]``.
+        [B, K, 3, H, W]``, ``slots [B, K, D]`` and ``attn [B, K, H*W]``; with
+        ``background_layer`` masks and slot_rgb have K + 1 entries, the median frame's last.
 
         ``image`` is whole frames, or with ``offset`` ``[B, 2]`` (top-left pixel of each
         crop in its frame) crops of ``config.train_crop``."""
@@ -162,20 +171,29 @@ class SlotAttentionAutoEncoder(nn.Module):
                                None if offset is None else offset.repeat_interleave(k, dim=0),
                                (h, w)).reshape(b, k, 4, h, w)
         slot_rgb, logits = decoded[:, :, :3], decoded[:, :, 3]
+        if c.background_layer:
+            background = self.background.expand(b, -1, -1, -1).to(slot_rgb.dtype)
+            if offset is not None:
+                background = _crop(background, offset, (h, w))
+            slot_rgb = torch.cat([slot_rgb, background[:, None]], dim=1)
+            logits = torch.cat([logits, self.background_logit.to(logits.dtype).expand(
+                b, 1, h, w)], dim=1)
         masks = logits.softmax(dim=1)
         recon = (masks.unsqueeze(2) * slot_rgb).sum(dim=1)
         return {"recon": recon, "masks": masks, "slot_rgb": slot_rgb, "slots": slots,
                 "attn": attn}
 
     def masks(self, image: torch.Tensor) -> torch.Tensor:
-        """The K slot masks ``[B, K, H, W]`` (softmax over slots)."""
+        """The K slot masks ``[B, K, H, W]`` (softmax over slots; K + 1 with the background
+        layer, its mask last)."""
         return self(image)["masks"]
 
     def probe_inputs(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
         """``centres [B, K, 2]`` (mask centres of mass, the paper's probe input) and
         ``slot_set [B, K, 6 + 3 + D]`` (mask moments, mean colour, slot vector)."""
         out = self(image)
-        slot_set = torch.cat([mask_features(out["masks"], image), out["slots"].float()], dim=-1)
+        masks = out["masks"][:, :self.config.num_slots]  # not the background layer's
+        slot_set = torch.cat([mask_features(masks, image), out["slots"].float()], dim=-1)
         return {"centres": slot_set[..., 1:3], "slot_set": slot_set}
 
     def loss(self, image: torch.Tensor, generator: torch.Generator | None = None
