@@ -103,6 +103,21 @@ def test_the_background_layer_draws_the_median_frame_behind_the_slots():
     assert probe["centres"].shape == (4, 3, 2)  # the K slots', not the layer's
 
 
+def test_sampled_slots_run_whole_frames_with_frame_slots_and_crops_with_num_slots():
+    model = build(_config(slot_init="sampled", frame_slots=5, background_layer=True))
+    frames = np.random.default_rng(0).integers(0, 256, (2, 16, 32, 3), dtype=np.uint8)
+    model.fit_background(frames)
+    image = to_model_input(torch.from_numpy(frames))
+    model.train()
+    _, crops = model.loss(image, torch.Generator().manual_seed(0))
+    assert crops["slots"].shape == (2, 3, 16) and crops["masks"].shape == (2, 4, 8, 8)
+    model.eval()
+    out = model(image)
+    assert out["slots"].shape == (2, 5, 16) and out["masks"].shape == (2, 6, 16, 32)
+    assert model.probe_inputs(image)["centres"].shape == (2, 5, 2)
+    torch.testing.assert_close(model(image)["masks"], out["masks"])  # a fixed draw in eval
+
+
 def test_bad_crops_are_refused():
     for crop in [(6, 8), (8, 40), (0, 8), (8,)]:
         with pytest.raises(ValueError, match="train_crop"):
@@ -110,6 +125,10 @@ def test_bad_crops_are_refused():
     assert _config(train_crop=[8, 16]).train_crop == (8, 16)
     with pytest.raises(ValueError, match="crop_uniform"):
         _config(crop_uniform=1.5)
+    with pytest.raises(ValueError, match="frame_slots"):
+        _config(frame_slots=5)  # learned fixed slots
+    with pytest.raises(ValueError, match="frame_slots"):
+        _config(slot_init="sampled", frame_slots=5, train_crop=None)
 
 
 def test_a_crop_trained_model_learns_and_runs_on_whole_frames(tmp_path):

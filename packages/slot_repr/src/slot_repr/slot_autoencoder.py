@@ -70,6 +70,10 @@ class SlotAttentionConfig(EncoderSettings):
     median's colours and a learned constant logit, after the K slots in the masks. The static
     board and floor then need no slot, and slots trained on crops need not learn to span a
     whole frame's background."""
+    frame_slots: int | None = None
+    """With train_crop and slot_init sampled: the number of slots on whole frames, which hold
+    more objects than a crop (None: num_slots). Sampled slots are exchangeable, so the count
+    may differ from training's; learned fixed slots cannot."""
     crop_uniform: float = 0.0
     """Share of the crops placed uniformly at random instead of near the foreground, so that
     every part of the frame (e.g. the floor beside the board) is seen in training; parts
@@ -87,6 +91,11 @@ class SlotAttentionConfig(EncoderSettings):
                                  f"{self.image_size} and multiples of the decoder cell "
                                  f"({cell} px), got {self.train_crop}")
             object.__setattr__(self, "train_crop", crop)
+        if self.frame_slots is not None and (self.frame_slots < 1 or self.train_crop is None
+                                             or self.slot_init != "sampled"):
+            raise ValueError(f"frame_slots must be >= 1 and needs train_crop and slot_init "
+                             f"sampled, got {self.frame_slots} with train_crop "
+                             f"{self.train_crop} and {self.slot_init!r}")
         if not 0.0 <= self.crop_uniform <= 1.0:
             raise ValueError(f"crop_uniform must be in [0, 1], got {self.crop_uniform}")
         if self.slot_init not in ("learned", "sampled"):
@@ -165,7 +174,11 @@ class SlotAttentionAutoEncoder(nn.Module):
         x = self.encoder_pos(features, window).flatten(2).transpose(1, 2)  # [B, N, C]
         keys = None if self.config.position_keys else \
             self.encoder_mlp(features.flatten(2).transpose(1, 2))
-        slots, attn = self.slot_attention(self.encoder_mlp(x), self.slots_init(b), keys)
+        if c.frame_slots is not None and offset is None:  # whole frames: more objects
+            init = self.slots_init(b, c.frame_slots)
+        else:
+            init = self.slots_init(b)
+        slots, attn = self.slot_attention(self.encoder_mlp(x), init, keys)
         k = slots.shape[1]
         decoded = self.decoder(slots.reshape(b * k, -1),
                                None if offset is None else offset.repeat_interleave(k, dim=0),
@@ -192,7 +205,7 @@ class SlotAttentionAutoEncoder(nn.Module):
         """``centres [B, K, 2]`` (mask centres of mass, the paper's probe input) and
         ``slot_set [B, K, 6 + 3 + D]`` (mask moments, mean colour, slot vector)."""
         out = self(image)
-        masks = out["masks"][:, :self.config.num_slots]  # not the background layer's
+        masks = out["masks"][:, :out["slots"].shape[1]]  # not the background layer's
         slot_set = torch.cat([mask_features(masks, image), out["slots"].float()], dim=-1)
         return {"centres": slot_set[..., 1:3], "slot_set": slot_set}
 
