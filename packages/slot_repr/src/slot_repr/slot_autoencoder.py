@@ -169,22 +169,37 @@ class SlotAttentionAutoEncoder(nn.Module):
         expected = c.image_size if offset is None else c.train_crop
         if (h, w) != expected:
             raise ValueError(f"expected images of {expected}, got {(h, w)}")
+        slots, attn = self.bind(image, offset)
+        return {**self.decode(slots, offset, (h, w)), "slots": slots, "attn": attn}
+
+    def bind(self, image: torch.Tensor, offset: torch.Tensor | None = None
+             ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Slot Attention on a frame (or crop at ``offset``): ``slots [B, K, D]`` and the
+        last iteration's ``attn [B, K, H*W]``."""
+        b, _, h, w = image.shape
+        c = self.config
         features = self.features(image)
         window = None if offset is None else crop_window(offset, (h, w), c.image_size)
         x = self.encoder_pos(features, window).flatten(2).transpose(1, 2)  # [B, N, C]
-        keys = None if self.config.position_keys else \
-            self.encoder_mlp(features.flatten(2).transpose(1, 2))
+        keys = None if c.position_keys else self.encoder_mlp(features.flatten(2).transpose(1, 2))
         if c.frame_slots is not None and offset is None:  # whole frames: more objects
             init = self.slots_init(b, c.frame_slots)
         else:
             init = self.slots_init(b)
-        slots, attn = self.slot_attention(self.encoder_mlp(x), init, keys)
-        k = slots.shape[1]
+        return self.slot_attention(self.encoder_mlp(x), init, keys)
+
+    def decode(self, slots: torch.Tensor, offset: torch.Tensor | None = None,
+               size: tuple[int, int] | None = None) -> dict[str, torch.Tensor]:
+        """Slots ``[B, K, D]`` to ``recon``, ``masks`` and ``slot_rgb`` of whole frames, or
+        of crops of ``size`` at ``offset`` (any slots: e.g. a whole frame's, drawn on a crop
+        of it)."""
+        b, k = slots.shape[:2]
+        h, w = self.config.image_size if size is None else size
         decoded = self.decoder(slots.reshape(b * k, -1),
                                None if offset is None else offset.repeat_interleave(k, dim=0),
                                (h, w)).reshape(b, k, 4, h, w)
         slot_rgb, logits = decoded[:, :, :3], decoded[:, :, 3]
-        if c.background_layer:
+        if self.config.background_layer:
             background = self.background.expand(b, -1, -1, -1).to(slot_rgb.dtype)
             if offset is not None:
                 background = _crop(background, offset, (h, w))
@@ -193,8 +208,7 @@ class SlotAttentionAutoEncoder(nn.Module):
                 b, 1, h, w)], dim=1)
         masks = logits.softmax(dim=1)
         recon = (masks.unsqueeze(2) * slot_rgb).sum(dim=1)
-        return {"recon": recon, "masks": masks, "slot_rgb": slot_rgb, "slots": slots,
-                "attn": attn}
+        return {"recon": recon, "masks": masks, "slot_rgb": slot_rgb}
 
     def masks(self, image: torch.Tensor) -> torch.Tensor:
         """The K slot masks ``[B, K, H, W]`` (softmax over slots; K + 1 with the background
