@@ -17,7 +17,7 @@ import torch
 from push_env.data import open_demos
 from slot_repr.checkpoint import load_model
 from slot_repr.modules import to_model_input
-from slot_repr.slot_autoencoder import _crop
+from slot_repr.slot_autoencoder import crop_frames
 
 
 def main() -> None:
@@ -32,8 +32,8 @@ def main() -> None:
     x = to_model_input(torch.from_numpy(test.frames()[::40][:16]))
 
     with torch.no_grad():
-        offset = model._crop_offsets(x, torch.Generator().manual_seed(0))
-        crops = _crop(x, offset, c.train_crop)
+        offset = model.crop_offsets(x, torch.Generator().manual_seed(0))
+        crops = crop_frames(x, offset, c.train_crop)
         whole = model.bind(x)[0]
 
         def recon(slots, at=None):

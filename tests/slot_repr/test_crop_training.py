@@ -53,7 +53,7 @@ def test_training_mode_reconstructs_crops_around_the_foreground_and_eval_whole_f
     model.fit_background(frames)
     image = to_model_input(torch.from_numpy(frames))
     model.train()
-    offset = model._crop_offsets(image, torch.Generator().manual_seed(0))
+    offset = model.crop_offsets(image, torch.Generator().manual_seed(0))
     for (top, left), (y, x) in zip(offset.tolist(), spots, strict=True):
         assert top % 4 == 0 and left % 4 == 0 and 0 <= top <= 8 and 0 <= left <= 24
         assert top <= y and y + 2 <= top + 8 and left <= x and x + 2 <= left + 8
@@ -76,7 +76,7 @@ def test_crop_uniform_places_that_share_of_the_crops_anywhere():
     for share in (0.0, 1.0):
         model = build(_config(crop_uniform=share))
         model.fit_background(frames[:1] * 0)  # an empty board
-        offsets[share] = model._crop_offsets(image, torch.Generator().manual_seed(0))
+        offsets[share] = model.crop_offsets(image, torch.Generator().manual_seed(0))
     assert (offsets[0.0] == 0).all()  # every crop holds the object
     assert (offsets[1.0][:, 1] > 0).float().mean() > 0.6  # most uniform crops do not
     assert set(offsets[1.0][:, 0].tolist()) == {0, 4, 8}
@@ -95,7 +95,7 @@ def test_the_background_layer_draws_the_median_frame_behind_the_slots():
     torch.testing.assert_close(out["recon"], image)  # the median frame itself
     model.train()
     _, crops = model.loss(image, torch.Generator().manual_seed(0))
-    offset = model._crop_offsets(image, torch.Generator().manual_seed(0))
+    offset = model.crop_offsets(image, torch.Generator().manual_seed(0))
     for i, (top, left) in enumerate(offset.tolist()):  # each crop's own part of the median
         torch.testing.assert_close(crops["slot_rgb"][i, -1], model.background[:, top:top + 8,
                                                                               left:left + 8])

@@ -141,6 +141,7 @@ class BroadcastDecoder(nn.Module):
                 f"decoder grid {grid} must divide the decoded size {(h, w)} by one power of 2 "
                 f"in both directions (e.g. (8, 16) for (64, 128), (10, 20) for (160, 320))")
         self.grid = (gh, gw)
+        self.cell = image_size[0] // gh  # image pixels per grid cell, per side
         self.pos = SoftPositionEmbed(latent_dim)
         stages: list[nn.Module] = []
         in_ch = latent_dim
@@ -169,11 +170,10 @@ class BroadcastDecoder(nn.Module):
         grid = self.grid_for(size)
         window = None
         if offset is not None:
-            cell = self.image_size[0] // self.grid[0]
-            if bool((offset % cell).any()):
-                raise ValueError(f"crop offsets must be multiples of {cell} pixels (a decoder "
-                                 f"cell), got {offset.tolist()}")
-            window = crop_window(offset // cell, grid, self.grid)
+            if bool((offset % self.cell).any()):
+                raise ValueError(f"crop offsets must be multiples of {self.cell} pixels (a "
+                                 f"decoder cell), got {offset.tolist()}")
+            window = crop_window(offset // self.cell, grid, self.grid)
         x = latents[:, :, None, None].expand(-1, -1, *grid)
         y = self.net(self.pos(x, window))
         if self.output_stride > 1:
@@ -182,11 +182,10 @@ class BroadcastDecoder(nn.Module):
 
     def grid_for(self, size: tuple[int, int]) -> tuple[int, int]:
         """The broadcast grid that decodes to ``size`` (H, W); ValueError if none does."""
-        cell = self.image_size[0] // self.grid[0]  # image pixels per grid cell, per side
-        if size[0] % cell or size[1] % cell:
-            raise ValueError(f"decoded size {tuple(size)} must be a multiple of {cell} pixels "
-                             f"(output stride x the decoder's upsampling)")
-        return size[0] // cell, size[1] // cell
+        if size[0] % self.cell or size[1] % self.cell:
+            raise ValueError(f"decoded size {tuple(size)} must be a multiple of {self.cell} "
+                             f"pixels (output stride x the decoder's upsampling)")
+        return size[0] // self.cell, size[1] // self.cell
 
 
 class FeatureMLP(nn.Module):

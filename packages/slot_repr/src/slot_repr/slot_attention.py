@@ -135,7 +135,8 @@ class SampledSlots(nn.Module):
     def forward(self, batch_size: int, num_slots: int | None = None) -> torch.Tensor:
         """``[batch_size, K, D]`` with K = ``num_slots`` (default: the constructor's): the
         slots are exchangeable, so a model may run with more of them than it trained with."""
-        shape = (batch_size, num_slots or self.num_slots, self.mu.shape[-1])
+        shape = (batch_size, self.num_slots if num_slots is None else num_slots,
+                 self.mu.shape[-1])
         generator = None
         if not self.training:
             generator = torch.Generator(self.mu.device).manual_seed(0)

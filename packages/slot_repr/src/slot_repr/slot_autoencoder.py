@@ -202,7 +202,7 @@ class SlotAttentionAutoEncoder(nn.Module):
         if self.config.background_layer:
             background = self.background.expand(b, -1, -1, -1).to(slot_rgb.dtype)
             if offset is not None:
-                background = _crop(background, offset, (h, w))
+                background = crop_frames(background, offset, (h, w))
             slot_rgb = torch.cat([slot_rgb, background[:, None]], dim=1)
             logits = torch.cat([logits, self.background_logit.to(logits.dtype).expand(
                 b, 1, h, w)], dim=1)
@@ -231,8 +231,8 @@ class SlotAttentionAutoEncoder(nn.Module):
         background = self.background.expand_as(image) if self.uses_background else None
         offset = None
         if self.training and c.train_crop is not None:
-            offset = self._crop_offsets(image, generator)
-            image, background = (_crop(x, offset, c.train_crop) for x in (image, background))
+            offset = self.crop_offsets(image, generator)
+            image, background = (crop_frames(x, offset, c.train_crop) for x in (image, background))
         out = self(image, offset)
         if c.foreground_weight <= 0:
             return F.mse_loss(out["recon"], image), out
@@ -245,7 +245,7 @@ class SlotAttentionAutoEncoder(nn.Module):
         distance = (image - background).abs().amax(dim=1, keepdim=True)
         return (distance / self.config.foreground_scale).clamp(max=1.0)
 
-    def _crop_offsets(self, image: torch.Tensor, generator: torch.Generator | None
+    def crop_offsets(self, image: torch.Tensor, generator: torch.Generator | None
                       ) -> torch.Tensor:
         """``[B, 2]`` top-left corners of crops centred near a pixel drawn from each frame's
         foreground (uniformly where a frame has none; a ``crop_uniform`` share of the draws
@@ -257,15 +257,14 @@ class SlotAttentionAutoEncoder(nn.Module):
         weight = (1 - c.crop_uniform) * weight + c.crop_uniform / weight.shape[1]
         pixel = torch.multinomial(weight + 1e-6, 1, generator=generator)[:, 0]
         centre = torch.stack([pixel // w, pixel % w], dim=1)
-        cell = c.image_size[0] // c.decoder_grid[0]
+        cell = self.decoder.cell
         size = torch.tensor(c.train_crop, device=image.device)
         last = torch.tensor([h, w], device=image.device) - size  # the last top-left that fits
         top_left = (centre - size // 2 + cell // 2) // cell * cell  # the nearest lattice point
         return torch.minimum(top_left.clamp(min=0), last)
 
 
-
-def _crop(x: torch.Tensor, offset: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+def crop_frames(x: torch.Tensor, offset: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     """``[B, C, h, w]``: each frame's crop of ``size`` at its ``offset`` (top, left)."""
     h, w = size
     return torch.stack([frame[:, top:top + h, left:left + w]
