@@ -3,13 +3,12 @@
 import numpy as np
 import pytest
 import torch
+from synthetic import assert_learns_and_reloads
 
-from slot_repr.checkpoint import load_model
 from slot_repr.modules import BroadcastDecoder, crop_window, position_grid, to_model_input
 from slot_repr.registry import build
 from slot_repr.slot_autoencoder import SlotAttentionConfig
 from slot_repr.sprites import SpriteConfig, make_sprites
-from slot_repr.training import TrainConfig, evaluate, train
 
 
 def _config(**kw) -> SlotAttentionConfig:
@@ -140,15 +139,4 @@ def test_a_crop_trained_model_learns_and_runs_on_whole_frames(tmp_path):
     config = SlotAttentionConfig(image_size=(32, 32), num_slots=sprites.num_slots, channels=16,
                                  slot_dim=16, mlp_hidden=32, decoder_grid=(4, 4),
                                  decoder_channels=16, decoder_stride=2, train_crop=(16, 16))
-    before = evaluate(build(config), held_out, ids, None, torch.device("cpu"))["eval/loss"]
-    train_config = TrainConfig(steps=150, batch_size=16, lr=1e-3, warmup_steps=20,
-                               eval_every=150, checkpoint_every=150, image_every=0,
-                               eval_frames=32, device="cpu")
-    model = train(config, train_config, tmp_path, frames, held_out, ids)
-    after = evaluate(model, held_out, ids, None, torch.device("cpu"))["eval/loss"]
-    assert after < 0.6 * before, (before, after)
-    reloaded, _ = load_model(tmp_path / "step_00000150")
-    torch.testing.assert_close(reloaded.background, model.background)  # the median frame
-    image = to_model_input(torch.from_numpy(held_out[:4]))
-    with torch.no_grad():
-        torch.testing.assert_close(reloaded.eval()(image)["recon"], model(image)["recon"])
+    assert_learns_and_reloads(config, frames, held_out, ids, tmp_path, steps=150)

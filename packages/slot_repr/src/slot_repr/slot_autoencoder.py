@@ -37,6 +37,11 @@ class SlotAttentionConfig(EncoderSettings):
     decoder_channels: int = 64
     decoder_stride: int = 1
     """Decode at 1/stride of the image size, then upsample bilinearly (cheaper on CPUs)."""
+    decoder_learned_upsample: bool = False
+    """With decoder_stride > 1: upsample the decoder's features instead of its output and
+    make the output with two 3x3 convs at full resolution, so mask edges are not limited to
+    the decoded cells (on 32x32 sprites a stride-2 bilinear output caps FG-ARI near 0.93
+    even with perfect slots); about 1.3x the cost of a stride-2 step there."""
     implicit: bool = False
     """Implicit differentiation through the last iteration (Chang et al. 2022)."""
     slot_init: Literal["learned", "sampled"] = "learned"
@@ -74,6 +79,12 @@ class SlotAttentionConfig(EncoderSettings):
     """With train_crop and slot_init sampled: the number of slots on whole frames, which hold
     more objects than a crop (None: num_slots). Sampled slots are exchangeable, so the count
     may differ from training's; learned fixed slots cannot."""
+    subtract_background: bool = False
+    """Background subtraction: the encoder sees the frame minus the training frames' median
+    (fitted without labels) and the slots draw that difference, added back to the median for
+    the reconstruction. The static board and floor become a plain zero background, as in
+    the sprite datasets where Slot Attention binds, and the loss counts only what moves
+    (blocks, rod, arm) without hand-set weights."""
     crop_uniform: float = 0.0
     """Share of the crops placed uniformly at random instead of near the foreground, so that
     every part of the frame (e.g. the floor beside the board) is seen in training; parts
@@ -96,6 +107,9 @@ class SlotAttentionConfig(EncoderSettings):
             raise ValueError(f"frame_slots must be >= 1 and needs train_crop and slot_init "
                              f"sampled, got {self.frame_slots} with train_crop "
                              f"{self.train_crop} and {self.slot_init!r}")
+        if self.subtract_background and self.background_layer:
+            raise ValueError("subtract_background and background_layer are two ways to draw "
+                             "the median frame: choose one")
         if not 0.0 <= self.crop_uniform <= 1.0:
             raise ValueError(f"crop_uniform must be in [0, 1], got {self.crop_uniform}")
         if self.slot_init not in ("learned", "sampled"):
@@ -131,7 +145,8 @@ class SlotAttentionAutoEncoder(nn.Module):
                                             implicit=c.implicit)
         self.decoder = BroadcastDecoder(c.slot_dim, c.image_size, c.decoder_grid,
                                         c.decoder_channels, out_channels=4,
-                                        output_stride=c.decoder_stride)
+                                        output_stride=c.decoder_stride,
+                                        learned_upsample=c.decoder_learned_upsample)
         if self.uses_background:  # the median frame, in model input units; saved with it
             self.register_buffer("background", torch.zeros(3, *c.image_size))
         if c.background_layer:
@@ -141,7 +156,8 @@ class SlotAttentionAutoEncoder(nn.Module):
     def uses_background(self) -> bool:
         """Whether the loss needs the median frame (foreground weights, crop centres)."""
         c = self.config
-        return c.foreground_weight > 0 or c.train_crop is not None or c.background_layer
+        return (c.foreground_weight > 0 or c.train_crop is not None or c.background_layer
+                or c.subtract_background)
 
     @torch.no_grad()
     def fit_background(self, frames: np.ndarray, max_frames: int = 2000) -> None:
@@ -152,9 +168,18 @@ class SlotAttentionAutoEncoder(nn.Module):
         median = torch.from_numpy(np.median(frames[idx], axis=0).astype(np.uint8))
         self.background.copy_(to_model_input(median[None])[0])
 
-    def features(self, image: torch.Tensor) -> torch.Tensor:
-        """phi(I): the CNN map before the position embedding, ``[B, C, H, W]``."""
+    def features(self, image: torch.Tensor, offset: torch.Tensor | None = None) -> torch.Tensor:
+        """phi(I): the CNN map before the position embedding, ``[B, C, H, W]`` (of crops at
+        ``offset``, which matters only with ``subtract_background``)."""
+        if self.config.subtract_background:
+            image = image - self._background_like(image, offset)
         return self.encoder(image)
+
+    def _background_like(self, image: torch.Tensor, offset: torch.Tensor | None) -> torch.Tensor:
+        """The median frame for each of ``image``'s frames (or crops at ``offset``)."""
+        background = self.background.expand(len(image), -1, -1, -1).to(image.dtype)
+        return background if offset is None else crop_frames(background, offset,
+                                                             tuple(image.shape[-2:]))
 
     def forward(self, image: torch.Tensor, offset: torch.Tensor | None = None
                 ) -> dict[str, torch.Tensor]:
@@ -178,7 +203,7 @@ class SlotAttentionAutoEncoder(nn.Module):
         last iteration's ``attn [B, K, H*W]``."""
         b, _, h, w = image.shape
         c = self.config
-        features = self.features(image)
+        features = self.features(image, offset)
         window = None if offset is None else crop_window(offset, (h, w), c.image_size)
         x = self.encoder_pos(features, window).flatten(2).transpose(1, 2)  # [B, N, C]
         keys = None if c.position_keys else self.encoder_mlp(features.flatten(2).transpose(1, 2))
@@ -199,15 +224,16 @@ class SlotAttentionAutoEncoder(nn.Module):
                                None if offset is None else offset.repeat_interleave(k, dim=0),
                                (h, w)).reshape(b, k, 4, h, w)
         slot_rgb, logits = decoded[:, :, :3], decoded[:, :, 3]
+        if self.config.background_layer or self.config.subtract_background:
+            background = self._background_like(slot_rgb[:, 0], offset)
         if self.config.background_layer:
-            background = self.background.expand(b, -1, -1, -1).to(slot_rgb.dtype)
-            if offset is not None:
-                background = crop_frames(background, offset, (h, w))
             slot_rgb = torch.cat([slot_rgb, background[:, None]], dim=1)
             logits = torch.cat([logits, self.background_logit.to(logits.dtype).expand(
                 b, 1, h, w)], dim=1)
         masks = logits.softmax(dim=1)
         recon = (masks.unsqueeze(2) * slot_rgb).sum(dim=1)
+        if self.config.subtract_background:  # the slots drew the difference from the median
+            recon = recon + background
         return {"recon": recon, "masks": masks, "slot_rgb": slot_rgb}
 
     def masks(self, image: torch.Tensor) -> torch.Tensor:
