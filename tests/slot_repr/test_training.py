@@ -104,6 +104,18 @@ def test_resume_refuses_another_model_config(tmp_path, square_frames):
         train(other, _config(steps=4), tmp_path, frames[:32], frames[32:48], resume=True)
 
 
+def test_a_checkpoint_from_before_a_new_option_resumes_with_it_off(tmp_path, square_frames):
+    """Options added later default to off: a run whose config.json lacks one resumes."""
+    frames, _ = square_frames
+    train(SLOT, _config(steps=2), tmp_path, frames[:32], frames[32:48])
+    config_file = tmp_path / "step_00000002" / "config.json"
+    saved = json.loads(config_file.read_text())
+    del saved["model_config"]["subtract_background"]
+    config_file.write_text(json.dumps(saved))
+    train(SLOT, _config(steps=4), tmp_path, frames[:32], frames[32:48], resume=True)
+    assert [m["step"] for m in _metrics(tmp_path)] == [2, 4]
+
+
 def test_bad_checkpoints_give_clear_errors(tmp_path, square_frames):
     frames, _ = square_frames
     train(AE, _config(steps=2), tmp_path / "run", frames[:32], frames[32:48])

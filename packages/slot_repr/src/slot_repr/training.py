@@ -155,8 +155,9 @@ def train(model_config: EncoderSettings, config: TrainConfig, out: str | Path,
     start_step = 0
     if plan.resume_from is not None:
         model, saved = load_model(plan.resume_from)
+        # model.config fills options added since the checkpoint with their defaults (off)
         if (saved["model"] != config_name(model_config)
-                or saved["model_config"] != config_to_dict(model_config)):
+                or config_to_dict(model.config) != config_to_dict(model_config)):
             raise CheckpointError(f"{out} holds a {saved['model']} model with another config: "
                                   "resume with the same model settings or choose another out")
         start_step = int(saved["step"])
