@@ -17,6 +17,7 @@ import argparse
 
 import numpy as np
 import torch
+from PIL import Image
 
 from push_env.data import open_demos
 from slot_repr.checkpoint import load_model
@@ -47,8 +48,8 @@ def tiled_segments(model, image: torch.Tensor, merge_iou: float) -> np.ndarray:
     corners = tile_offsets((h, w), (ch, cw))
     centres = corners + np.array([ch, cw]) / 2
     ys, xs = np.mgrid[0:h, 0:w]
-    inside = ((ys[None] >= corners[:, 0, None, None]) & (ys[None] < corners[:, 0, None, None] + ch)
-              & (xs[None] >= corners[:, 1, None, None]) & (xs[None] < corners[:, 1, None, None] + cw))
+    top, left = corners[:, 0, None, None], corners[:, 1, None, None]
+    inside = (ys[None] >= top) & (ys[None] < top + ch) & (xs[None] >= left) & (xs[None] < left + cw)
     distance = ((ys[None] - centres[:, 0, None, None]) ** 2
                 + (xs[None] - centres[:, 1, None, None]) ** 2)
     owner = np.where(inside, distance, np.inf).argmin(axis=0)  # [H, W]
@@ -91,6 +92,7 @@ def main() -> None:
     parser.add_argument("--data", required=True)
     parser.add_argument("--frames", type=int, default=64)
     parser.add_argument("--merge-iou", type=float, default=0.5)
+    parser.add_argument("--png", help="write the first 6 frames beside their segments here")
     args = parser.parse_args()
     model, _ = load_model(args.run)
     model.eval()
@@ -101,6 +103,11 @@ def main() -> None:
     truth = resize_frames(test.segmentations()[::step][:args.frames], c.image_size, nearest=True)
     segments = tiled_segments(model, to_model_input(torch.from_numpy(frames)), args.merge_iou)
     counts = segments.reshape(len(segments), -1).max(axis=1) + 1
+    if args.png:
+        palette = np.random.default_rng(0).integers(40, 256, (int(counts.max()), 3))
+        rows = [np.concatenate([f, palette[s].astype(np.uint8)], axis=1)
+                for f, s in zip(frames[:6], segments[:6], strict=True)]
+        Image.fromarray(np.concatenate(rows, axis=0)).save(args.png)
     masks = one_hot(segments)
     fixed = np.stack([np.pad(region_masks(int(n), *c.image_size), ((0, masks.shape[1] - n),
                                                                     (0, 0), (0, 0)))
