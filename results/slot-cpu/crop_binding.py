@@ -15,10 +15,9 @@ import argparse
 
 import numpy as np
 import torch
+from heldout import heldout_frames, scored_objects
 
-from push_env.data import open_demos
 from slot_repr.checkpoint import load_model
-from slot_repr.encoding import resize_frames
 from slot_repr.metrics import best_overlap, fg_ari, region_masks
 from slot_repr.modules import to_model_input
 from slot_repr.slot_autoencoder import crop_frames
@@ -32,11 +31,7 @@ def main() -> None:
     args = parser.parse_args()
     model, _ = load_model(args.run)
     c = model.config
-    test = open_demos(args.data).split(test_fraction=0.1).test
-    step = max(1, len(test.frames()) // args.frames)
-    frames = resize_frames(test.frames()[::step][:args.frames], c.image_size)
-    segmentation = resize_frames(test.segmentations()[::step][:args.frames], c.image_size,
-                                 nearest=True)
+    frames, segmentation, layout = heldout_frames(args.data, c.image_size, args.frames)
     image = to_model_input(torch.from_numpy(frames))
     with torch.no_grad():
         model.train()  # crops are drawn in training mode; nothing is updated
@@ -48,9 +43,7 @@ def main() -> None:
     truth = crop_frames(torch.from_numpy(segmentation)[:, None], offset, c.train_crop)[:, 0]
     truth = truth.numpy()
     regions = np.broadcast_to(region_masks(c.num_slots, *c.train_crop), masks.shape)
-    layout = test.segmentation_ids
-    names = [name for name in layout if name != "background"]
-    ids = [layout[name] for name in names]
+    names, ids, scored = scored_objects(layout)
     print(f"{args.run}: {len(crops)} held-out crops of {c.train_crop}, K={c.num_slots}")
     print(f"{'object':<18}{'slots':>8}{'fixed':>8}{'in view':>9}")
     for name, slot_iou, fixed_iou in zip(names, best_overlap(truth, masks, ids).T,
@@ -58,7 +51,6 @@ def main() -> None:
         seen = ~np.isnan(slot_iou)
         print(f"{name:<18}{np.nanmean(slot_iou):>8.3f}{np.nanmean(fixed_iou):>8.3f}"
               f"{int(seen.sum()):>9}")
-    scored = np.array([layout[name] for name in names if name != "arm"])
     for label, m in (("slots", masks), ("fixed", regions)):
         ari = fg_ari(truth, m, object_ids=scored, scored_ids=scored)
         print(f"FG-ARI over blocks, rod and effector ({label}): {np.mean(ari):.3f} "

@@ -17,11 +17,10 @@ import argparse
 
 import numpy as np
 import torch
+from heldout import heldout_frames, scored_objects
 from PIL import Image
 
-from push_env.data import open_demos
 from slot_repr.checkpoint import load_model
-from slot_repr.encoding import resize_frames
 from slot_repr.metrics import best_overlap, fg_ari, region_masks
 from slot_repr.modules import to_model_input
 from slot_repr.slot_autoencoder import crop_frames
@@ -53,15 +52,15 @@ def tiled_segments(model, image: torch.Tensor, merge_iou: float) -> np.ndarray:
     distance = ((ys[None] - centres[:, 0, None, None]) ** 2
                 + (xs[None] - centres[:, 1, None, None]) ** 2)
     owner = np.where(inside, distance, np.inf).argmin(axis=0)  # [H, W]
+    offset = torch.from_numpy(corners).long()
     out = np.zeros((len(image), h, w), dtype=np.int64)
     for b in range(len(image)):
-        offset = torch.from_numpy(corners).long()
         crops = crop_frames(image[b:b + 1].expand(len(corners), -1, -1, -1), offset, (ch, cw))
         with torch.no_grad():
             labels = model(crops, offset)["masks"][:, :k].argmax(dim=1).numpy()  # [T, ch, cw]
         full = np.full((len(corners), h, w), -1)
-        for t, (top, left) in enumerate(corners):
-            full[t, top:top + ch, left:left + cw] = labels[t]
+        for t, (y, x) in enumerate(corners):
+            full[t, y:y + ch, x:x + cw] = labels[t]
         parent = list(range(len(corners) * k))
         for i in range(len(corners)):
             for j in range(i + 1, len(corners)):
@@ -97,10 +96,7 @@ def main() -> None:
     model, _ = load_model(args.run)
     model.eval()
     c = model.config
-    test = open_demos(args.data).split(test_fraction=0.1).test
-    step = max(1, len(test.frames()) // args.frames)
-    frames = resize_frames(test.frames()[::step][:args.frames], c.image_size)
-    truth = resize_frames(test.segmentations()[::step][:args.frames], c.image_size, nearest=True)
+    frames, truth, layout = heldout_frames(args.data, c.image_size, args.frames)
     segments = tiled_segments(model, to_model_input(torch.from_numpy(frames)), args.merge_iou)
     counts = segments.reshape(len(segments), -1).max(axis=1) + 1
     if args.png:
@@ -112,9 +108,7 @@ def main() -> None:
     fixed = np.stack([np.pad(region_masks(int(n), *c.image_size), ((0, masks.shape[1] - n),
                                                                     (0, 0), (0, 0)))
                       for n in counts])
-    layout = test.segmentation_ids
-    names = [name for name in layout if name != "background"]
-    ids = [layout[name] for name in names]
+    names, ids, scored = scored_objects(layout)
     print(f"{args.run}: {len(frames)} held-out frames, tiles of {c.train_crop} at half strides, "
           f"K={c.num_slots} a tile; segments a frame: mean {counts.mean():.1f} "
           f"(min {counts.min()}, max {counts.max()})")
@@ -122,7 +116,6 @@ def main() -> None:
     for name, iou, base in zip(names, best_overlap(truth, masks, ids).T,
                                best_overlap(truth, fixed, ids).T, strict=True):
         print(f"{name:<18}{np.nanmean(iou):>9.3f}{np.nanmean(base):>8.3f}")
-    scored = np.array([layout[name] for name in names if name != "arm"])
     for label, m in (("segments", masks), ("fixed", fixed)):
         ari = fg_ari(truth, m, object_ids=scored, scored_ids=scored)
         print(f"FG-ARI over blocks, rod and effector ({label}): {np.mean(ari):.3f}")

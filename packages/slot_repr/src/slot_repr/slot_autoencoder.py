@@ -41,7 +41,7 @@ class SlotAttentionConfig(EncoderSettings):
     """With decoder_stride > 1: upsample the decoder's features instead of its output and
     make the output with two 3x3 convs at full resolution, so mask edges are not limited to
     the decoded cells (on 32x32 sprites a stride-2 bilinear output caps FG-ARI near 0.93
-    even with perfect slots); about 1.3x the cost of a stride-2 step there."""
+    even with perfect slots); 1.25x the cost of a stride-2 step there."""
     implicit: bool = False
     """Implicit differentiation through the last iteration (Chang et al. 2022)."""
     slot_init: Literal["learned", "sampled"] = "learned"
@@ -154,7 +154,8 @@ class SlotAttentionAutoEncoder(nn.Module):
 
     @property
     def uses_background(self) -> bool:
-        """Whether the loss needs the median frame (foreground weights, crop centres)."""
+        """Whether the model needs the median frame (foreground weights, crop centres, the
+        background layer, background subtraction)."""
         c = self.config
         return (c.foreground_weight > 0 or c.train_crop is not None or c.background_layer
                 or c.subtract_background)
