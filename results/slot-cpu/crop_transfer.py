@@ -17,7 +17,7 @@ import torch
 from push_env.data import open_demos
 from slot_repr.checkpoint import load_model
 from slot_repr.modules import to_model_input
-from slot_repr.slot_autoencoder import crop_frames
+from slot_repr.modules import crop_frames
 
 
 def main() -> None:

@@ -34,6 +34,9 @@ class _OracleSlots(nn.Module):
         recon[:, :, 0, 0] += 1.0  # off by 1 on the first pixel (id 1) only
         return {"masks": masks, "attn": attn.flatten(2), "recon": recon}
 
+    def read(self, x):
+        return self(x)
+
 
 class _OneSlot(nn.Module):
     """A Slot Attention stand-in whose first slot holds every pixel; it redraws its input."""
@@ -46,6 +49,9 @@ class _OneSlot(nn.Module):
         masks = torch.zeros(len(x), 3, *x.shape[2:])
         masks[:, 0] = 1.0
         return {"masks": masks, "attn": masks.flatten(2), "recon": x.clone()}
+
+    def read(self, x):
+        return self(x)
 
     def masks(self, x):
         return self(x)["masks"]

@@ -125,12 +125,13 @@ def binding(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray, ids,
 
     ``frames [N, H, W, 3]`` uint8 and ``segmentation [N, H, W]`` at the model's image size.
     Returns, per id ``[len(ids)]`` (NaN: never in view), the mean over the frames where the id
-    is in view of :func:`best_overlap` of the decoder's ``masks``, of the last ``attention``
-    map and of ``fixed_regions`` (:func:`region_masks`, as many as the model has slots: the
-    trivial partition to read the others beside), and ``recon_mse``, the reconstruction's
-    squared error on the id's pixels (inputs in [-1, 1]). With ``ari_ids`` also ``fg_ari``
-    and ``fixed_regions_fg_ari`` (0-d: means of :func:`fg_ari` over the frames with >= 2 of
-    those ids in view, scoring only their pixels; NaN if none).
+    is in view of :func:`best_overlap` of the model's masks (as its ``read`` gives them), of
+    the last ``attention`` map (whole-frame inference only) and of ``fixed_regions``
+    (:func:`region_masks`, as many as the frame has masks: K, or a tiled frame's segment
+    count; the trivial partition to read the others beside), and ``recon_mse``, the
+    reconstruction's squared error on the id's pixels (inputs in [-1, 1]). With ``ari_ids``
+    also ``fg_ari`` and ``fixed_regions_fg_ari`` (0-d: means of :func:`fg_ari` over the
+    frames with >= 2 of those ids in view, scoring only their pixels; NaN if none).
     """
     h, w = model.config.image_size
     scores: dict[str, list[np.ndarray]] = {"masks": [], "attention": [], "fixed_regions": []}
@@ -138,14 +139,19 @@ def binding(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray, ids,
     error_sum, pixels = np.zeros(len(ids)), np.zeros(len(ids))
     for start in range(0, len(frames), batch_size):
         x = to_model_input(torch.from_numpy(frames[start:start + batch_size])).to(device)
-        out = model(x)
+        out = model.read(x)
         truth = segmentation[start:start + batch_size]
         masks = out["masks"].float().cpu().numpy()
-        regions = np.broadcast_to(region_masks(masks.shape[1], h, w), masks.shape)
-        attention = out["attn"].reshape(len(x), -1, h, w)  # phi keeps the image size
+        counts = out["count"].tolist() if "count" in out else [masks.shape[1]] * len(x)
+        regions = np.stack([np.pad(region_masks(min(n, masks.shape[1]), h, w),
+                                   ((0, masks.shape[1] - min(n, masks.shape[1])), (0, 0),
+                                    (0, 0))) for n in counts])
         scores["masks"].append(best_overlap(truth, masks, ids))
-        scores["attention"].append(best_overlap(truth, attention.float().cpu().numpy(), ids))
         scores["fixed_regions"].append(best_overlap(truth, regions, ids))
+        if "attn" in out:
+            attention = out["attn"].reshape(len(x), -1, h, w)  # phi keeps the image size
+            scores["attention"].append(best_overlap(truth, attention.float().cpu().numpy(),
+                                                    ids))
         if ari_ids is not None:
             for key, guess in (("fg_ari", masks), ("fixed_regions_fg_ari", regions)):
                 aris[key].append(fg_ari(truth, guess, object_ids=ari_ids, scored_ids=ari_ids))
@@ -155,6 +161,8 @@ def binding(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray, ids,
             pixels[j] += (truth == object_id).sum()
     result = {}
     for source, parts in scores.items():
+        if not parts:
+            continue
         iou = np.concatenate(parts)
         seen = (~np.isnan(iou)).sum(axis=0)
         result[source] = np.where(seen > 0, np.nansum(iou, axis=0) / np.maximum(seen, 1), np.nan)

@@ -216,3 +216,10 @@ def to_model_input(rgb: torch.Tensor) -> torch.Tensor:
     if rgb.dtype != torch.uint8:
         raise TypeError(f"frames must be uint8 [B, H, W, 3], got {rgb.dtype}")
     return rgb.permute(0, 3, 1, 2).float().div_(127.5).sub_(1.0)
+
+
+def crop_frames(x: torch.Tensor, offset: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """``[B, C, h, w]``: each frame's crop of ``size`` at its ``offset`` (top, left)."""
+    h, w = size
+    return torch.stack([frame[:, top:top + h, left:left + w]
+                        for frame, (top, left) in zip(x, offset.tolist(), strict=True)])

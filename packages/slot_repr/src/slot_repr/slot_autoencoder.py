@@ -17,10 +17,12 @@ from slot_repr.modules import (
     EncoderSettings,
     FeatureMLP,
     SoftPositionEmbed,
+    crop_frames,
     crop_window,
     to_model_input,
 )
 from slot_repr.slot_attention import LearnedSlots, SampledSlots, SlotAttention
+from slot_repr.tiling import read_tiled
 
 
 @dataclass(frozen=True)
@@ -89,6 +91,18 @@ class SlotAttentionConfig(EncoderSettings):
     """Share of the crops placed uniformly at random instead of near the foreground, so that
     every part of the frame (e.g. the floor beside the board) is seen in training; parts
     never seen make out-of-distribution slots on whole frames."""
+    inference: Literal["whole", "tiled"] = "whole"
+    """How masks and probe inputs of whole frames are read (training is unaffected). whole:
+    one pass over the frame (the paper's). tiled: needs train_crop; the model runs on crops
+    of its training size at half-crop strides and the slots of overlapping crops that agree
+    are merged into segments (slot_repr.tiling): a crop-trained model binds the blocks
+    there and not on a whole frame at once (results/slot-cpu)."""
+    tile_segments: int = 64
+    """With inference tiled: segments a frame is padded to (or capped at: the smallest
+    beyond it become one), the K of the masks and probe inputs."""
+    tile_merge_iou: float = 0.5
+    """With inference tiled: two slots of overlapping tiles are one segment when their
+    argmax regions on the overlap have an IoU above this."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -107,6 +121,13 @@ class SlotAttentionConfig(EncoderSettings):
             raise ValueError(f"frame_slots must be >= 1 and needs train_crop and slot_init "
                              f"sampled, got {self.frame_slots} with train_crop "
                              f"{self.train_crop} and {self.slot_init!r}")
+        if self.inference not in ("whole", "tiled") or (self.inference == "tiled"
+                                                          and self.train_crop is None):
+            raise ValueError(f"inference must be whole or tiled (tiled needs train_crop), got "
+                             f"{self.inference!r} with train_crop {self.train_crop}")
+        if self.tile_segments < 1 or not 0.0 <= self.tile_merge_iou < 1.0:
+            raise ValueError(f"tile_segments must be >= 1 and tile_merge_iou in [0, 1), got "
+                             f"{self.tile_segments} and {self.tile_merge_iou}")
         if self.subtract_background and self.background_layer:
             raise ValueError("subtract_background and background_layer are two ways to draw "
                              "the median frame: choose one")
@@ -237,15 +258,23 @@ class SlotAttentionAutoEncoder(nn.Module):
             recon = recon + background
         return {"recon": recon, "masks": masks, "slot_rgb": slot_rgb}
 
+    def read(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
+        """What a whole frame holds, as ``config.inference`` reads it: ``masks [B, S, H, W]``
+        (S = K, K + 1 with the background layer, its mask last; tiled: ``tile_segments``
+        one-hot segments), ``slots [B, S', D]`` (one per object mask) and ``recon``."""
+        if self.config.inference == "tiled":
+            return read_tiled(self, image, self.config.tile_segments, self.config.tile_merge_iou)
+        return self(image)
+
     def masks(self, image: torch.Tensor) -> torch.Tensor:
-        """The K slot masks ``[B, K, H, W]`` (softmax over slots; K + 1 with the background
-        layer, its mask last)."""
-        return self(image)["masks"]
+        """The masks of :meth:`read`, summing to 1 over the first axis."""
+        return self.read(image)["masks"]
 
     def probe_inputs(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
-        """``centres [B, K, 2]`` (mask centres of mass, the paper's probe input) and
-        ``slot_set [B, K, 6 + 3 + D]`` (mask moments, mean colour, slot vector)."""
-        out = self(image)
+        """``centres [B, S, 2]`` (mask centres of mass, the paper's probe input) and
+        ``slot_set [B, S, 6 + 3 + D]`` (mask moments, mean colour, slot vector) of the
+        object masks of :meth:`read`."""
+        out = self.read(image)
         masks = out["masks"][:, :out["slots"].shape[1]]  # not the background layer's
         slot_set = torch.cat([mask_features(masks, image), out["slots"].float()], dim=-1)
         return {"centres": slot_set[..., 1:3], "slot_set": slot_set}
@@ -290,9 +319,3 @@ class SlotAttentionAutoEncoder(nn.Module):
         top_left = (centre - size // 2 + cell // 2) // cell * cell  # the nearest lattice point
         return torch.minimum(top_left.clamp(min=0), last)
 
-
-def crop_frames(x: torch.Tensor, offset: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-    """``[B, C, h, w]``: each frame's crop of ``size`` at its ``offset`` (top, left)."""
-    h, w = size
-    return torch.stack([frame[:, top:top + h, left:left + w]
-                        for frame, (top, left) in zip(x, offset.tolist(), strict=True)])
