@@ -3,7 +3,7 @@
     uv run tools/set_inference.py --run runs/slot-bp4-crop32 --out results/slot-cpu/bp4 \
         --inference tiled
 
-Inference settings (inference, tile_segments, tile_merge_iou) change how masks and probe
+Inference settings (inference, posterior_sigma, tile_segments, tile_merge_iou) change how masks and probe
 inputs are read, not the weights: the new checkpoint in OUT has the same weights and
 training record, the new settings, and the checkpoint it came from ("inference_from").
 Every tool that loads an encoder (tools/slot_binding.py, tools/eval_localization.py, the
@@ -39,6 +39,9 @@ class Args:
     inference: Literal["whole", "tiled"] = "tiled"
     """whole: one pass over a frame; tiled: crops of the training size at half strides,
     merged (needs a model trained with train_crop)."""
+    posterior_sigma: float = 0.0
+    """0: the decoder's masks; > 0: the mixture's posterior given the observed colours,
+    with a Gaussian likelihood of this std (slot_repr.SlotAttentionConfig.posterior_sigma)."""
     tile_segments: int = 64
     """Segments a tiled frame is padded to."""
     tile_merge_iou: float = 0.5
@@ -60,6 +63,7 @@ def main(args: Args) -> Path:
         raise ValueError(f"{source} holds a {record['model']} model: only Slot Attention "
                          "reads frames in tiles")
     config = dataclasses.replace(model.config, inference=args.inference,
+                                 posterior_sigma=args.posterior_sigma,
                                  tile_segments=args.tile_segments,
                                  tile_merge_iou=args.tile_merge_iou)
     others = [p.name for p in args.out.glob("step_*")
@@ -72,7 +76,8 @@ def main(args: Args) -> Path:
             if k not in ("format_version", "model", "model_config", "step", "optimizer")}
     path = save_checkpoint(args.out, model, record["step"],
                            extra={**keep, "inference_from": str(source)})
-    print(f"{path}: {source}'s weights, inference {config.inference}"
+    print(f"{path}: {source}'s weights, inference {config.inference}, posterior sigma "
+          f"{config.posterior_sigma}"
           + (f" (segments {config.tile_segments}, merge IoU {config.tile_merge_iou})"
              if config.inference == "tiled" else ""))
     return path

@@ -1,4 +1,5 @@
-"""Whole frames read in tiles by a crop-trained Slot Attention model (slot_repr.tiling)."""
+"""How a Slot Attention model reads whole frames: in tiles (slot_repr.tiling) and through the
+mixture posterior (posterior_sigma)."""
 
 import dataclasses
 
@@ -105,3 +106,24 @@ def test_tiled_inference_needs_crops_and_sane_settings():
         _config(inference="strips")
     with pytest.raises(ValueError, match="tile_merge_iou"):
         _config(tile_merge_iou=1.0)
+
+
+def test_the_posterior_gives_each_pixel_to_the_slot_that_draws_its_colour():
+    model = build(_config(inference="whole", posterior_sigma=0.2))
+    image = torch.zeros(1, 3, 2, 2)
+    image[0, :, 0, 0] = 1.0  # one white pixel on black
+    slot_rgb = torch.stack([torch.ones(3, 2, 2), torch.zeros(3, 2, 2),
+                            torch.full((3, 2, 2), -1.0)])[None]  # white, black, far off
+    masks = torch.tensor([0.45, 0.45, 0.1])[None, :, None, None].expand(1, 3, 2, 2)
+    out = {"masks": masks, "slot_rgb": slot_rgb}
+    posterior = model.posterior(out, image)
+    torch.testing.assert_close(posterior.sum(dim=1), torch.ones(1, 2, 2))
+    assert posterior[0, 0, 0, 0] > 0.99 and (posterior[0, 1].flatten()[1:] > 0.99).all()
+    off = build(_config(inference="whole"))
+    assert off.posterior(out, image) is masks  # 0: the decoder's masks, untouched
+    # read() applies it: the masks it returns are the posterior of the model's own output
+    frames = torch.rand(2, 3, 16, 32) * 2 - 1
+    raw = model(frames)
+    torch.testing.assert_close(model.read(frames)["masks"], model.posterior(raw, frames))
+    with pytest.raises(ValueError, match="posterior_sigma"):
+        _config(posterior_sigma=-1.0)

@@ -24,10 +24,12 @@ def _run(tmp_path, config, name="run"):
 def test_writes_a_tiled_checkpoint_with_the_same_weights_and_its_source(load_tool, tmp_path):
     tool = load_tool("set_inference")
     model = _run(tmp_path, SlotAttentionConfig(**CROP_MODEL, train_crop=(8, 8)))
-    path = tool.main(tool.Args(run=tmp_path / "run", out=tmp_path / "tiled", tile_segments=12))
+    path = tool.main(tool.Args(run=tmp_path / "run", out=tmp_path / "tiled", tile_segments=12,
+                               posterior_sigma=0.2))
     assert path == tmp_path / "tiled" / "step_00000007"
     loaded = load_encoder(tmp_path / "tiled")
     assert loaded.config.inference == "tiled" and loaded.config.tile_segments == 12
+    assert loaded.config.posterior_sigma == 0.2
     for (name, a), b in zip(model.state_dict().items(), loaded.state_dict().values(),
                             strict=True):
         torch.testing.assert_close(a, b, msg=name)

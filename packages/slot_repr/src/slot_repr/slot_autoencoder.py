@@ -97,6 +97,14 @@ class SlotAttentionConfig(EncoderSettings):
     of its training size at half-crop strides and the slots of overlapping crops that agree
     are merged into segments (slot_repr.tiling): a crop-trained model binds the blocks
     there and not on a whole frame at once (results/slot-cpu)."""
+    posterior_sigma: float = 0.0
+    """How masks are read (training is unaffected): 0, the decoder's masks (the paper's);
+    > 0, the mixture's posterior, each pixel's responsibility of slot k given the colour
+    observed there, proportional to mask_k times a Gaussian likelihood of std posterior_sigma
+    (in [-1, 1] units) of the pixel under slot k's drawn colour. The decoder's masks are the
+    mixture's prior and blur edges at a stride-2 decoder; the colour each slot draws sharpens
+    them. 0.2 (about the likelihood scales of MONet-style models) was the best of 0.1-0.4 on
+    training frames of BlockPush4 (results/slot-cpu)."""
     tile_segments: int = 64
     """With inference tiled: segments a frame is padded to (or capped at: the smallest
     beyond it become one), the K of the masks and probe inputs."""
@@ -125,6 +133,8 @@ class SlotAttentionConfig(EncoderSettings):
                                                           and self.train_crop is None):
             raise ValueError(f"inference must be whole or tiled (tiled needs train_crop), got "
                              f"{self.inference!r} with train_crop {self.train_crop}")
+        if self.posterior_sigma < 0:
+            raise ValueError(f"posterior_sigma must be >= 0, got {self.posterior_sigma}")
         if self.tile_segments < 1 or not 0.0 <= self.tile_merge_iou < 1.0:
             raise ValueError(f"tile_segments must be >= 1 and tile_merge_iou in [0, 1), got "
                              f"{self.tile_segments} and {self.tile_merge_iou}")
@@ -264,7 +274,23 @@ class SlotAttentionAutoEncoder(nn.Module):
         one-hot segments), ``slots [B, S', D]`` (one per object mask) and ``recon``."""
         if self.config.inference == "tiled":
             return read_tiled(self, image, self.config.tile_segments, self.config.tile_merge_iou)
-        return self(image)
+        out = self(image)
+        return {**out, "masks": self.posterior(out, image)}
+
+    def posterior(self, out: dict[str, torch.Tensor], image: torch.Tensor,
+                  offset: torch.Tensor | None = None) -> torch.Tensor:
+        """The masks of ``out`` (this model's output on ``image``, frames or crops at
+        ``offset``) as ``config.posterior_sigma`` reads them: the decoder's, or the
+        mixture's responsibilities given the observed colours."""
+        sigma = self.config.posterior_sigma
+        if sigma <= 0:
+            return out["masks"]
+        target = image  # what the components draw: with subtraction, the difference
+        if self.config.subtract_background:
+            target = image - self._background_like(image, offset)
+        error = (out["slot_rgb"].float() - target.float().unsqueeze(1)).pow(2).sum(dim=2)
+        prior = out["masks"].float().clamp_min(1e-6).log()
+        return (prior - error / (2 * sigma ** 2)).softmax(dim=1)
 
     def masks(self, image: torch.Tensor) -> torch.Tensor:
         """The masks of :meth:`read`, summing to 1 over the first axis."""

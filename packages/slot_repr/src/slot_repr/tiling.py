@@ -3,11 +3,11 @@
 A model trained on crops (``train_crop``) binds objects that fill a few % of a crop, not
 those of a whole frame seen at once (results/slot-cpu). So a whole frame is read as tiles of
 the crop size at half-crop strides, each at its place in the frame (positions are the
-frame's, as in training). Every pixel takes the argmax slot of the tile whose centre is
-nearest; two slots of overlapping tiles are one segment when their argmax regions agree on
-the overlap (IoU above ``merge_iou``), transitively. A frame so gets a number of segments of
-its own; they are ordered by area and padded with empty ones to a fixed count, so that
-batches stack.
+frame's, as in training). Every pixel takes the argmax slot (of the masks as
+``posterior_sigma`` reads them) of the tile whose centre is nearest; two slots of
+overlapping tiles are one segment when their argmax regions agree on the overlap (IoU above
+``merge_iou``), transitively. A frame so gets a number of segments of its own; they are
+ordered by area and padded with empty ones to a fixed count, so that batches stack.
 """
 
 from __future__ import annotations
@@ -118,9 +118,10 @@ def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float
     for start in range(0, len(image), frames_per_pass):
         chunk = image[start:start + frames_per_pass]
         offset = corners.repeat(len(chunk), 1)
-        out = model(crop_frames(chunk.repeat_interleave(len(corners), dim=0), offset, crop),
-                    offset)
-        tiles = out["masks"][:, :k].argmax(dim=1).view(len(chunk), len(corners), *crop)
+        crops = crop_frames(chunk.repeat_interleave(len(corners), dim=0), offset, crop)
+        out = model(crops, offset)
+        tiles = model.posterior(out, crops, offset)[:, :k].argmax(dim=1).view(
+            len(chunk), len(corners), *crop)
         tile_recon = out["recon"].view(len(chunk), len(corners), 3, *crop)
         tile_slots = out["slots"].float().view(len(chunk), len(corners) * k, -1)
         for b in range(len(chunk)):
