@@ -3,9 +3,10 @@
     uv run tools/set_inference.py --run runs/slot-bp4-crop32 --out results/slot-cpu/bp4 \
         --inference tiled
 
-Inference settings (inference, posterior_sigma, tile_segments, tile_merge_iou) change how masks and probe
-inputs are read, not the weights: the new checkpoint in OUT has the same weights and
-training record, the new settings, and the checkpoint it came from ("inference_from").
+Inference settings (inference, posterior_sigma, tile_segments, tile_merge_iou) change how
+masks and probe inputs are read, not the weights: the new checkpoint in OUT has the same
+weights and training record, the new settings, and the checkpoint it came from
+("inference_from").
 Every tool that loads an encoder (tools/slot_binding.py, tools/eval_localization.py, the
 wrappers) then reads it that way. OUT gets a checkpoint folder of the same step and a
 latest.json; an OUT that holds checkpoints not made from the same source is refused.

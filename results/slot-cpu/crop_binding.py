@@ -19,8 +19,7 @@ from heldout import heldout_frames, scored_objects
 
 from slot_repr.checkpoint import load_model
 from slot_repr.metrics import best_overlap, fg_ari, region_masks
-from slot_repr.modules import to_model_input
-from slot_repr.modules import crop_frames
+from slot_repr.modules import crop_frames, to_model_input
 
 
 def main() -> None:

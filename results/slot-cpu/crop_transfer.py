@@ -16,8 +16,7 @@ import torch
 
 from push_env.data import open_demos
 from slot_repr.checkpoint import load_model
-from slot_repr.modules import to_model_input
-from slot_repr.modules import crop_frames
+from slot_repr.modules import crop_frames, to_model_input
 
 
 def main() -> None:

@@ -242,3 +242,28 @@ def test_the_job_runs_its_items_as_ray_tasks(tool, run, tmp_path, monkeypatch):
             [(r.get("representation"), r.get("slots")) for r in local[name]["result"]["rows"]]
     assert set(results["stages"]["localization"]["result"]["pck"]) == {"1", "4", "8"}
     assert "Table IV" in (tmp_path / "ray" / "report.md").read_text()
+
+
+def test_the_cpu_preset_trains_its_localization_slots_by_the_cpu_recipe(load_tool, tmp_path):
+    load_tool("reproduce")  # tools/ on the path for _reproduce
+    from _reproduce import stages
+    from _reproduce.presets import cpu
+
+    config = replace(cpu(), out=tmp_path / "cpu")
+    ctx = stages.Context(config, tmp_path / "cpu", executor=None)
+    slot = stages.encoder(ctx, "bp4", "slot").spec["model_config"]
+    assert slot["image_size"] == [96, 192] and slot["train_crop"] == [32, 32]
+    assert slot["inference"] == "tiled" and slot["posterior_sigma"] == 0.2
+    assert slot["num_slots"] == 8 and slot["implicit"] and slot["slot_noise_steps"] == 3000
+    assert stages.encoder(ctx, "bp4", "slot").spec["train"]["steps"] == 18_000
+    ae = stages.encoder(ctx, "bp4", "ae").spec
+    assert ae["model_config"]["image_size"] == [48, 96] and ae["train"]["steps"] == 2000
+    # the policy's encoder is not the localization recipe's: whole frames, the paper's reading
+    policy = stages.encoder(ctx, "policy", "slot").spec["model_config"]
+    assert policy["train_crop"] is None and policy["inference"] == "whole"
+    # the other presets keep the paper's options on their localization slots
+    from _reproduce.presets import smoke
+
+    smoke_ctx = stages.Context(smoke(), tmp_path / "smoke", executor=None)
+    smoke_slot = stages.encoder(smoke_ctx, "bp4", "slot").spec["model_config"]
+    assert smoke_slot["train_crop"] is None and smoke_slot["posterior_sigma"] == 0.0

@@ -36,7 +36,14 @@ def estimate(config: Config) -> list[tuple[str, str, float]]:
         r.localization_train.batch_size
     pol_step = SLOT_STEP_S_PER_PIXEL_IMAGE * _pixels(r.policy_model.image_size) * \
         r.policy_train.batch_size
-    repr_s = loc_step * r.localization_train.steps * len(BLOCK_COUNTS) * len(r.kinds)
+    recipe = r.localization_slot  # the Slot Attention models may have their own sizes
+    slot_train = recipe.train
+    slot_step = SLOT_STEP_S_PER_PIXEL_IMAGE * slot_train.batch_size * _pixels(
+        recipe.train_crop or recipe.size.image_size)
+    others = len([k for k in r.kinds if k != "slot"])
+    repr_s = loc_step * r.localization_train.steps * len(BLOCK_COUNTS) * others
+    if "slot" in r.kinds:
+        repr_s += slot_step * slot_train.steps * len(BLOCK_COUNTS)
     repr_s += pol_step * r.policy_train.steps * (2 + len(config.ablation.slots))
     t = p.training
     ibc_step = IBC_STEP_S_PER_PIXEL_SAMPLE * _pixels(c.policy_image_size) * \

@@ -74,6 +74,36 @@ class EncoderSize:
 
 
 @dataclass(frozen=True)
+class SlotRecipe:
+    """The localization Slot Attention models: sizes, training, and slot_repr's options
+    (SlotAttentionConfig; their defaults are the paper's). The cpu preset uses the CPU
+    recipe of results/slot-cpu: 32x32 crops of 96x192 frames, BO-QSA's noise and the
+    implicit last iteration; tiles and the mixture posterior when reading whole frames."""
+
+    size: EncoderSize = field(default_factory=EncoderSize)
+    """Sizes of these models."""
+    train: ReprTrainConfig = field(default_factory=ReprTrainConfig)
+    """Their training."""
+    train_crop: tuple[int, int] | None = None
+    """Train on crops of this (h, w) (None: whole frames)."""
+    slot_noise_steps: int = 0
+    """BO-QSA's noise on the learned slots, annealed over this many steps (0: off)."""
+    implicit: bool = False
+    """Implicit differentiation through the last attention iteration."""
+    inference: Literal["whole", "tiled"] = "whole"
+    """How whole frames are read: one pass, or tiles of the crop size merged into segments."""
+    posterior_sigma: float = 0.0
+    """0: the decoder's masks; > 0: the mixture's posterior given the observed colours."""
+    tile_segments: int = 64
+    """Segments a tiled frame is padded to."""
+
+    def options(self) -> dict[str, Any]:
+        """The SlotAttentionConfig fields this recipe sets."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if f.name not in ("size", "train")}
+
+
+@dataclass(frozen=True)
 class ReprStage:
     """Stage 2: the frozen encoders, per block count for localization and one set for the
     policy (trained on the policy dataset)."""
@@ -83,9 +113,11 @@ class ReprStage:
     localization_slots: tuple[int, int, int] = (6, 8, 11)
     """K of the Slot Attention model for 1, 4 and 8 blocks (paper: 7, 11, 11)."""
     localization_model: EncoderSize = field(default_factory=EncoderSize)
-    """Sizes of the localization encoders."""
+    """Sizes of the localization autoencoder and MoCo models."""
     localization_train: ReprTrainConfig = field(default_factory=ReprTrainConfig)
-    """Training of the localization encoders."""
+    """Training of the localization autoencoder and MoCo models."""
+    localization_slot: SlotRecipe = field(default_factory=SlotRecipe)
+    """The localization Slot Attention models."""
     policy_slots: int = 8
     """K of the policy's Slot Attention model (paper: 16)."""
     policy_model: EncoderSize = field(default_factory=EncoderSize)
@@ -259,7 +291,9 @@ def test() -> Config:
         collect=CollectStage(localization_episodes=4, localization_image_size=(16, 32),
                              policy_episodes=4, policy_image_size=(16, 32)),
         repr=ReprStage(localization_slots=(2, 3, 3), localization_model=size,
-                       localization_train=repr_train, policy_slots=3, policy_model=size,
+                       localization_train=repr_train,
+                       localization_slot=SlotRecipe(size=size, train=repr_train),
+                       policy_slots=3, policy_model=size,
                        policy_train=repr_train, heldout=0.25),
         localization=LocalizationStage(frame_stride=4, val_fraction=0.25, test_fraction=0.25,
                                        pixel_size=(16, 32), probe=probe, pixel_probe=probe),
@@ -296,7 +330,9 @@ def smoke() -> Config:
         collect=CollectStage(localization_episodes=40, localization_image_size=(32, 64),
                              policy_episodes=40, policy_image_size=(32, 64)),
         repr=ReprStage(localization_slots=(3, 5, 5), localization_model=size,
-                       localization_train=repr_train, policy_slots=6, policy_model=size,
+                       localization_train=repr_train,
+                       localization_slot=SlotRecipe(size=size, train=repr_train),
+                       policy_slots=6, policy_model=size,
                        policy_train=repr_train, heldout=0.1),
         localization=LocalizationStage(frame_stride=3, pixel_size=(32, 64), probe=probe,
                                        pixel_probe=replace(probe, batch_size=32)),
@@ -310,10 +346,24 @@ def smoke() -> Config:
 
 
 def cpu() -> Config:
-    """The CPU-scale study of results/: 64x128 data, 48x96 encoders, hours on 2 cores."""
+    """The CPU-scale study of results/, hours on 2 cores: localization on 400 episodes of
+    96x192 frames, Slot Attention by the CPU recipe of results/slot-cpu (K=8 a 32x32 crop,
+    18,000 steps of batch 16, read in tiles through the mixture posterior), the autoencoder
+    and MoCo at 48x96 (2000 steps of batch 16); policies on 64x128 frames, 48x96 encoders."""
+    recipe = SlotRecipe(
+        size=EncoderSize(image_size=(96, 192), channels=32, decoder_grid=(12, 24),
+                         decoder_channels=32, decoder_stride=2),
+        train=replace(_repr_train(18_000, 16, eval_frames=64), lr=4e-4, warmup_steps=200),
+        train_crop=(32, 32), slot_noise_steps=3000, implicit=True, inference="tiled",
+        posterior_sigma=0.2)
     return Config(preset="cpu",
-                  repr=ReprStage(localization_train=_repr_train(3000, 8, eval_frames=256),
-                                 policy_train=_repr_train(3000, 8, eval_frames=256)))
+                  collect=CollectStage(localization_episodes=400,
+                                       localization_image_size=(96, 192)),
+                  repr=ReprStage(localization_slots=(8, 8, 8),
+                                 localization_train=_repr_train(2000, 16, eval_frames=64),
+                                 localization_slot=recipe,
+                                 policy_train=_repr_train(3000, 8, eval_frames=256)),
+                  localization=LocalizationStage(frame_stride=12))
 
 
 def paper() -> Config:
@@ -321,14 +371,16 @@ def paper() -> Config:
     loc = EncoderSize(image_size=(256, 256), channels=64, decoder_grid=(8, 8),
                       decoder_channels=64, decoder_stride=1)
     pol = replace(loc, image_size=(160, 320), decoder_grid=(10, 20))
+    loc_train = _repr_train(150_000, 16, warmup_steps=10_000, eval_frames=256,
+                            image_every=10_000)
     return Config(
         preset="paper",
         collect=CollectStage(localization_episodes=160_000,
                              localization_image_size=(256, 256), policy_episodes=10_000,
                              policy_image_size=(160, 320)),
         repr=ReprStage(localization_slots=(7, 11, 11), localization_model=loc,
-                       localization_train=_repr_train(150_000, 16, warmup_steps=10_000,
-                                                      eval_frames=256, image_every=10_000),
+                       localization_train=loc_train,
+                       localization_slot=SlotRecipe(size=loc, train=loc_train),
                        policy_slots=16, policy_model=pol,
                        policy_train=_repr_train(500_000, 8, warmup_steps=10_000,
                                                 eval_frames=256, image_every=10_000)),

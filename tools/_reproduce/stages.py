@@ -13,7 +13,7 @@ from typing import Any
 from _reproduce import runners
 from _reproduce.action import action_prediction
 from _reproduce.cache import Item, item_folder
-from _reproduce.presets import BLOCK_COUNTS, Config, EncoderSize, as_dict
+from _reproduce.presets import BLOCK_COUNTS, Config, EncoderSize, SlotRecipe, as_dict
 from ibc_policy import across_seeds
 
 POLICY_ENV = "BlockPush8-v0"
@@ -73,18 +73,19 @@ def datasets(ctx: Context) -> dict[str, Item]:
     return out
 
 
-def _model(kind: str, size: EncoderSize, slots: int | None):
+def _model(kind: str, size: EncoderSize, slots: int | None, recipe: SlotRecipe | None = None):
     from slot_repr.autoencoder import AutoencoderConfig
     from slot_repr.moco import MoCoConfig
     from slot_repr.slot_autoencoder import SlotAttentionConfig
 
     common = {"image_size": tuple(size.image_size), "channels": size.channels}
     if kind == "slot":
+        options = {} if recipe is None else recipe.options()
         return SlotAttentionConfig(**common, num_slots=slots, slot_dim=size.slot_dim,
                                    mlp_hidden=size.mlp_hidden,
                                    decoder_grid=tuple(size.decoder_grid),
                                    decoder_channels=size.decoder_channels,
-                                   decoder_stride=size.decoder_stride)
+                                   decoder_stride=size.decoder_stride, **options)
     if kind == "ae":
         return AutoencoderConfig(**common, latent_dim=size.latent_dim,
                                  decoder_grid=tuple(size.decoder_grid),
@@ -98,10 +99,14 @@ def encoder(ctx: Context, role: str, kind: str, slots: int | None = None) -> Ite
     r = ctx.config.repr
     size, train = ((r.policy_model, r.policy_train) if role == "policy"
                    else (r.localization_model, r.localization_train))
+    recipe = None
+    if kind == "slot" and role != "policy":
+        recipe = r.localization_slot
+        size, train = recipe.size, recipe.train
     if kind == "slot" and slots is None:
         slots = r.policy_slots if role == "policy" else \
             r.localization_slots[BLOCK_COUNTS.index(int(role[2:]))]
-    model = _model(kind, size, slots if kind == "slot" else None)
+    model = _model(kind, size, slots if kind == "slot" else None, recipe)
     data = datasets(ctx)[role]
     spec = {"tool": "train_repr", "data": data.key, "model": kind, "heldout": r.heldout,
             "model_config": as_dict(model), "train": settings(as_dict(train))}

@@ -86,7 +86,8 @@ def merge_tiles(labels: np.ndarray, layout: TileLayout, num_slots: int, merge_io
         for s, r in zip(*np.nonzero(inter > merge_iou * np.maximum(union, 1)), strict=True):
             parent[_root(parent, i * k + s)] = _root(parent, j * k + r)
     roots = np.array([_root(parent, u) for u in range(len(parent))])
-    pixel = layout.owner * k + labels[layout.owner, layout.local[0], layout.local[1]]  # the owner's slot
+    owner = layout.owner
+    pixel = owner * k + labels[owner, layout.local[0], layout.local[1]]  # the owner's slot
     segment, area = np.unique(roots[pixel], return_inverse=True, return_counts=True)[1:]
     rank = np.empty(len(area), dtype=np.int64)
     rank[np.argsort(-area, kind="stable")] = np.arange(len(area))
