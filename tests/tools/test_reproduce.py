@@ -84,8 +84,10 @@ def test_selected_stages_run_with_what_they_read(tool, run):
 
 def test_a_changed_setting_recomputes_only_what_it_affects(tool, run):
     config = run[0]
+    slot = config.repr.localization_slot
     repr_stage = replace(config.repr, localization_train=replace(
-        config.repr.localization_train, steps=3))
+        config.repr.localization_train, steps=3), localization_slot=replace(
+        slot, train=replace(slot.train, steps=3)))
     statuses, results = rerun(tool, config, repr=repr_stage)
     assert statuses == {"collect": "cached", "repr": "computed", "localization": "computed",
                         "policy": "cached", "action": "cached", "ablation": "cached"}
