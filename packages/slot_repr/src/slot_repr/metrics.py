@@ -137,15 +137,19 @@ def binding(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray, ids,
     scores: dict[str, list[np.ndarray]] = {"masks": [], "attention": [], "fixed_regions": []}
     aris: dict[str, list[np.ndarray]] = {"fg_ari": [], "fixed_regions_fg_ari": []}
     error_sum, pixels = np.zeros(len(ids)), np.zeros(len(ids))
+    fixed: dict[tuple[int, int], np.ndarray] = {}  # (regions, masks) -> padded region masks
     for start in range(0, len(frames), batch_size):
         x = to_model_input(torch.from_numpy(frames[start:start + batch_size])).to(device)
         out = model.read(x)
         truth = segmentation[start:start + batch_size]
         masks = out["masks"].float().cpu().numpy()
-        counts = out["count"].tolist() if "count" in out else [masks.shape[1]] * len(x)
-        regions = np.stack([np.pad(region_masks(min(n, masks.shape[1]), h, w),
-                                   ((0, masks.shape[1] - min(n, masks.shape[1])), (0, 0),
-                                    (0, 0))) for n in counts])
+        k = masks.shape[1]
+        counts = out["count"].tolist() if "count" in out else [k] * len(x)
+        for n in set(counts):
+            if (n, k) not in fixed:
+                fixed[n, k] = np.pad(region_masks(min(n, k), h, w),
+                                     ((0, k - min(n, k)), (0, 0), (0, 0)))
+        regions = np.stack([fixed[n, k] for n in counts])
         scores["masks"].append(best_overlap(truth, masks, ids))
         scores["fixed_regions"].append(best_overlap(truth, regions, ids))
         if "attn" in out:

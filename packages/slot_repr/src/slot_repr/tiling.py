@@ -12,6 +12,7 @@ ordered by area and padded with empty ones to a fixed count, so that batches sta
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +46,7 @@ def tile_corners(size: tuple[int, int], crop: tuple[int, int]) -> np.ndarray:
     return np.array([(t, s) for t in axes[0] for s in axes[1]])
 
 
+@functools.lru_cache(maxsize=8)  # read_tiled runs once a batch; the layout is the model's
 def tile_layout(size: tuple[int, int], crop: tuple[int, int]) -> TileLayout:
     (h, w), (ch, cw) = size, crop
     corners = tile_corners(size, crop)
@@ -107,7 +109,7 @@ def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float
     """
     c = model.config
     (h, w), crop, k = c.image_size, c.train_crop, c.num_slots
-    layout = tile_layout((h, w), crop)
+    layout = tile_layout((h, w), tuple(crop))
     corners = torch.from_numpy(layout.corners).long().to(image.device)
     frames_per_pass = max(1, CROPS_PER_PASS // len(corners))
     masks = torch.zeros(len(image), max_segments, h, w, device=image.device)
