@@ -115,7 +115,13 @@ def policy_inputs(representation: Representation, ds: DemoDataset,
         if not ds.has_segmentation:
             raise ValueError(f"{ds.path} has no GT segmentation; rgb+gtseg needs a dataset "
                              f"collected with --segmentation")
-        images.append(ImageInput(SEGMENTATION_KEY, len(ds.segmentation_ids), "ids"))
+        ids = ds.segmentation_ids
+        blocks = [ids[name] for name in ds.block_names]
+        if blocks != list(range(blocks[0], blocks[0] + n)):
+            raise ValueError(f"{ds.path}: the blocks' segmentation ids {blocks} are not "
+                             f"consecutive in block order")
+        images.append(ImageInput(SEGMENTATION_KEY, len(ids), "ids"))
+        common["goal_channel"] = 3 + blocks[0]  # the target-th block's mask channel
     elif representation != "rgb":
         raise ValueError(f"representation must be one of {list(REPRESENTATIONS)}, got "
                          f"{representation!r}")

@@ -59,11 +59,13 @@ class NetworkOptions:
     state_layers: int = 1
     """Hidden layers of the state vector's embedding (cheap: once per observation)."""
     goal_object: bool = False
-    """state: also feed the goal block's entries (xy, sin and cos of yaw), gathered by the
-    target, beside the state vector."""
+    """Also feed the goal block's own input, gathered by the target: state, its entries (xy,
+    sin and cos of yaw) beside the state vector; rgb+gtseg, its GT mask as one more channel."""
     goal_film: bool = False
     """images: condition each image-encoder stage on the target (FiLM), so the encoder can
     look for the goal block."""
+    keypoints: bool = False
+    """images: also read each encoder channel's expected position (spatial softmax)."""
     history: int = 2
     """Observations per decision."""
     use_effector: bool = False
@@ -124,6 +126,7 @@ def main(args: Args) -> None:
     inputs = policy_inputs(args.representation, ds, features)
     if not args.network.goal_object:
         inputs.pop("goal_slice", None)
+        inputs.pop("goal_channel", None)
     options = {k: v for k, v in vars(args.network).items() if k != "goal_object"}
     config = PolicyConfig(**options, **inputs)
     with tqdm(desc="encoding", unit="frame", disable=not features) as b:

@@ -232,6 +232,25 @@ def test_goal_slice_feeds_the_goal_objects_entries_again():
         state_config(num_targets=2, goal_slice=(1, 2))
 
 
+def test_goal_channel_stacks_the_goal_objects_mask_again_in_every_frame():
+    from ibc_policy import ImageInput
+    config = image_config(images=(ImageInput("rgb", 3, "hwc"), ImageInput("seg", 4, "ids")),
+                          goal_channel=4, num_targets=2, history=2)  # ids 1, 2 are blocks
+    assert (config.input_channels, config.image_channels) == (7, 8)
+    seg = torch.zeros(2, 2, 16, 16, dtype=torch.uint8)
+    seg[:, 0, :4] = 1  # block 0 on the top rows of frame 0, block 1 on the bottom rows
+    seg[:, 1, -4:] = 2
+    history = {"rgb": torch.zeros(2, 2, 16, 16, 3, dtype=torch.uint8), "seg": seg,
+               "target": torch.tensor([[0, 0], [1, 1]])}
+    images = stack_inputs(history, config).images.reshape(2, 2, 8, 16, 16)
+    goal = images[:, :, -1]
+    torch.testing.assert_close(goal[0], (seg[0] == 1).float())  # row 0's goal: block 0
+    torch.testing.assert_close(goal[1], (seg[1] == 2).float())
+    torch.testing.assert_close(goal[0], images[0, :, 3 + 1])  # = its one-hot channel
+    with pytest.raises(ValueError, match="goal_channel 6 does not fit"):
+        image_config(images=config.images, goal_channel=6, num_targets=2)
+
+
 def test_goal_film_starts_as_the_plain_encoder_and_learns_a_target_dependent_image_code():
     from ibc_policy.networks import ConvMaxpool
     torch.manual_seed(0)
@@ -245,5 +264,20 @@ def test_goal_film_starts_as_the_plain_encoder_and_learns_a_target_dependent_ima
     out = film(same, target)
     assert not torch.allclose(out[0], out[1])  # one frame, two goals: two codes
     torch.testing.assert_close(out[0], plain(x[:1])[0])
-    with pytest.raises(ValueError, match="goal_film conditions the image encoder"):
+    with pytest.raises(ValueError, match="goal_film and keypoints act on the image encoder"):
         state_config(goal_film=True)
+
+
+def test_keypoints_read_where_each_channel_fires():
+    from ibc_policy.networks import ConvMaxpool, spatial_softmax
+    x = torch.zeros(1, 2, 4, 8)
+    x[0, 0, 0, 7] = 50.0  # channel 0 fires top right, channel 1 bottom left
+    x[0, 1, 3, 0] = 50.0
+    torch.testing.assert_close(spatial_softmax(x), torch.tensor([[-1.0, 1.0, 1.0, -1.0]]))
+    flat = spatial_softmax(torch.zeros(1, 1, 4, 8))  # no peak: the centre
+    torch.testing.assert_close(flat, torch.zeros(1, 2), atol=1e-6, rtol=0)
+    encoder = ConvMaxpool(3, (4, 8), keypoints=True)
+    assert encoder(torch.randn(2, 3, 16, 32)).shape == (2, 3 * 8) and encoder.out_dim == 24
+    policy = make_policy(image_config(keypoints=True), SamplerConfig(samples=16))
+    action, _ = policy.predict({"rgb": np.zeros((16, 16, 3), np.uint8), "target": 1})
+    assert action.shape == (2,)

@@ -81,10 +81,19 @@ class PolicyConfig:
     """(offset, width): the state holds num_targets objects of width entries each from
     offset on; the goal object's entries (selected by target) are fed again beside the
     state, so the network need not learn to gate 8 objects by a one-hot. None: off."""
+    goal_channel: int | None = None
+    """The image stack (one frame's keys, in order) holds one channel per target from this
+    channel on (rgb+gtseg: the blocks' GT masks); the goal block's channel is stacked again
+    as a last channel of each frame, gathered by target, so the encoder need not learn to
+    pick one of 8 masks by a one-hot. None: off."""
     goal_film: bool = False
     """Condition every image-encoder stage on the target (FiLM: a per-channel scale and shift
     looked up by the goal block's index, starting at identity), so the encoder can look for
     the goal block rather than encode every block for the head to choose from."""
+    keypoints: bool = False
+    """Also read each image-encoder channel's expected position (a spatial softmax over its
+    last map) beside its global average: where things are, which the average pool keeps
+    only through padding effects."""
     state_layers: int = 1
     """Hidden layers of that MLP (it runs once per observation, not per candidate action, so
     depth here is cheap where depth in the head is not)."""
@@ -111,8 +120,15 @@ class PolicyConfig:
                              f"(one halving per encoder stage), got {self.image_size}")
         if self.state_key is not None and self.state_dim <= 0:
             raise ValueError(f"state_dim must be > 0 with state_key={self.state_key!r}")
-        if self.goal_film and not self.images:
-            raise ValueError("goal_film conditions the image encoder: the policy has no images")
+        if (self.goal_film or self.keypoints) and not self.images:
+            raise ValueError("goal_film and keypoints act on the image encoder: the policy "
+                             "has no images")
+        if self.goal_channel is not None and not (
+                self.goal_channel >= 0
+                and self.goal_channel + self.num_targets <= self.input_channels):
+            raise ValueError(f"goal_channel {self.goal_channel} does not fit "
+                             f"{self.num_targets} object channels into the "
+                             f"{self.input_channels} image channels")
         if self.goal_slice is not None:
             offset, width = self.goal_slice
             if (self.state_key is None or offset < 0 or width < 1
@@ -127,9 +143,14 @@ class PolicyConfig:
                              f"{self.action_high}")
 
     @property
-    def image_channels(self) -> int:
-        """Channels of one observation's stacked images."""
+    def input_channels(self) -> int:
+        """Channels of one observation's image keys, stacked."""
         return sum(i.channels for i in self.images)
+
+    @property
+    def image_channels(self) -> int:
+        """Channels the encoder sees per observation (the keys, then the goal's channel)."""
+        return self.input_channels + (self.goal_channel is not None)
 
     @property
     def keys(self) -> tuple[str, ...]:

@@ -44,22 +44,23 @@ def _check(key: str, value: torch.Tensor, shape: tuple[int, ...]) -> None:
                          f"per history, got {list(value.shape)}")
 
 
-def _image(value: torch.Tensor, layout: str, channels: int, key: str,
-           size: tuple[int, int]) -> torch.Tensor:
-    """One key's ``[B, T, ...]`` to ``[B, T, C, H, W]`` float32."""
-    h, w = size
+def _write_image(out: torch.Tensor, value: torch.Tensor, layout: str, key: str) -> None:
+    """One key's ``[B, T, ...]`` into its channels ``out [B, T, C, H, W]`` (float32)."""
+    channels, h, w = out.shape[2:]
     if layout == "hwc":
         _check(key, value, (h, w, channels))
-        return value.permute(0, 1, 4, 2, 3).float()
+        out.copy_(value.permute(0, 1, 4, 2, 3))
+        return
     if layout == "chw":
         _check(key, value, (channels, h, w))
-        return value.float()
+        out.copy_(value)
+        return
     _check(key, value, (h, w))
     ids = value.long()
     if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= channels):
         raise ValueError(f"observation {key!r} holds ids outside [0, {channels}): "
                          f"{int(ids.min())}..{int(ids.max())}")
-    return nn.functional.one_hot(ids, channels).permute(0, 1, 4, 2, 3).float()
+    out.zero_().scatter_(2, ids[:, :, None], 1.0)  # one-hot without an int64 [.., C] map
 
 
 def stack_inputs(history: dict[str, torch.Tensor], config: PolicyConfig) -> Inputs:
@@ -75,10 +76,21 @@ def stack_inputs(history: dict[str, torch.Tensor], config: PolicyConfig) -> Inpu
     b, t = target.shape[:2]
     if t != config.history:
         raise ValueError(f"history must hold {config.history} observations, got {t}")
+    goal = target[:, -1].long()
+    if goal.numel() and (int(goal.min()) < 0 or int(goal.max()) >= config.num_targets):
+        raise ValueError(f"target must be in [0, {config.num_targets}), got "
+                         f"{goal.unique().tolist()}")
     images = None
     if config.images:
-        frames = torch.cat([_image(history[i.key], i.layout, i.channels, i.key,
-                                   config.image_size) for i in config.images], dim=2)
+        # Each key written into its channels of one buffer: a cat of per-key tensors held
+        # the frames three times over (12 GB for 4096 histories of rgb + 12 GT masks).
+        frames = torch.empty(b, t, config.image_channels, *config.image_size)
+        c = 0
+        for i in config.images:
+            _write_image(frames[:, :, c:c + i.channels], history[i.key], i.layout, i.key)
+            c += i.channels
+        if config.goal_channel is not None:
+            frames[:, :, c] = frames[torch.arange(b), :, config.goal_channel + goal]
         images = frames.reshape(b, t * config.image_channels, *config.image_size)
     state = effector = None
     if config.state_key is not None:
@@ -89,12 +101,11 @@ def stack_inputs(history: dict[str, torch.Tensor], config: PolicyConfig) -> Inpu
         value = history["effector_translation"]
         _check("effector_translation", value, (2,))
         effector = value.float().reshape(b, -1)
-    goal = target[:, -1].long()
-    if goal.numel() and (int(goal.min()) < 0 or int(goal.max()) >= config.num_targets):
-        raise ValueError(f"target must be in [0, {config.num_targets}), got "
-                         f"{goal.unique().tolist()}")
     for name, x in (("images", images), ("state", state), ("effector", effector)):
-        if x is not None and not torch.isfinite(x).all():
+        # min and max propagate NaN and show +-inf, in one pass without isfinite's bool
+        # temporaries (38 s and 7 GB on the 4096 histories of rgb + 12 GT masks).
+        if x is not None and x.numel() and not torch.isfinite(
+                torch.stack(torch.aminmax(x))).all():
             raise ValueError(f"observation {name} holds NaN or inf")
     return Inputs(images, state, effector, goal)
 
@@ -126,7 +137,8 @@ class Normalizer(nn.Module):
         if inputs.images is not None:
             x = inputs.images.reshape(len(inputs.images), t, cfg.image_channels,
                                       *cfg.image_size)
-            self.image_mean[:], self.image_std[:] = _mean_std(x, (0, 1, 3, 4))
+            for c in range(cfg.image_channels):  # in float64 one channel at a time
+                self.image_mean[c], self.image_std[c] = _mean_std(x[:, :, c], (0, 1, 2, 3))
         if inputs.state is not None:
             self.state_mean[:], self.state_std[:] = _mean_std(
                 inputs.state.reshape(-1, cfg.state_dim), (0,))

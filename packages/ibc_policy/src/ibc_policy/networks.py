@@ -18,9 +18,13 @@ class ConvMaxpool(nn.Module):
     ``[B, C, H, W] -> [B, channels[-1]]``. With ``conditions`` > 0 each stage is FiLM-
     conditioned on a condition index ``[B]``: ``conv(x) * (1 + gamma) + beta`` before the
     ReLU, gamma and beta looked up per index and initialised to 0 (the plain encoder).
+    With ``keypoints`` each channel also gives the expected (x, y) of a softmax over its last
+    map (a spatial softmax, in [-1, 1]): ``[B, 3 * channels[-1]]``, where the pooled mean says
+    what a channel saw and not where.
     """
 
-    def __init__(self, in_channels: int, channels: tuple[int, ...], conditions: int = 0):
+    def __init__(self, in_channels: int, channels: tuple[int, ...], conditions: int = 0,
+                 keypoints: bool = False):
         super().__init__()
         layers: list[nn.Module] = []
         self.films = nn.ModuleList()
@@ -32,7 +36,8 @@ class ConvMaxpool(nn.Module):
                 self.films.append(film)
             in_channels = c
         self.net = nn.Sequential(*layers)  # the parameter names saved policies carry
-        self.out_dim = in_channels
+        self.keypoints = keypoints
+        self.out_dim = in_channels * (3 if keypoints else 1)
 
     def forward(self, x: torch.Tensor, condition: torch.Tensor | None = None) -> torch.Tensor:
         # Channels-last: oneDNN's convolutions and max-pools run 5-6x faster so on this CPU
@@ -46,7 +51,18 @@ class ConvMaxpool(nn.Module):
                     .chunk(2, dim=1)
                 x = x * (1 + gamma) + beta
             x = relu(pool(x))  # = pool(relu(x)) (ReLU is monotonic), on a 4x smaller map
-        return x.mean(dim=(2, 3))
+        mean = x.mean(dim=(2, 3))
+        return torch.cat([mean, spatial_softmax(x)], dim=-1) if self.keypoints else mean
+
+
+def spatial_softmax(x: torch.Tensor) -> torch.Tensor:
+    """``[B, C, H, W] -> [B, 2C]``: each channel's expected (y..., x...) position in [-1, 1]
+    under a softmax over its map (rows top to bottom, columns left to right)."""
+    b, c, h, w = x.shape
+    p = torch.softmax(x.flatten(2).float(), dim=-1).view(b, c, h, w).to(x.dtype)
+    ys = torch.linspace(-1, 1, h, device=x.device, dtype=x.dtype)
+    xs = torch.linspace(-1, 1, w, device=x.device, dtype=x.dtype)
+    return torch.cat([(p.sum(3) * ys).sum(2), (p.sum(2) * xs).sum(2)], dim=-1)
 
 
 class ObservationEncoder(nn.Module):
@@ -61,7 +77,8 @@ class ObservationEncoder(nn.Module):
         self.config = config
         t = config.history
         self.image = (ConvMaxpool(t * config.image_channels, config.encoder_channels,
-                                  config.num_targets if config.goal_film else 0)
+                                  config.num_targets if config.goal_film else 0,
+                                  config.keypoints)
                       if config.images else None)
         self.state = None
         if config.state_key is not None:
