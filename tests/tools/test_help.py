@@ -63,6 +63,9 @@ def flag_help(text: str) -> dict[str, str]:
     for line in box_lines(text):
         if line.startswith("-"):  # a flag starts at the box's margin, its wrapped help indented
             spec, _, rest = line.partition("  ")
+            if current is not None and current.endswith(",") and not flags[current]:
+                del flags[current]  # "--x," wrapped before its "--no-x": one flag
+                spec = f"{current} {spec.strip()}"
             current = spec.strip()
             flags[current] = rest.strip()
         elif current is not None and line.startswith(" ") and line.strip():
@@ -92,6 +95,9 @@ What x does.
 │                       Environment id. (default: A)    │
 │ --out PATH            (default: out/x.png)            │
 │ --data PATH           (required)                      │
+│ --fast,                                               │
+│ --no-fast                                             │
+│                       Skip checks. (default: False)   │
 ╰───────────────────────────────────────────────╯
 ╭─ probe options ─────────────────────────────╮
 │ Training of a probe.                                  │
@@ -104,7 +110,7 @@ What x does.
     assert {k: TYRO_NOTE.sub("", v).strip() for k, v in flags.items()} == {
         "-h, --help": "show this help message and exit", "--seed INT": "Reset seed.",
         "--env {A,B}": "Environment id.", "--out PATH": "", "--data PATH": "",
-        "--probe.layers INT": ""}
+        "--fast, --no-fast": "Skip checks.", "--probe.layers INT": ""}
     assert description(text) == ["What x does."]
 
 

@@ -263,6 +263,10 @@ def test_the_cpu_preset_trains_its_localization_slots_by_the_cpu_recipe(load_too
     # the policy's encoder is not the localization recipe's: whole frames, the paper's reading
     policy = stages.encoder(ctx, "policy", "slot").spec["model_config"]
     assert policy["train_crop"] is None and policy["inference"] == "whole"
+    # the policies follow results/ibc-cpu's BlockPush8 pixel recipe
+    training = stages.policy(ctx, "rgb+gtseg", 1000, 0).spec["training"]
+    assert training["network"]["goal_object"] and training["network"]["goal_film"]
+    assert training["train"]["steps"] == 4000 and training["train"]["batch_size"] == 32
     # the other presets keep the paper's options on their localization slots
     from _reproduce.presets import smoke
 

@@ -349,13 +349,22 @@ def cpu() -> Config:
     """The CPU-scale study of results/, hours on 2 cores: localization on 400 episodes of
     96x192 frames, Slot Attention by the CPU recipe of results/slot-cpu (K=8 a 32x32 crop,
     18,000 steps of batch 16, read in tiles through the mixture posterior), the autoencoder
-    and MoCo at 48x96 (2000 steps of batch 16); policies on 64x128 frames, 48x96 encoders."""
+    and MoCo at 48x96 (2000 steps of batch 16); policies by the BlockPush8 pixel recipe of
+    results/ibc-cpu (64x128 frames, 1000 demonstrations, 2 seeds, 4000 steps of batch 32,
+    head 256, goal FiLM, the goal block's GT mask for rgb+gtseg, 50 held-out
+    configurations), their encoders at 48x96."""
     recipe = SlotRecipe(
         size=EncoderSize(image_size=(96, 192), channels=32, decoder_grid=(12, 24),
                          decoder_channels=32, decoder_stride=2),
         train=replace(_repr_train(18_000, 16, eval_frames=64), lr=4e-4, warmup_steps=200),
         train_crop=(32, 32), slot_noise_steps=3000, implicit=True, inference="tiled",
         posterior_sigma=0.2)
+    training = PolicyTraining(
+        network=NetworkOptions(head_width=256, goal_film=True, goal_object=True,
+                               use_effector=True),
+        train=PolicyTrainConfig(steps=4000, batch_size=32, counter_examples=64,
+                                checkpoint_every=250, eval_every=2000),
+        periodic_eval_episodes=10, eval_episodes=50)
     return Config(preset="cpu",
                   collect=CollectStage(localization_episodes=400,
                                        localization_image_size=(96, 192)),
@@ -363,7 +372,11 @@ def cpu() -> Config:
                                  localization_train=_repr_train(2000, 16, eval_frames=64),
                                  localization_slot=recipe,
                                  policy_train=_repr_train(3000, 8, eval_frames=256)),
-                  localization=LocalizationStage(frame_stride=12))
+                  localization=LocalizationStage(frame_stride=12),
+                  policy=PolicyStage(representations=("rgb", "rgb+gtseg", "slot"),
+                                     demos=(1000,), seeds=(0, 1), training=training),
+                  action=ActionStage(train=PolicyTrainConfig(steps=1500, batch_size=64)),
+                  ablation=AblationStage(slots=(4, 8), seeds=(0,)))
 
 
 def paper() -> Config:
