@@ -120,8 +120,9 @@ def policy_inputs(representation: Representation, ds: DemoDataset,
         if blocks != list(range(blocks[0], blocks[0] + n)):
             raise ValueError(f"{ds.path}: the blocks' segmentation ids {blocks} are not "
                              f"consecutive in block order")
+        # the target-th block's mask: after the frame's channels, at its id's one-hot channel
+        common["goal_channel"] = sum(i.channels for i in images) + blocks[0]
         images.append(ImageInput(SEGMENTATION_KEY, len(ids), "ids"))
-        common["goal_channel"] = 3 + blocks[0]  # the target-th block's mask channel
     elif representation != "rgb":
         raise ValueError(f"representation must be one of {list(REPRESENTATIONS)}, got "
                          f"{representation!r}")

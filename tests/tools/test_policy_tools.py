@@ -5,9 +5,15 @@ import subprocess
 import sys
 
 import pytest
+import torch
+from _policy_inputs import policy_inputs
 from conftest import TOOLS
 
+from ibc_policy import PolicyConfig
+from ibc_policy.inputs import stack_inputs
 from push_env.collect import CollectConfig, collect
+from push_env.data import open_demos
+from push_env.observations import SEGMENTATION_KEY, demo_observations
 
 
 @pytest.fixture(scope="module")
@@ -83,6 +89,21 @@ def test_training_refuses_an_existing_run_and_bad_episode_counts(demos, state_ru
                     "--num-episodes", 31, check=False)
     assert too_many.returncode == 2 and "--num-episodes must be in 1..30" in too_many.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_rgb_gtseg_goal_channel_is_the_goal_blocks_gt_mask(demos):
+    ds = open_demos(demos)
+    config = PolicyConfig(**policy_inputs("rgb+gtseg", ds))
+    keys = [k for k in config.keys if k != "target"]
+    arrays = demo_observations(ds, [*keys, "target"])
+    history = {k: torch.from_numpy(arrays[k][:3, None].repeat(2, axis=1))
+               for k in (*keys, "target")}
+    images = stack_inputs(history, config).images.reshape(3, 2, config.image_channels,
+                                                          *config.image_size)
+    block = ds.segmentation_ids[ds.block_names[0]]  # target 0, BlockPush1's only block
+    truth = torch.from_numpy(arrays[SEGMENTATION_KEY][:3] == block).float()
+    assert truth.sum() > 0
+    torch.testing.assert_close(images[:, 0, -1], truth)
 
 
 def test_an_rgb_gtseg_policy_trains_and_evaluates(demos, tmp_path):

@@ -18,7 +18,7 @@ class ConvMaxpool(nn.Module):
     ``[B, C, H, W] -> [B, channels[-1]]``. With ``conditions`` > 0 each stage is FiLM-
     conditioned on a condition index ``[B]``: ``conv(x) * (1 + gamma) + beta`` before the
     ReLU, gamma and beta looked up per index and initialised to 0 (the plain encoder).
-    With ``keypoints`` each channel also gives the expected (x, y) of a softmax over its last
+    With ``keypoints`` each channel also gives the expected (y, x) of a softmax over its last
     map (a spatial softmax, in [-1, 1]): ``[B, 3 * channels[-1]]``, where the pooled mean says
     what a channel saw and not where.
     """
