@@ -2,6 +2,8 @@
 misses, corrupt entries recomputed, and the env-side wrapper giving the cached values."""
 
 import json
+import threading
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -65,7 +67,7 @@ def test_a_miss_encodes_and_a_hit_reads_the_same_values(encoder_dir, frames, tmp
     assert meta["shape"] == [50, 4, 4, 8] and meta["dtype"] == "float16"
     assert meta["encoder"]["sha256"] == encoder_digest(encoder_dir)
     assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == [
-        f"{first.key}.json", f"{first.key}.npy"]  # no temporary left
+        f".{first.key}.lock", f"{first.key}.json", f"{first.key}.npy"]  # no temporary left
 
 
 def test_changed_checkpoint_bytes_settings_or_source_give_new_keys(encoder_dir, frames,
@@ -112,10 +114,42 @@ def test_bad_calls_leave_nothing_behind(encoder_dir, frames, tmp_path):
     cache = tmp_path / "cache"
     with pytest.raises(ValueError, match="yielded 50 frames, num_frames=51"):
         cached_features(_features(encoder_dir), lambda: [frames], 51, cache, encoder_dir)
-    assert list(cache.iterdir()) == []
+    assert [p.name for p in cache.iterdir() if p.suffix != ".lock"] == []
     f32 = FrozenFeatures("slot_features", load_encoder(encoder_dir), FRAME, device="cpu")
     with pytest.raises(ValueError, match="dtype=np.float16"):
         cached_features(f32, lambda: [frames], 50, cache, encoder_dir)
+
+
+def test_two_callers_of_one_missing_entry_encode_it_once(encoder_dir, frames, tmp_path):
+    """The second caller arrives while the first encodes: it waits for the entry and reads it
+    (without the lock it would find the entry missing and encode the frames again)."""
+    cache, calls, encoding = tmp_path / "cache", [], threading.Event()
+    second_started = threading.Event()
+
+    def slow_chunks():
+        calls.append(1)
+        encoding.set()
+        second_started.wait(10)
+        time.sleep(0.5)  # the second caller reaches the entry meanwhile
+        return iter([frames])
+
+    results = {}
+
+    def call(name, chunks):
+        results[name] = cached_features(_features(encoder_dir), chunks, len(frames), cache,
+                                        encoder_dir)
+
+    first = threading.Thread(target=call, args=("first", slow_chunks))
+    first.start()
+    assert encoding.wait(10)
+    second = threading.Thread(target=call, args=("second", slow_chunks))
+    second.start()
+    second_started.set()
+    first.join(30)
+    second.join(30)
+    assert len(calls) == 1
+    assert results["first"].computed and not results["second"].computed
+    np.testing.assert_array_equal(results["second"].features, results["first"].features)
 
 
 def test_the_env_side_wrapper_adds_the_cached_values(encoder_dir, frames, tmp_path):

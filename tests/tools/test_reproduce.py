@@ -7,6 +7,7 @@ read it, and each checks the stage statuses of its own rerun.
 import dataclasses
 import importlib
 import json
+import os
 import subprocess
 import sys
 from dataclasses import replace
@@ -244,6 +245,43 @@ def test_the_job_runs_its_items_as_ray_tasks(tool, run, tmp_path, monkeypatch):
             [(r.get("representation"), r.get("slots")) for r in local[name]["result"]["rows"]]
     assert set(results["stages"]["localization"]["result"]["pck"]) == {"1", "4", "8"}
     assert "Table IV" in (tmp_path / "ray" / "report.md").read_text()
+
+
+def test_local_jobs_run_items_side_by_side_in_worker_processes(load_tool, tmp_path):
+    import functools
+    import os
+
+    import _jobs_helper
+    load_tool("reproduce")  # tools/ on the path for _reproduce
+    from _reproduce.cache import Item, execute
+    from _reproduce.executor import LocalExecutor
+
+    items = [Item(f"i{n}", {"n": n}, functools.partial(_jobs_helper.meet, others=1))
+             for n in range(3)]
+    execute(tmp_path, replace(items[0], run=_jobs_helper.process))
+    results = LocalExecutor(jobs=2).map(tmp_path, items)
+    assert [status for _, status in results] == ["cached", "computed", "computed"]
+    assert results[0][0]["pid"] == os.getpid()  # found cached: not run again
+    workers = [result for result, _ in results[1:]]
+    assert all(r["met"] for r in workers)  # the two ran at the same time
+    assert len({r["pid"] for r in workers} | {os.getpid()}) == 3
+    assert all(r["threads"] == max(1, os.cpu_count() // 2) for r in workers)
+    broken = [Item("bad", {}, _jobs_helper.fail), Item("good", {}, _jobs_helper.process)]
+    with pytest.raises(ValueError, match="item in bad-"):
+        LocalExecutor(jobs=2).map(tmp_path, broken)
+    with pytest.raises(ValueError, match="--jobs must be >= 1, got 0"):
+        LocalExecutor(jobs=0)
+
+
+def test_a_second_job_into_a_folder_in_use_is_refused(tool, run):
+    from _reproduce import pipeline
+
+    config = run[0]
+    busy = f"in use by another reproduce.py job \\(pid {os.getpid()}\\)"
+    with pipeline.exclusive(config.out), pytest.raises(ValueError, match=busy):
+        tool.main(config, echo=lambda _: None)
+    statuses, _ = rerun(tool, config)  # released with its holder
+    assert set(statuses.values()) == {"cached"}
 
 
 def test_the_cpu_preset_trains_its_localization_slots_by_the_cpu_recipe(load_tool, tmp_path):

@@ -8,6 +8,8 @@ is reported with its error; the stages that read it are reported as not run; the
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import logging
 import os
 import platform
@@ -25,6 +27,7 @@ from push_env.io import write_json_atomic
 
 logger = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[2]
+LOCK_FILE = ".lock"
 
 
 def stage_inputs(config: Config, out: Path) -> dict[str, list[str]]:
@@ -68,14 +71,38 @@ def git_commit() -> str | None:
     return f"{head}{' (uncommitted changes)' if dirty.strip() else ''}" if head else None
 
 
+@contextlib.contextmanager
+def exclusive(out: Path):
+    """Hold OUT/.lock for the job: a second job into the same folder would write the same
+    checkpoints. The lock goes with the process (kill -9 included), so a stale one cannot
+    block a rerun."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / LOCK_FILE, "a+") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.seek(0)
+            raise ValueError(f"{out} is in use by another reproduce.py job (pid "
+                             f"{lock.read().strip() or '?'}); wait for it to end or choose "
+                             f"another --out") from None
+        lock.truncate(0)
+        lock.write(str(os.getpid()))
+        lock.flush()
+        yield
+
+
 def run(config: Config, echo=print) -> dict[str, Any]:
     """Run the job into ``config.folder``; returns what results.json holds."""
     out = config.folder.resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    with exclusive(out):
+        return _run(config, out, echo)
+
+
+def _run(config: Config, out: Path, echo) -> dict[str, Any]:
     write_json_atomic(out / "preset.json", as_dict(config), indent=1)
     inputs, todo = stage_inputs(config, out), needed(config.stages)
     hashes = stage_hashes(config, out)
-    ctx_executor = make_executor(config.executor, config.device)
+    ctx_executor = make_executor(config.executor, config.device, config.jobs)
     stages: dict[str, dict[str, Any]] = {}
     start = time.perf_counter()
     for name in STAGES:

@@ -2,8 +2,8 @@
 
 A preset is a Config instance; tyro parses the command line on top of it, so any field can be
 overridden (``--policy.demos 100 200``). Fields that do not change a result (where to write,
-how many workers, the device, the executor) live on Config itself and are kept out of every
-hash.
+how many workers and jobs, the device, the executor) live on Config itself and are kept out
+of every hash.
 """
 
 from __future__ import annotations
@@ -235,6 +235,9 @@ class Config:
     """How the independent runs of a stage are executed: local (one after another) or ray."""
     workers: int = 2
     """Processes for collection and rollouts."""
+    jobs: int = 1
+    """Items of a stage run side by side (local executor): worker processes sharing the
+    cores, cpus // jobs threads each (one item at a time in this process when 1)."""
     device: str = "auto"
     """Where models train and run (auto: CUDA when present)."""
     yes: bool = False
@@ -267,9 +270,10 @@ def as_dict(obj: Any) -> Any:
 
 def _repr_train(steps: int, batch: int, **kw) -> ReprTrainConfig:
     every = max(1, steps // 4)
+    # a checkpoint at least every 1000 steps: a job killed mid-run loses minutes, not an hour
     return ReprTrainConfig(**{"steps": steps, "batch_size": batch,
-                              "warmup_steps": min(500, steps // 10), "checkpoint_every": every,
-                              "eval_every": every, "image_every": steps, "eval_frames": 64,
+                              "warmup_steps": min(500, steps // 10),
+                              "checkpoint_every": min(every, 1000), "eval_every": every, "image_every": steps, "eval_frames": 64,
                               **kw})
 
 
@@ -427,6 +431,8 @@ def check(config: Config) -> None:
         raise ValueError(f"--stages: give each stage at most once, got {list(c.stages)}")
     if c.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {c.workers}")
+    if c.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {c.jobs}")
     if c.collect.policy_episodes < max(c.policy.demos + (c.ablation.demos,)):
         raise ValueError(f"--collect.policy-episodes ({c.collect.policy_episodes}) must be at "
                          f"least the largest of --policy.demos {list(c.policy.demos)} and "

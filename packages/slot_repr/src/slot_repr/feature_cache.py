@@ -13,7 +13,8 @@ settings, the encoder's path and digest, the frames' source). The key is a hash 
   steps and seeds), so one cache folder can serve several datasets.
 
 An entry is written to a temporary private to the process and renamed into place, the
-``.npy`` before its ``.json``, so a reader sees a whole entry or none. An entry whose ``.npy``
+``.npy`` before its ``.json``, so a reader sees a whole entry or none; processes that ask for
+one missing entry at once encode it once (the others wait on a lock file and read it). An entry whose ``.npy``
 is missing, truncated or differs from its recorded sha256, or whose ``.json`` is corrupt, is
 computed again (and replaced). Old entries are never reused for a new key nor removed.
 
@@ -23,6 +24,7 @@ A policy evaluated in an env must see the same values: wrap the env with the sam
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -34,6 +36,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+try:
+    import fcntl
+except ImportError:  # Windows
+    fcntl = None
 
 from slot_repr.checkpoint import MODEL_FILE, read_config, resolve_checkpoint, write_json
 from slot_repr.wrappers import FrozenFeatures
@@ -121,14 +128,38 @@ def cached_features(features: FrozenFeatures, frames: Callable[[], Iterable[np.n
     cache_dir = Path(cache_dir)
     npy, meta_path = cache_dir / f"{key}.npy", cache_dir / f"{key}.json"
     shape = (int(num_frames), *features.space.shape)
-    problem = _check_entry(npy, meta_path, shape)
-    if problem is None:
+    if _check_entry(npy, meta_path, shape) is None:
         return CachedFeatures(key, npy, np.load(npy, mmap_mode="r"), False)
-    if problem != "missing":
-        logger.warning("feature cache entry %s is unusable (%s): computing it again", npy,
-                       problem)
     cache_dir.mkdir(parents=True, exist_ok=True)
-    tmp = cache_dir / f".{key}.npy.{os.getpid()}.{threading.get_ident()}.tmp"
+    with _entry_lock(cache_dir / f".{key}.lock"):  # one encodes, the others wait and read
+        problem = _check_entry(npy, meta_path, shape)
+        if problem is None:
+            return CachedFeatures(key, npy, np.load(npy, mmap_mode="r"), False)
+        if problem != "missing":
+            logger.warning("feature cache entry %s is unusable (%s): computing it again", npy,
+                           problem)
+        return _compute(features, frames, shape, npy, meta_path, key, digest, encoder_path,
+                        source, progress)
+
+
+@contextlib.contextmanager
+def _entry_lock(path: Path):
+    """An exclusive lock on one entry, across processes and threads (POSIX flock; it goes
+    with its holder, so a killed one leaves none behind). Without fcntl: no lock."""
+    if fcntl is None:
+        yield
+        return
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        yield
+
+
+def _compute(features: FrozenFeatures, frames: Callable[[], Iterable[np.ndarray]],
+             shape: tuple[int, ...], npy: Path, meta_path: Path, key: str, digest: str,
+             encoder_path: str | Path, source: dict[str, Any] | None,
+             progress: Callable[[int], None] | None) -> CachedFeatures:
+    num_frames = shape[0]
+    tmp = npy.parent / f".{key}.npy.{os.getpid()}.{threading.get_ident()}.tmp"
     try:
         out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=shape)
         start = 0
