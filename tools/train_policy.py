@@ -21,6 +21,7 @@ encoder's path and sha256 are saved with the policy, which evaluates with the sa
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -138,7 +139,7 @@ def main(args: Args) -> None:
 
     evaluator = None
     evaluate = None
-    if args.eval_episodes:
+    if args.eval_episodes and int(os.environ.get("RANK", 0)) == 0:  # DDP: rank 0 evaluates
         seeds = [evaluation_seed(args.eval_seed, i) for i in range(args.eval_episodes)]
         evaluator = Evaluator(ds.env_id, ds.image_size if features else config.image_size,
                               config.keys, False, min(args.eval_workers, args.eval_episodes),

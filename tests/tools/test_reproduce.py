@@ -284,6 +284,25 @@ def test_a_second_job_into_a_folder_in_use_is_refused(tool, run):
     assert set(statuses.values()) == {"cached"}
 
 
+def test_trainings_run_under_ddp_in_two_gloo_processes(tool, run):
+    """--ddp 2 on a CPU: an encoder and a policy each train in two processes (torchrun's
+    launcher, gloo); they are items of their own beside the one-process ones."""
+    from _reproduce import stages
+    from _reproduce.executor import LocalExecutor
+
+    one = stages.Context(run[0], run[0].out, LocalExecutor())
+    ctx = stages.Context(replace(run[0], ddp=2), run[0].out, LocalExecutor())
+    items = [stages.encoder(ctx, "policy", "slot"), stages.policy(ctx, "rgb", 4, 0)]
+    assert [i.spec["ddp"] for i in items] == [2, 2]
+    assert "ddp" not in stages.policy(one, "rgb", 4, 0).spec  # one process: keys as before
+    assert items[0].key != stages.encoder(one, "policy", "slot").key
+    results = ctx.run(items)
+    assert [r["training_processes"] for r in results] == [2, 2]
+    assert results[1]["num_episodes"] == 1 and (run[0].out / results[0]["run"]).is_dir()
+    with pytest.raises(ValueError, match="--ddp must be >= 0"):
+        tool.main(replace(run[0], ddp=-1), echo=lambda _: None)
+
+
 def test_the_cpu_preset_trains_its_localization_slots_by_the_cpu_recipe(load_tool, tmp_path):
     load_tool("reproduce")  # tools/ on the path for _reproduce
     from _reproduce import stages

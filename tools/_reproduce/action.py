@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from _reproduce.cache import relative
+from _reproduce.runners import run_tool
 
 SQUARED_CM = 1e4  # m^2 -> cm^2
 BATCH = 256
@@ -23,7 +24,7 @@ BATCH = 256
 
 def action_prediction(folder: Path, root: Path, data: Path, representation: str,
                       encoder: Path | None, fraction: float, heldout: float, network, train,
-                      feature_size, seed: int, device: str) -> dict[str, Any]:
+                      feature_size, seed: int, device: str, ddp: int = 1) -> dict[str, Any]:
     import train_policy
     from _policy_inputs import find_encoding, frozen_features, policy_data
 
@@ -33,10 +34,10 @@ def action_prediction(folder: Path, root: Path, data: Path, representation: str,
     split = open_demos(data).split(test_fraction=heldout)
     episodes = max(1, round(fraction * split.train.num_episodes))
     run = folder / "train"
-    train_policy.main(train_policy.Args(
+    run_tool("train_policy", train_policy.Args(
         data=data, out=run, representation=representation, encoder=encoder,
         feature_size=feature_size, num_episodes=episodes, network=network,
-        train=replace(train, seed=seed, device=device, eval_every=0), resume=True))
+        train=replace(train, seed=seed, device=device, eval_every=0), resume=True), ddp)
     policy = load_run_policy(run, device=device)
     encoding = find_encoding(str(run))
     features = frozen_features(encoding, device) if encoding else None

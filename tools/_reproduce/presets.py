@@ -3,7 +3,7 @@
 A preset is a Config instance; tyro parses the command line on top of it, so any field can be
 overridden (``--policy.demos 100 200``). Fields that do not change a result (where to write,
 how many workers and jobs, the device, the executor) live on Config itself and are kept out
-of every hash.
+of every hash; ``ddp`` too, except that a training under DDP is another item.
 """
 
 from __future__ import annotations
@@ -235,6 +235,9 @@ class Config:
     """How the independent runs of a stage are executed: local (one after another) or ray."""
     workers: int = 2
     """Processes for collection and rollouts."""
+    ddp: int = 0
+    """Processes per training under DDP (each trains a batch of its own, so a result of
+    another count is another result): 0 = one per CUDA device when there are several."""
     jobs: int = 1
     """Items of a stage run side by side (local executor): worker processes sharing the
     cores, cpus // jobs threads each (one item at a time in this process when 1)."""
@@ -273,7 +276,8 @@ def _repr_train(steps: int, batch: int, **kw) -> ReprTrainConfig:
     # a checkpoint at least every 1000 steps: a job killed mid-run loses minutes, not an hour
     return ReprTrainConfig(**{"steps": steps, "batch_size": batch,
                               "warmup_steps": min(500, steps // 10),
-                              "checkpoint_every": min(every, 1000), "eval_every": every, "image_every": steps, "eval_frames": 64,
+                              "checkpoint_every": min(every, 1000), "eval_every": every,
+                              "image_every": steps, "eval_frames": 64,
                               **kw})
 
 
@@ -431,6 +435,8 @@ def check(config: Config) -> None:
         raise ValueError(f"--stages: give each stage at most once, got {list(c.stages)}")
     if c.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {c.workers}")
+    if c.ddp < 0:
+        raise ValueError(f"--ddp must be >= 0 (0: one process per CUDA device), got {c.ddp}")
     if c.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {c.jobs}")
     if c.collect.policy_episodes < max(c.policy.demos + (c.ablation.demos,)):

@@ -7,7 +7,10 @@ reports. The tools are imported inside the functions: a Ray worker imports what 
 
 from __future__ import annotations
 
+import importlib
 import json
+import os
+import uuid
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -30,17 +33,18 @@ def collect(folder: Path, root: Path, env: str, episodes: int, image_size: tuple
 
 
 def train_repr(folder: Path, root: Path, data: Path, model, train, heldout: float,
-               device: str) -> dict[str, Any]:
+               device: str, ddp: int = 1) -> dict[str, Any]:
     import train_repr as tool
 
     run = folder / "run"
-    tool.main(tool.Args(data=data, model=model, out=run, heldout=heldout, resume=True,
-                        train=replace(train, device=device)))
+    processes = run_tool("train_repr", tool.Args(
+        data=data, model=model, out=run, heldout=heldout, resume=True,
+        train=replace(train, device=device)), ddp)
     masks = sorted(run.glob("masks_*.png"))
     metrics = _metrics(run / "metrics.jsonl")
     evals = [m for m in metrics if any(k.startswith("eval/") for k in m)]
     return {"run": relative(run, root), "masks": relative(masks[-1], root) if masks else None,
-            "final_eval": evals[-1] if evals else None}
+            "final_eval": evals[-1] if evals else None, "training_processes": processes}
 
 
 def localization(folder: Path, root: Path, data: list[Path], encoders: dict[str, list],
@@ -63,7 +67,7 @@ def localization(folder: Path, root: Path, data: list[Path], encoders: dict[str,
 
 def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
            encoder: Path | None, episodes: int, training, seed: int, workers: int,
-           device: str) -> dict[str, Any]:
+           device: str, ddp: int = 1) -> dict[str, Any]:
     """Train one IBC policy (train_policy.py), then evaluate it on held-out configurations
     (eval_policy.py, evaluation seed 0; the periodic evaluations use seed 1)."""
     import eval_policy
@@ -71,13 +75,13 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
 
     t = training
     train_dir, eval_dir = folder / "train", folder / "eval"
-    train_policy.main(train_policy.Args(
+    processes = run_tool("train_policy", train_policy.Args(
         data=data, out=train_dir, representation=representation, encoder=encoder,
         feature_size=t.feature_size, num_episodes=episodes, network=t.network,
         train=replace(t.train, seed=seed, device=device,
                       eval_every=t.train.eval_every if t.periodic_eval_episodes else 0),
         sampler=t.sampler, eval_episodes=t.periodic_eval_episodes, eval_seed=1,
-        eval_workers=workers, resume=True))
+        eval_workers=workers, resume=True), ddp)
     summary = eval_policy.main(eval_policy.Args(
         policy=str(train_dir), env=env, num_episodes=t.eval_episodes, seed=0, workers=workers,
         out=eval_dir, videos=t.videos, device=device))
@@ -88,7 +92,35 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
             "eval": relative(eval_dir, root),
             **{k: summary[k] for k in ("num_episodes", "successes", "success_rate",
                                        "success_rate_ci95", "mean_length")},
-            "validation_curve": curve, "videos": [relative(v, root) for v in videos]}
+            "validation_curve": curve, "videos": [relative(v, root) for v in videos],
+            "training_processes": processes}
+
+
+def run_tool(tool: str, args, ddp: int = 1) -> int:
+    """``tool.main(args)`` in this process, or in ``ddp`` processes under DDP as torchrun
+    would start them (a local rendezvous on a free port; rank 0 writes, every rank trains
+    on batches of its own); returns the number of processes that trained."""
+    if ddp <= 1:
+        _tool_main(tool, args)
+        return 1
+    from torch.distributed.elastic.multiprocessing.errors import ChildFailedError
+    from torch.distributed.launcher.api import LaunchConfig, elastic_launch
+
+    launch = LaunchConfig(min_nodes=1, max_nodes=1, nproc_per_node=ddp, run_id=uuid.uuid4().hex,
+                          rdzv_backend="c10d", rdzv_endpoint="localhost:0", max_restarts=0,
+                          monitor_interval=0.5)
+    try:
+        ranks = elastic_launch(launch, _tool_main)(tool, args)
+    except ChildFailedError as e:
+        raise RuntimeError(f"{tool} under DDP ({ddp} processes) failed: "
+                           f"{e.format_msg().strip()}") from None
+    return len(ranks)
+
+
+def _tool_main(tool: str, args) -> int:
+    """One process's run of a tool (module level: the DDP launcher spawns it by name)."""
+    importlib.import_module(tool).main(args)
+    return int(os.environ.get("RANK", 0))
 
 
 def _metrics(path: Path) -> list[dict]:

@@ -53,6 +53,24 @@ class Context:
 
 
 # ----------------------------------------------------------------------------- items
+def ddp_processes(ctx: Context) -> int:
+    """Processes each training runs in: --ddp, or (0) one per CUDA device when there are
+    several and the job runs on CUDA."""
+    if ctx.config.ddp:
+        return ctx.config.ddp
+    import torch
+
+    gpus = torch.cuda.device_count() if ctx.config.device in ("auto", "cuda") else 0
+    return gpus if gpus > 1 else 1
+
+
+def ddp_spec(ctx: Context) -> dict[str, int]:
+    """The spec entry of a training under DDP: its processes each train a batch, so the
+    result differs from one process's (nothing when it runs in one, as before)."""
+    n = ddp_processes(ctx)
+    return {"ddp": n} if n > 1 else {}
+
+
 def datasets(ctx: Context) -> dict[str, Item]:
     """The BlockPush1/4/8 datasets (bp1, bp4, bp8) and the policy's (one item when equal)."""
     c = ctx.config.collect
@@ -109,12 +127,13 @@ def encoder(ctx: Context, role: str, kind: str, slots: int | None = None) -> Ite
     model = _model(kind, size, slots if kind == "slot" else None, recipe)
     data = datasets(ctx)[role]
     spec = {"tool": "train_repr", "data": data.key, "model": kind, "heldout": r.heldout,
-            "model_config": as_dict(model), "train": settings(as_dict(train))}
+            "model_config": as_dict(model), "train": settings(as_dict(train)),
+            **ddp_spec(ctx)}
     # named by the data, not the role: the 8-block and the policy dataset may be one item
     name = f"{kind}" + (f"-k{slots}" if kind == "slot" else "") + data.name.removeprefix("data")
     return Item(name, spec, functools.partial(
         runners.train_repr, root=ctx.out, data=ctx.path(data, "data"), model=model,
-        train=train, heldout=r.heldout, device=ctx.config.device))
+        train=train, heldout=r.heldout, device=ctx.config.device, ddp=ddp_processes(ctx)))
 
 
 def policy_encoder(ctx: Context, representation: str, slots: int | None = None) -> Item | None:
@@ -129,12 +148,13 @@ def policy(ctx: Context, representation: str, demos: int, seed: int,
     training = ctx.config.policy.training
     spec = {"tool": "train_policy+eval_policy", "data": data.key, "env": POLICY_ENV,
             "encoder": enc and enc.key, "representation": representation, "episodes": demos,
-            "seed": seed, "training": settings(as_dict(training))}
+            "seed": seed, "training": settings(as_dict(training)), **ddp_spec(ctx)}
     name = f"ibc-{representation.replace('+', '-')}-n{demos}-s{seed}"
     return Item(name, spec, functools.partial(
         runners.policy, root=ctx.out, data=ctx.path(data, "data"), env=POLICY_ENV,
         representation=representation, encoder=enc and ctx.path(enc, "run"), episodes=demos,
-        training=training, seed=seed, workers=ctx.config.workers, device=ctx.config.device))
+        training=training, seed=seed, workers=ctx.config.workers, device=ctx.config.device,
+        ddp=ddp_processes(ctx)))
 
 
 def action(ctx: Context, representation: str, fraction: float, seed: int) -> Item:
@@ -144,13 +164,15 @@ def action(ctx: Context, representation: str, fraction: float, seed: int) -> Ite
     spec = {"tool": "train_policy+mse", "data": data.key, "encoder": enc and enc.key,
             "representation": representation, "fraction": fraction, "seed": seed,
             "heldout": a.heldout, "network": as_dict(a.network),
-            "train": settings(as_dict(a.train)), "feature_size": as_dict(feature_size)}
+            "train": settings(as_dict(a.train)), "feature_size": as_dict(feature_size),
+            **ddp_spec(ctx)}
     name = f"action-{representation.replace('+', '-')}-f{fraction:g}-s{seed}"
     return Item(name, spec, functools.partial(
         action_prediction, root=ctx.out, data=ctx.path(data, "data"),
         representation=representation, encoder=enc and ctx.path(enc, "run"),
         fraction=fraction, heldout=a.heldout, network=a.network, train=a.train,
-        feature_size=feature_size, seed=seed, device=ctx.config.device))
+        feature_size=feature_size, seed=seed, device=ctx.config.device,
+        ddp=ddp_processes(ctx)))
 
 
 # ----------------------------------------------------------------------------- stages

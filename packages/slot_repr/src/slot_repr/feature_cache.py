@@ -14,9 +14,10 @@ settings, the encoder's path and digest, the frames' source). The key is a hash 
 
 An entry is written to a temporary private to the process and renamed into place, the
 ``.npy`` before its ``.json``, so a reader sees a whole entry or none; processes that ask for
-one missing entry at once encode it once (the others wait on a lock file and read it). An entry whose ``.npy``
-is missing, truncated or differs from its recorded sha256, or whose ``.json`` is corrupt, is
-computed again (and replaced). Old entries are never reused for a new key nor removed.
+one missing entry at once encode it once (the others wait on ``.<key>.lock`` and read it). An
+entry whose ``.npy`` is missing, truncated or differs from its recorded sha256, or whose
+``.json`` is corrupt, is computed again (and replaced). Old entries are never reused for a
+new key nor removed.
 
 A policy evaluated in an env must see the same values: wrap the env with the same
 ``FrozenFeatures`` (float16), :class:`slot_repr.wrappers.FeatureWrapper`.

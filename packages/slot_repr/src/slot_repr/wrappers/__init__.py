@@ -174,7 +174,9 @@ class FrozenFeatures:
                              f"{self.frame_size[1]}, 3], got {rgb.dtype} {list(rgb.shape)}")
         out = self._encoding(rgb, self._read)
         if self.concat_rgb:
-            frames = torch.from_numpy(np.ascontiguousarray(rgb)).permute(0, 3, 1, 2).float()
+            # read-only frames (a memory-mapped dataset) are copied, not handed to torch as is
+            frames = torch.from_numpy(np.require(rgb, requirements=["C", "W"]))
+            frames = frames.permute(0, 3, 1, 2).float()
             frames = frames / 255.0
             if frames.shape[-2:] != out.shape[-2:]:
                 frames = F.interpolate(frames, size=out.shape[-2:], mode="area")
