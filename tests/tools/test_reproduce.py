@@ -180,7 +180,8 @@ def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
            "--collect.policy-episodes": replace(base, collect=replace(
                base.collect, policy_episodes=2)),
            "--action.fractions": replace(base, action=replace(base.action, fractions=(1.5,))),
-           "--stages": replace(base, stages=())}
+           "--stages": replace(base, stages=()), "--workers": replace(base, workers=-1),
+           "--jobs": replace(base, jobs=0), "--ddp": replace(base, ddp=-1)}
     for flag, config in bad.items():
         with pytest.raises(ValueError, match=flag):
             tool.main(config, echo=lambda _: None)
@@ -299,8 +300,6 @@ def test_trainings_run_under_ddp_in_two_gloo_processes(tool, run):
     results = ctx.run(items)
     assert [r["training_processes"] for r in results] == [2, 2]
     assert results[1]["num_episodes"] == 1 and (run[0].out / results[0]["run"]).is_dir()
-    with pytest.raises(ValueError, match="--ddp must be >= 0"):
-        tool.main(replace(run[0], ddp=-1), echo=lambda _: None)
 
 
 def test_the_cpu_preset_trains_its_localization_slots_by_the_cpu_recipe(load_tool, tmp_path):

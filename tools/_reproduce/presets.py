@@ -233,8 +233,8 @@ class Config:
     """Stages to run (the ones they read are run too); the others are reported as not run."""
     executor: Literal["local", "ray"] = "local"
     """How the independent runs of a stage are executed: local (one after another) or ray."""
-    workers: int = 2
-    """Processes for collection and rollouts."""
+    workers: int = 0
+    """Processes for collection and rollouts (0: the cores, shared among the jobs)."""
     ddp: int = 0
     """Processes per training under DDP (each trains a batch of its own, so a result of
     another count is another result): 0 = one per CUDA device when there are several."""
@@ -360,7 +360,8 @@ def cpu() -> Config:
     and MoCo at 48x96 (2000 steps of batch 16); policies by the BlockPush8 pixel recipe of
     results/ibc-cpu (64x128 frames, 1000 demonstrations, 2 seeds, 4000 steps of batch 32,
     head 256, goal FiLM, the goal block's GT mask for rgb+gtseg, 50 held-out
-    configurations), their encoders at 48x96."""
+    configurations), their encoders at 48x96. Two items of a stage run side by side (--jobs 2:
+    1.2x the throughput of one at a time on 2 cores)."""
     recipe = SlotRecipe(
         size=EncoderSize(image_size=(96, 192), channels=32, decoder_grid=(12, 24),
                          decoder_channels=32, decoder_stride=2),
@@ -373,7 +374,7 @@ def cpu() -> Config:
         train=PolicyTrainConfig(steps=4000, batch_size=32, counter_examples=64,
                                 checkpoint_every=250, eval_every=2000),
         periodic_eval_episodes=10, eval_episodes=50)
-    return Config(preset="cpu",
+    return Config(preset="cpu", jobs=2,
                   collect=CollectStage(localization_episodes=400,
                                        localization_image_size=(96, 192)),
                   repr=ReprStage(localization_slots=(8, 8, 8),
@@ -433,8 +434,8 @@ def check(config: Config) -> None:
     c = config
     if not c.stages or len(set(c.stages)) != len(c.stages):
         raise ValueError(f"--stages: give each stage at most once, got {list(c.stages)}")
-    if c.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {c.workers}")
+    if c.workers < 0:
+        raise ValueError(f"--workers must be >= 0 (0: one per core), got {c.workers}")
     if c.ddp < 0:
         raise ValueError(f"--ddp must be >= 0 (0: one process per CUDA device), got {c.ddp}")
     if c.jobs < 1:

@@ -4,6 +4,7 @@ inputs' folders without running them again) and what it keeps of their results."
 from __future__ import annotations
 
 import functools
+import os
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -53,6 +54,12 @@ class Context:
 
 
 # ----------------------------------------------------------------------------- items
+def workers(ctx: Context) -> int:
+    """Processes of a collection or an evaluation: --workers, or (0) the cores this job's
+    items share (cpus / --jobs)."""
+    return ctx.config.workers or max(1, (os.cpu_count() or 1) // ctx.config.jobs)
+
+
 def ddp_processes(ctx: Context) -> int:
     """Processes each training runs in: --ddp, or (0) one per CUDA device when there are
     several and the job runs on CUDA."""
@@ -83,7 +90,7 @@ def datasets(ctx: Context) -> dict[str, Item]:
         return Item(name, spec, functools.partial(
             runners.collect, root=ctx.out, env=env, episodes=episodes, image_size=size,
             seed=c.seed, noise_std=c.noise_std, lossless=c.lossless,
-            workers=ctx.config.workers))
+            workers=workers(ctx)))
 
     out = {f"bp{n}": item(f"BlockPush{n}-v0", c.localization_episodes,
                           c.localization_image_size) for n in BLOCK_COUNTS}
@@ -153,7 +160,7 @@ def policy(ctx: Context, representation: str, demos: int, seed: int,
     return Item(name, spec, functools.partial(
         runners.policy, root=ctx.out, data=ctx.path(data, "data"), env=POLICY_ENV,
         representation=representation, encoder=enc and ctx.path(enc, "run"), episodes=demos,
-        training=training, seed=seed, workers=ctx.config.workers, device=ctx.config.device,
+        training=training, seed=seed, workers=workers(ctx), device=ctx.config.device,
         ddp=ddp_processes(ctx)))
 
 
