@@ -54,6 +54,7 @@ def test_the_report_has_every_table(run):
         assert heading in md, heading
     assert "(95.8, " in md and "36.9, 5.8" in md and "(1.57, " in md  # the paper beside us
     assert "not run" not in md
+    assert "uniform random actions 0.0% (0 of 1;" in md and "the scripted oracle" in md
     page = (out / "report.html").read_text()
     assert page.count("data:image/png;base64,") >= 5  # masks, PCK, success, ablation
     assert "data:image/gif;base64," in page and "src='items/" not in page
@@ -62,6 +63,8 @@ def test_the_report_has_every_table(run):
     stage = saved["stages"]["policy"]["result"]
     assert [(r["representation"], r["seeds"]) for r in stage["rows"]] == [("rgb", 2),
                                                                           ("slot", 2)]
+    references = stage["references"]
+    assert list(references) == ["random", "oracle"] and references["oracle"]["successes"] == 1
     assert len(saved["stages"]["action"]["result"]["rows"]) == 3 * 2
     assert [r["slots"] for r in saved["stages"]["ablation"]["result"]["rows"]] == [2, 3]
     assert set(saved["stages"]["localization"]["result"]["pck"]) == {"1", "4", "8"}

@@ -184,6 +184,9 @@ class PolicyStage:
     """Training seeds (mean and std over them)."""
     training: PolicyTraining = field(default_factory=PolicyTraining)
     """Training and evaluation of each policy."""
+    references: tuple[Literal["random", "oracle"], ...] = ("random", "oracle")
+    """Reference policies scored on the same held-out configurations: uniform random actions
+    (the trivial baseline) and the scripted demonstrator."""
 
 
 @dataclass(frozen=True)

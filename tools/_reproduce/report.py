@@ -12,6 +12,7 @@ from _reproduce.doc import Doc
 from _reproduce.paper import ABLATION, ACTION, NAMES, POLICY, POLICY_NOTES
 from slot_repr.localization_results import PAPER as PAPER_PCK
 
+REFERENCE_NAMES = {"random": "uniform random actions", "oracle": "the scripted oracle"}
 PAPER_ROWS = ("moco", "ae", "slot")
 """The representations of the paper's Tables I-III (ours has more rows: probes it lacks)."""
 
@@ -124,6 +125,11 @@ def _policy(doc: Doc, stage: dict) -> None:
             cells.append(cell)
         rows.append(cells)
     doc.table(["representation", *[f"{n} demos" for n in demos]], rows)
+    references = result.get("references") or {}
+    if references:
+        doc.text("On the same held-out configurations: " + "; ".join(
+            f"{REFERENCE_NAMES.get(name, name)} {_rate(r)}" for name, r in references.items())
+            + ".")
     doc.text("The paper's Table IV (success %, mean, std):")
     paper_n = sorted({n for v in POLICY.values() for n in v})
     doc.table(["representation", *[f"{n} eps" for n in paper_n]],
@@ -136,6 +142,12 @@ def _policy(doc: Doc, stage: dict) -> None:
                                              "validation_success.png"), out),
               "validation success during training (metrics.jsonl)")
     _videos(doc, result["runs"])
+
+
+def _rate(evaluation: dict) -> str:
+    low, high = evaluation["success_rate_ci95"]
+    return (f"{100 * evaluation['success_rate']:.1f}% ({evaluation['successes']} of "
+            f"{evaluation['num_episodes']}; 95% CI {100 * low:.1f}-{100 * high:.1f})")
 
 
 def _videos(doc: Doc, runs: list[dict]) -> None:

@@ -17,6 +17,10 @@ from typing import Any
 
 from _reproduce.cache import relative
 
+SUMMARY_KEYS = ("num_episodes", "successes", "success_rate", "success_rate_ci95",
+                "mean_length")
+"""What an item keeps of an evaluation's summary (eval_policy.py's results.json)."""
+
 
 def collect(folder: Path, root: Path, env: str, episodes: int, image_size: tuple[int, int],
             seed: int, noise_std: float, lossless: bool, workers: int) -> dict[str, Any]:
@@ -89,11 +93,23 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
              if "eval/success_rate" in m]
     videos = sorted((eval_dir / "videos").glob("*.mp4"))
     return {"representation": representation, "demonstrations": episodes, "seed": seed,
-            "eval": relative(eval_dir, root),
-            **{k: summary[k] for k in ("num_episodes", "successes", "success_rate",
-                                       "success_rate_ci95", "mean_length")},
+            "eval": relative(eval_dir, root), **{k: summary[k] for k in SUMMARY_KEYS},
             "validation_curve": curve, "videos": [relative(v, root) for v in videos],
             "training_processes": processes}
+
+
+def reference(folder: Path, root: Path, env: str, policy: str, episodes: int,
+              workers: int) -> dict[str, Any]:
+    """A reference policy (random or oracle) on the configurations the policies are scored
+    on (eval_policy.py, evaluation seed 0)."""
+    import eval_policy
+
+    eval_dir = folder / "eval"
+    summary = eval_policy.main(eval_policy.Args(
+        policy=policy, env=env, num_episodes=episodes, seed=0, workers=workers, out=eval_dir,
+        videos=0))
+    return {"policy": policy, "eval": relative(eval_dir, root),
+            **{k: summary[k] for k in SUMMARY_KEYS}}
 
 
 def run_tool(tool: str, args, ddp: int = 1) -> int:

@@ -164,6 +164,16 @@ def policy(ctx: Context, representation: str, demos: int, seed: int,
         ddp=ddp_processes(ctx)))
 
 
+def reference(ctx: Context, policy: str) -> Item:
+    """A reference policy (random or oracle) on the policies' held-out configurations."""
+    episodes = ctx.config.policy.training.eval_episodes
+    spec = {"tool": "eval_policy", "policy": policy, "env": POLICY_ENV, "episodes": episodes,
+            "seed": 0}
+    return Item(f"eval-{policy}-{episodes}", spec, functools.partial(
+        runners.reference, root=ctx.out, env=POLICY_ENV, policy=policy, episodes=episodes,
+        workers=workers(ctx)))
+
+
 def action(ctx: Context, representation: str, fraction: float, seed: int) -> Item:
     a = ctx.config.action
     data, enc = datasets(ctx)["policy"], policy_encoder(ctx, representation)
@@ -235,7 +245,9 @@ def policies(ctx: Context) -> dict:
                     for s in p.seeds])
     rows = [{"representation": rep, "demonstrations": n, **stats} for (rep, n), stats
             in _group(runs, lambda r: (r["representation"], r["demonstrations"]))]
-    return {"runs": runs, "rows": rows}
+    references = ctx.run([reference(ctx, name) for name in p.references])
+    return {"runs": runs, "rows": rows,
+            "references": dict(zip(p.references, references, strict=True))}
 
 
 def action_prediction_stage(ctx: Context) -> dict:
