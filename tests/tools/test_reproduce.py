@@ -319,9 +319,19 @@ def test_the_cpu_preset_trains_its_localization_slots_by_the_cpu_recipe(load_too
     assert stages.encoder(ctx, "bp4", "slot").spec["train"]["steps"] == 18_000
     ae = stages.encoder(ctx, "bp4", "ae").spec
     assert ae["model_config"]["image_size"] == [48, 96] and ae["train"]["steps"] == 2000
-    # the policy's encoder is not the localization recipe's: whole frames, the paper's reading
-    policy = stages.encoder(ctx, "policy", "slot").spec["model_config"]
-    assert policy["train_crop"] is None and policy["inference"] == "whole"
+    # the policies read the 8-block localization encoders, as results/ibc-cpu's slot row
+    bp8 = stages.encoder(ctx, "bp8", "slot")
+    assert stages.policy_encoder(ctx, "slot").key == bp8.key
+    assert stages.policy(ctx, "slot", 1000, 0).spec["encoder"] == bp8.key
+    ablation = [stages.policy_encoder(ctx, "slot", k) for k in config.ablation.slots]
+    assert [e.spec["model_config"]["num_slots"] for e in ablation] == [4, 8]
+    assert ablation[1].key == bp8.key and ablation[0].spec["model_config"]["train_crop"]
+    # with their own encoders (the other presets) the policy's is trained on whole frames
+    own = replace(config, repr=replace(config.repr, policy_encoders="own"))
+    own_ctx = stages.Context(own, tmp_path / "cpu", executor=None)
+    policy = stages.policy_encoder(own_ctx, "slot").spec
+    assert policy["model_config"]["train_crop"] is None and policy["data"] == \
+        stages.datasets(own_ctx)["policy"].key
     # the policies follow results/ibc-cpu's BlockPush8 pixel recipe
     training = stages.policy(ctx, "rgb+gtseg", 1000, 0).spec["training"]
     assert training["network"]["goal_object"] and training["network"]["goal_film"]

@@ -44,7 +44,11 @@ def estimate(config: Config) -> list[tuple[str, str, float]]:
     repr_s = loc_step * r.localization_train.steps * len(BLOCK_COUNTS) * others
     if "slot" in r.kinds:
         repr_s += slot_step * slot_train.steps * len(BLOCK_COUNTS)
-    repr_s += pol_step * r.policy_train.steps * (2 + len(config.ablation.slots))
+    if r.policy_encoders == "own":
+        repr_s += pol_step * r.policy_train.steps * (2 + len(config.ablation.slots))
+    else:  # the ablation's K other than the 8-block model's are trained by its recipe
+        ks = set(config.ablation.slots) - {r.localization_slots[-1]}
+        repr_s += slot_step * slot_train.steps * len(ks)
     t = p.training
     ibc_step = IBC_STEP_S_PER_PIXEL_SAMPLE * _pixels(c.policy_image_size) * \
         t.train.batch_size * max(1.0, t.network.head_width / 256)

@@ -118,12 +118,16 @@ class ReprStage:
     """Training of the localization autoencoder and MoCo models."""
     localization_slot: SlotRecipe = field(default_factory=SlotRecipe)
     """The localization Slot Attention models."""
+    policy_encoders: Literal["own", "bp8"] = "own"
+    """The frozen encoders the policies read: own (trained on the policy dataset by the
+    three settings below, as the paper does) or bp8 (the 8-block localization encoders;
+    the slot-count ablation then trains the localization Slot Attention recipe with its K)."""
     policy_slots: int = 8
-    """K of the policy's Slot Attention model (paper: 16)."""
+    """K of the policy's own Slot Attention model (paper: 16)."""
     policy_model: EncoderSize = field(default_factory=EncoderSize)
-    """Sizes of the policy's encoders."""
+    """Sizes of the policy's own encoders."""
     policy_train: ReprTrainConfig = field(default_factory=ReprTrainConfig)
-    """Training of the policy's encoders."""
+    """Training of the policy's own encoders."""
     heldout: float = 0.1
     """Fraction of the episodes (the last ones) the encoders never see."""
 
@@ -363,8 +367,9 @@ def cpu() -> Config:
     and MoCo at 48x96 (2000 steps of batch 16); policies by the BlockPush8 pixel recipe of
     results/ibc-cpu (64x128 frames, 1000 demonstrations, 2 seeds, 4000 steps of batch 32,
     head 256, goal FiLM, the goal block's GT mask for rgb+gtseg, 50 held-out
-    configurations), their encoders at 48x96. Two items of a stage run side by side (--jobs 2:
-    1.2x the throughput of one at a time on 2 cores)."""
+    configurations) reading the 8-block localization encoders, as results/ibc-cpu does.
+    Two items of a stage run side by side (--jobs 2: 1.2x the throughput of one at a time
+    on 2 cores)."""
     recipe = SlotRecipe(
         size=EncoderSize(image_size=(96, 192), channels=32, decoder_grid=(12, 24),
                          decoder_channels=32, decoder_stride=2),
@@ -382,8 +387,7 @@ def cpu() -> Config:
                                        localization_image_size=(96, 192)),
                   repr=ReprStage(localization_slots=(8, 8, 8),
                                  localization_train=_repr_train(2000, 16, eval_frames=64),
-                                 localization_slot=recipe,
-                                 policy_train=_repr_train(3000, 8, eval_frames=256)),
+                                 localization_slot=recipe, policy_encoders="bp8"),
                   localization=LocalizationStage(frame_stride=12),
                   policy=PolicyStage(representations=("rgb", "rgb+gtseg", "slot"),
                                      demos=(1000,), seeds=(0, 1), training=training),

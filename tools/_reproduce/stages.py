@@ -144,8 +144,10 @@ def encoder(ctx: Context, role: str, kind: str, slots: int | None = None) -> Ite
 
 
 def policy_encoder(ctx: Context, representation: str, slots: int | None = None) -> Item | None:
+    """The encoder a policy reading ``representation`` is fed by (None: it reads none)."""
     kind = ENCODER_KIND.get(representation)
-    return None if kind is None else encoder(ctx, "policy", kind, slots)
+    role = "policy" if ctx.config.repr.policy_encoders == "own" else "bp8"
+    return None if kind is None else encoder(ctx, role, kind, slots)
 
 
 def policy(ctx: Context, representation: str, demos: int, seed: int,
@@ -267,7 +269,7 @@ def action_prediction_stage(ctx: Context) -> dict:
 
 def ablation(ctx: Context) -> dict:
     a = ctx.config.ablation
-    encoders = ctx.run([encoder(ctx, "policy", "slot", k) for k in a.slots])
+    encoders = ctx.run([policy_encoder(ctx, a.representation, k) for k in a.slots])
     runs = ctx.run([policy(ctx, a.representation, a.demos, s, slots=k)
                     for k in a.slots for s in a.seeds])
     for run, (k, _) in zip(runs, [(k, s) for k in a.slots for s in a.seeds], strict=True):
@@ -315,5 +317,6 @@ def stage_settings(config: Config, name: str) -> Any:
              "action": {"action": c.action, "feature_size": c.policy.training.feature_size},
              "ablation": {"ablation": c.ablation, "training": c.policy.training,
                           "encoders": (c.repr.policy_model, c.repr.policy_train,
-                                       c.repr.heldout)}}[name]
+                                       c.repr.heldout) if c.repr.policy_encoders == "own"
+                          else ("bp8", c.repr.localization_slot, c.repr.heldout)}}[name]
     return settings(as_dict(parts))
