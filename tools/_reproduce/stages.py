@@ -211,7 +211,11 @@ def represent(ctx: Context) -> dict:
     items = {f"bp{n}/{kind}": encoder(ctx, f"bp{n}", kind)
              for n in BLOCK_COUNTS for kind in c.repr.kinds}
     items.update({f"policy/{e.spec['model']}": e for e in _policy_encoders(ctx)})
-    results = ctx.run(list(items.values()))
+    # the Slot Attention runs are the long ones: started first, the short ones fill in
+    # beside them when items run side by side (--jobs) instead of one running alone at the end
+    order = sorted(items.values(), key=lambda item: item.spec["model"] != "slot")
+    results = dict(zip([i.key for i in order], ctx.run(order), strict=True))
+    results = [results[item.key] for item in items.values()]
     return {"encoders": {name: {**result, "key": item.key}
                          for (name, item), result in zip(items.items(), results, strict=True)}}
 
