@@ -206,11 +206,18 @@ def _policy_encoders(ctx: Context) -> list[Item]:
     return [e for e in (policy_encoder(ctx, r) for r in reps) if e is not None]
 
 
+def _ablation_encoders(ctx: Context) -> list[Item]:
+    a = ctx.config.ablation
+    return [policy_encoder(ctx, a.representation, k) for k in a.slots]
+
+
 def represent(ctx: Context) -> dict:
     c = ctx.config
     items = {f"bp{n}/{kind}": encoder(ctx, f"bp{n}", kind)
              for n in BLOCK_COUNTS for kind in c.repr.kinds}
     items.update({f"policy/{e.spec['model']}": e for e in _policy_encoders(ctx)})
+    items.update({f"ablation/slot-k{k}": e
+                  for k, e in zip(c.ablation.slots, _ablation_encoders(ctx), strict=True)})
     # the Slot Attention runs are the long ones: started first, the short ones fill in
     # beside them when items run side by side (--jobs) instead of one running alone at the end
     order = sorted(items.values(), key=lambda item: item.spec["model"] != "slot")
@@ -247,8 +254,10 @@ def _group(runs: list[dict], key: Callable[[dict], Any]) -> list[tuple[Any, dict
 def policies(ctx: Context) -> dict:
     p = ctx.config.policy
     ctx.run([e for e in (policy_encoder(ctx, r) for r in p.representations) if e])  # cached
-    runs = ctx.run([policy(ctx, r, n, s) for r in p.representations for n in p.demos
-                    for s in p.seeds])
+    # seed-major: two items side by side (--jobs) read different encoders' features, so
+    # neither waits on the other's encoding of the dataset (the feature cache's lock)
+    runs = ctx.run([policy(ctx, r, n, s) for s in p.seeds for n in p.demos
+                    for r in p.representations])
     rows = [{"representation": rep, "demonstrations": n, **stats} for (rep, n), stats
             in _group(runs, lambda r: (r["representation"], r["demonstrations"]))]
     references = ctx.run([reference(ctx, name) for name in p.references])
@@ -273,7 +282,7 @@ def action_prediction_stage(ctx: Context) -> dict:
 
 def ablation(ctx: Context) -> dict:
     a = ctx.config.ablation
-    encoders = ctx.run([policy_encoder(ctx, a.representation, k) for k in a.slots])
+    encoders = ctx.run(_ablation_encoders(ctx))  # cached (repr)
     runs = ctx.run([policy(ctx, a.representation, a.demos, s, slots=k)
                     for k in a.slots for s in a.seeds])
     for run, (k, _) in zip(runs, [(k, s) for k in a.slots for s in a.seeds], strict=True):
@@ -289,7 +298,7 @@ STAGE_FUNCTIONS: dict[str, Callable[[Context], dict]] = {
 INPUTS: dict[str, tuple[str, ...]] = {
     "collect": (), "repr": ("collect",), "localization": ("collect", "repr"),
     "policy": ("collect", "repr"), "action": ("collect", "repr"),
-    "ablation": ("collect",)}
+    "ablation": ("collect", "repr")}
 """The stages whose outputs each stage reads (they run first)."""
 
 
@@ -305,8 +314,9 @@ def input_items(ctx: Context, name: str) -> list[Item]:
     if name == "localization":
         return [data[f"bp{n}"] for n in BLOCK_COUNTS] + [
             encoder(ctx, f"bp{n}", kind) for n in BLOCK_COUNTS for kind in c.repr.kinds]
-    reps = {"policy": c.policy.representations, "action": c.action.representations,
-            "ablation": ()}[name]
+    if name == "ablation":
+        return [data["policy"], *_ablation_encoders(ctx)]
+    reps = {"policy": c.policy.representations, "action": c.action.representations}[name]
     return [data["policy"]] + [e for e in (policy_encoder(ctx, r) for r in reps) if e]
 
 
@@ -315,12 +325,11 @@ def stage_settings(config: Config, name: str) -> Any:
     c = config
     kinds = sorted({ENCODER_KIND[r] for r in (*c.policy.representations,
                                               *c.action.representations) if r in ENCODER_KIND})
-    parts = {"collect": c.collect, "repr": {"repr": c.repr, "policy_encoders": kinds},
+    parts = {"collect": c.collect,
+             "repr": {"repr": c.repr, "policy_encoders": kinds,
+                      "ablation_encoders": (c.ablation.representation, c.ablation.slots)},
              "localization": c.localization,
              "policy": c.policy,
              "action": {"action": c.action, "feature_size": c.policy.training.feature_size},
-             "ablation": {"ablation": c.ablation, "training": c.policy.training,
-                          "encoders": (c.repr.policy_model, c.repr.policy_train,
-                                       c.repr.heldout) if c.repr.policy_encoders == "own"
-                          else ("bp8", c.repr.localization_slot, c.repr.heldout)}}[name]
+             "ablation": {"ablation": c.ablation, "training": c.policy.training}}[name]
     return settings(as_dict(parts))
