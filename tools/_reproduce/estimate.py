@@ -4,7 +4,9 @@ Rates (results/*/README.md, ANCHORS.md): collection 0.46 s a BlockPush8 episode 
 (0.17 s for BlockPush1) with rendering about two thirds of a step; the official Slot
 Attention at 128x128, batch 8: 8.7 s an Adam step; pixel IBC at 64x128, batch 32, head 256:
 0.28 s a step; rollouts about 23 env steps/s at 180x320. Costs are scaled linearly with
-pixels x batch; they are orders of magnitude, not predictions.
+pixels x batch and quadratically with the encoders' channels (the official model has 64);
+they are orders of magnitude, not predictions (the cpu preset's tiled Slot Attention steps
+measured 0.15 s on 2 threads against 0.27 s estimated).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from _reproduce.presets import BLOCK_COUNTS, Config
 
 EPISODE_S = {1: 0.17, 4: 0.3, 8: 0.46}  # at 64x128
 SLOT_STEP_S_PER_PIXEL_IMAGE = 8.7 / (128 * 128 * 8)
+OFFICIAL_CHANNELS = 64
 IBC_STEP_S_PER_PIXEL_SAMPLE = 0.28 / (64 * 128 * 32)
 ROLLOUT_STEPS_PER_S = 23.0
 STEPS_PER_EPISODE = 100  # a rough mean of a policy's episode (200 when it fails)
@@ -20,6 +23,11 @@ STEPS_PER_EPISODE = 100  # a rough mean of a policy's episode (200 when it fails
 
 def _pixels(size) -> int:
     return int(size[0]) * int(size[1])
+
+
+def _width(size) -> float:
+    """Convolution cost against the official model's 64 channels (quadratic in width)."""
+    return (size.channels / OFFICIAL_CHANNELS) ** 2
 
 
 def _episode_s(blocks: int, size) -> float:
@@ -33,13 +41,13 @@ def estimate(config: Config) -> list[tuple[str, str, float]]:
                     for n in BLOCK_COUNTS)
     collect_s += c.policy_episodes * _episode_s(8, c.policy_image_size)
     loc_step = SLOT_STEP_S_PER_PIXEL_IMAGE * _pixels(r.localization_model.image_size) * \
-        r.localization_train.batch_size
+        r.localization_train.batch_size * _width(r.localization_model)
     pol_step = SLOT_STEP_S_PER_PIXEL_IMAGE * _pixels(r.policy_model.image_size) * \
-        r.policy_train.batch_size
+        r.policy_train.batch_size * _width(r.policy_model)
     recipe = r.localization_slot  # the Slot Attention models may have their own sizes
     slot_train = recipe.train
     slot_step = SLOT_STEP_S_PER_PIXEL_IMAGE * slot_train.batch_size * _pixels(
-        recipe.train_crop or recipe.size.image_size)
+        recipe.train_crop or recipe.size.image_size) * _width(recipe.size)
     others = len([k for k in r.kinds if k != "slot"])
     repr_s = loc_step * r.localization_train.steps * len(BLOCK_COUNTS) * others
     if "slot" in r.kinds:
@@ -61,8 +69,8 @@ def estimate(config: Config) -> list[tuple[str, str, float]]:
     return [
         ("collect", f"{3 * c.localization_episodes + c.policy_episodes} episodes",
          collect_s / 3600),
-        ("repr", f"first step {loc_step:.0f} s; {r.localization_train.steps} + "
-         f"{r.policy_train.steps} steps per model", repr_s / 3600),
+        ("repr", f"a step {slot_step:.2g} s (Slot Attention), {loc_step:.2g} s (others); "
+         f"{slot_train.steps} and {r.localization_train.steps} steps a model", repr_s / 3600),
         ("policy", f"{runs} IBC runs of {t.train.steps} steps ({ibc_step:.1f} s a step) + "
          f"{t.eval_episodes} rollouts each", policy_s / 3600),
         ("action", f"{action_runs} MSE runs", action_runs * ibc_step * config.action.train.steps
