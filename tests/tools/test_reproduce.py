@@ -184,7 +184,8 @@ def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
                base.collect, policy_episodes=2)),
            "--action.fractions": replace(base, action=replace(base.action, fractions=(1.5,))),
            "--stages": replace(base, stages=()), "--workers": replace(base, workers=-1),
-           "--jobs": replace(base, jobs=0), "--ddp": replace(base, ddp=-1)}
+           "--jobs": replace(base, jobs=0), "--ddp": replace(base, ddp=-1),
+           "--executor local": replace(base, ddp=2, executor="ray")}
     for flag, config in bad.items():
         with pytest.raises(ValueError, match=flag):
             tool.main(config, echo=lambda _: None)

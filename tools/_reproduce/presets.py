@@ -445,6 +445,9 @@ def check(config: Config) -> None:
         raise ValueError(f"--workers must be >= 0 (0: one per core), got {c.workers}")
     if c.ddp < 0:
         raise ValueError(f"--ddp must be >= 0 (0: one process per CUDA device), got {c.ddp}")
+    if c.ddp > 1 and c.executor == "ray":
+        raise ValueError(f"--ddp {c.ddp} runs with --executor local; Ray gives each item one "
+                         f"device and spreads the items instead")
     if c.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {c.jobs}")
     if c.collect.policy_episodes < max(c.policy.demos + (c.ablation.demos,)):

@@ -62,9 +62,9 @@ def workers(ctx: Context) -> int:
 
 def ddp_processes(ctx: Context) -> int:
     """Processes each training runs in: --ddp, or (0) one per CUDA device when there are
-    several and the job runs on CUDA."""
-    if ctx.config.ddp:
-        return ctx.config.ddp
+    several and the job runs on CUDA (one under Ray, which spreads the items instead)."""
+    if ctx.config.ddp or ctx.config.executor == "ray":
+        return ctx.config.ddp or 1
     import torch
 
     gpus = torch.cuda.device_count() if ctx.config.device in ("auto", "cuda") else 0
