@@ -264,18 +264,48 @@ def test_local_jobs_run_items_side_by_side_in_worker_processes(load_tool, tmp_pa
     items = [Item(f"i{n}", {"n": n}, functools.partial(_jobs_helper.meet, others=1))
              for n in range(3)]
     execute(tmp_path, replace(items[0], run=_jobs_helper.process))
-    results = LocalExecutor(jobs=2).map(tmp_path, items)
-    assert [status for _, status in results] == ["cached", "computed", "computed"]
+    executor = LocalExecutor(jobs=2)
+    results = executor.map(tmp_path, items + items[1:])  # asked twice: run once
+    executor.close()
+    assert len(list((tmp_path / "items" / "started").iterdir())) == 2
+    assert [status for _, status in results] == ["cached", "computed", "computed"] * 1 + [
+        "computed", "computed"]  # the repeats wait for the same runs
     assert results[0][0]["pid"] == os.getpid()  # found cached: not run again
     workers = [result for result, _ in results[1:]]
     assert all(r["met"] for r in workers)  # the two ran at the same time
     assert len({r["pid"] for r in workers} | {os.getpid()}) == 3
     assert all(r["threads"] == max(1, os.cpu_count() // 2) for r in workers)
     broken = [Item("bad", {}, _jobs_helper.fail), Item("good", {}, _jobs_helper.process)]
+    executor = LocalExecutor(jobs=2)
     with pytest.raises(ValueError, match="item in bad-"):
-        LocalExecutor(jobs=2).map(tmp_path, broken)
+        executor.map(tmp_path, broken)
+    executor.close()
     with pytest.raises(ValueError, match="--jobs must be >= 1, got 0"):
         LocalExecutor(jobs=0)
+
+
+def test_with_jobs_independent_stages_run_side_by_side(tool, run, tmp_path):
+    """--jobs 2: the four stages after repr start together and share two worker processes;
+    the item the slot-count ablation shares with the policy stage runs once; the tables
+    are those of the one-at-a-time run."""
+    lines = []
+    results = tool.main(replace(run[0], out=tmp_path / "jobs", jobs=2), echo=lines.append)
+    assert {n: s["status"] for n, s in results["stages"].items()} == dict.fromkeys(
+        STAGES, "computed"), [s.get("reason") for s in results["stages"].values()]
+    later = ("localization", "policy", "action", "ablation")
+    first_done = min(i for i, line in enumerate(lines)
+                     if any(line.startswith(f"[{n}] done") for n in later))
+    assert all(lines.index(f"[{n}] running") < first_done for n in later)
+    local = run[1]["stages"]
+    for name in ("policy", "action", "ablation"):
+        assert [(r.get("representation"), r.get("slots")) for r in
+                results["stages"][name]["result"]["rows"]] == \
+            [(r.get("representation"), r.get("slots")) for r in local[name]["result"]["rows"]]
+    shared = set(results["stages"]["policy"]["items"]) & set(
+        k for k in results["stages"]["ablation"]["items"] if k.startswith("ibc-"))
+    assert len(shared) == 1  # K=3, seed 0: one folder, one training
+    record = json.loads((tmp_path / "jobs" / "items" / shared.pop() / "item.json").read_text())
+    assert record["result"]["training_processes"] == 1
 
 
 def test_a_second_job_into_a_folder_in_use_is_refused(tool, run):

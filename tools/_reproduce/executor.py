@@ -1,59 +1,112 @@
 """Running a stage's independent items: in this process or worker processes (local), or as
-Ray tasks (ray)."""
+Ray tasks (ray). An executor that runs items side by side (``concurrent``) lets independent
+stages run at once too; it runs an item asked for twice (two stages need it) once."""
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import multiprocessing
 import os
-import signal
-from concurrent.futures import ProcessPoolExecutor
+import threading
+import time
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 from _reproduce.cache import Item, cached_result, execute
 
 TOOLS = Path(__file__).resolve().parents[1]
 
 
-class LocalExecutor:
+class _Shared:
+    """Items submitted once per job: a key already running is waited for, not started again
+    in the same folder; a key found done is reported cached."""
+
+    concurrent = True
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._running: dict[str, Any] = {}
+
+    def map(self, out: Path, items: list[Item]) -> list[tuple[dict, str]]:
+        handles: dict[str, Any] = {}
+        with self._lock:
+            for item in items:
+                if item.key in handles or cached_result(out, item) is not None:
+                    continue
+                if item.key not in self._running:
+                    self._running[item.key] = self._submit(out, item)
+                handles[item.key] = self._running[item.key]
+        return [self._result(handles[item.key]) if item.key in handles
+                else (cached_result(out, item), "cached") for item in items]
+
+    def _submit(self, out: Path, item: Item) -> Any:
+        raise NotImplementedError
+
+    def _result(self, handle: Any) -> tuple[dict, str]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+
+class LocalExecutor(_Shared):
     """The items on this machine: one after another in this process (jobs=1), or ``jobs``
-    side by side in worker processes that share the cores (cpus // jobs threads each)."""
+    side by side in worker processes that share the cores (cpus // jobs threads each),
+    started once for the job."""
 
     name = "local"
 
     def __init__(self, jobs: int = 1):
         if jobs < 1:
             raise ValueError(f"--jobs must be >= 1, got {jobs}")
+        super().__init__()
         self.jobs = jobs
+        self.concurrent = jobs > 1
+        self._pool: ProcessPoolExecutor | None = None
 
     def map(self, out: Path, items: list[Item]) -> list[tuple[dict, str]]:
-        todo = [item for item in items if cached_result(out, item) is None]
-        if self.jobs == 1 or len(todo) < 2:
+        if not self.concurrent:
             return [execute(out, item) for item in items]
-        threads = max(1, (os.cpu_count() or 1) // self.jobs)
-        # spawn: a forked torch with its threads started can deadlock
-        with ProcessPoolExecutor(min(self.jobs, len(todo)), initializer=_job_process,
-                                 initargs=(threads,),
-                                 mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {item.key: pool.submit(execute, out, item) for item in todo}
-            return [futures[item.key].result() if item.key in futures
-                    else (cached_result(out, item), "cached") for item in items]
+        return super().map(out, items)
+
+    def _submit(self, out: Path, item: Item) -> Future:
+        if self._pool is None:
+            threads = max(1, (os.cpu_count() or 1) // self.jobs)
+            # spawn: a forked torch with its threads started can deadlock
+            self._pool = ProcessPoolExecutor(
+                self.jobs, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_job_process, initargs=(threads, os.getpid()))
+        return self._pool.submit(execute, out, item)
+
+    def _result(self, handle: Future) -> tuple[dict, str]:
+        return handle.result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
 
 
-def _job_process(threads: int) -> None:
+def _job_process(threads: int, job: int) -> None:
     """A job process: its share of the cores, and it ends with the job (a killed job leaves
     no worker training on into the folder a rerun writes)."""
     os.environ["OMP_NUM_THREADS"] = os.environ["MKL_NUM_THREADS"] = str(threads)
     import torch
 
     torch.set_num_threads(threads)
-    # not Linux (no libc.so.6): the worker still ends, when the job's queue closes
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    threading.Thread(target=_end_with, args=(job,), daemon=True).start()
 
 
-class RayExecutor:
+def _end_with(job: int) -> None:
+    """Exit when the job process is gone (its pid is no longer this one's parent). Polled:
+    the kernel's parent-death signal follows the thread that started the worker, and the
+    job's stages start workers from threads that end before the workers should."""
+    while os.getppid() == job:
+        time.sleep(1)
+    os._exit(1)
+
+
+class RayExecutor(_Shared):
     """Each item a Ray task (one CPU, or one GPU when CUDA is there); Ray is imported here
     only, so the rest of the job runs without it."""
 
@@ -65,6 +118,7 @@ class RayExecutor:
         except ImportError as e:
             raise ValueError("--executor ray needs Ray, which is not installed: pip install "
                              "ray (or use --executor local)") from e
+        super().__init__()
         self.ray = ray
         if not ray.is_initialized():  # else: the caller's instance or cluster, as it is
             ray.init()
@@ -72,14 +126,15 @@ class RayExecutor:
         # relative to the working directory (where Ray's uv integration unpacks the repo).
         path = os.pathsep.join(p for p in (str(TOOLS), "tools", os.environ.get("PYTHONPATH"))
                                if p)
-        self.runtime_env = {"env_vars": {"PYTHONPATH": path}}
         gpus = ray.cluster_resources().get("GPU", 0)
-        self.gpus = 1 if gpus and device != "cpu" else 0
+        self.task = ray.remote(num_cpus=1, num_gpus=1 if gpus and device != "cpu" else 0,
+                               runtime_env={"env_vars": {"PYTHONPATH": path}})(execute)
 
-    def map(self, out: Path, items: list[Item]) -> list[tuple[dict, str]]:
-        task = self.ray.remote(num_cpus=1, num_gpus=self.gpus,
-                               runtime_env=self.runtime_env)(execute)
-        return self.ray.get([task.remote(out, item) for item in items])
+    def _submit(self, out: Path, item: Item) -> Any:
+        return self.task.remote(out, item)
+
+    def _result(self, handle: Any) -> tuple[dict, str]:
+        return self.ray.get(handle)
 
 
 def make_executor(name: str, device: str, jobs: int = 1) -> LocalExecutor | RayExecutor:

@@ -14,6 +14,7 @@ import logging
 import os
 import platform
 import subprocess
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -102,25 +103,21 @@ def _run(config: Config, out: Path, echo) -> dict[str, Any]:
     write_json_atomic(out / "preset.json", as_dict(config), indent=1)
     inputs, todo = stage_inputs(config, out), needed(config.stages)
     hashes = stage_hashes(config, out)
-    ctx_executor = make_executor(config.executor, config.device, config.jobs)
-    stages: dict[str, dict[str, Any]] = {}
+    executor = make_executor(config.executor, config.device, config.jobs)
     start = time.perf_counter()
-    for name in STAGES:
+
+    def stage(name: str, finished: dict[str, dict[str, Any]]) -> dict[str, Any]:
         if name not in todo:
-            stages[name] = {"status": "not run", "reason": "not selected with --stages"}
-            continue
-        broken = [i for i in INPUTS[name] if stages[i]["status"] not in ("cached", "computed")]
+            return {"status": "not run", "reason": "not selected with --stages"}
+        broken = [i for i in INPUTS[name] if finished[i]["status"] not in ("cached", "computed")]
         if broken:
-            stages[name] = {"status": "not run", "reason": f"its input stage {broken[0]} "
-                            f"did not finish"}
-            continue
+            return {"status": "not run", "reason": f"its input stage {broken[0]} did not finish"}
         record = cache.stage_record(out, name, hashes[name])
         if record is not None:
-            stages[name] = {**record, "status": "cached"}
             echo(f"[{name}] cached ({record['wall_s']:.1f} s when computed)")
-            continue
+            return {**record, "status": "cached"}
         echo(f"[{name}] running")
-        ctx = Context(config, out, ctx_executor)
+        ctx = Context(config, out, executor)
         began = time.perf_counter()
         try:
             result = STAGE_FUNCTIONS[name](ctx)
@@ -128,17 +125,21 @@ def _run(config: Config, out: Path, echo) -> dict[str, Any]:
             raise
         except Exception as error:
             logger.debug("stage %s failed", name, exc_info=True)
-            stages[name] = {"status": "failed", "reason": f"{type(error).__name__}: {error}",
-                            "traceback": traceback.format_exc(), "items": ctx.items}
             echo(f"[{name}] failed: {type(error).__name__}: {error}")
-            continue
+            return {"status": "failed", "reason": f"{type(error).__name__}: {error}",
+                    "traceback": traceback.format_exc(), "items": ctx.items}
         wall = time.perf_counter() - began
         record = cache.save_stage(out, name, hashes[name], stage_settings(config, name),
                                   inputs[name], result, wall, ctx.items,
                                   cache.runs_wall_s(out, ctx.items))
-        stages[name] = {**record, "status": "computed"}
         echo(f"[{name}] done in {wall:.1f} s ({sum(s == 'cached' for s in ctx.items.values())}"
              f" of {len(ctx.items)} runs found cached)")
+        return {**record, "status": "computed"}
+
+    try:
+        stages = _side_by_side(stage) if executor.concurrent else _in_order(stage)
+    finally:
+        executor.close()
     results = {"preset": config.preset, "config": as_dict(config), "git_commit": git_commit(),
                "machine": machine(), "wall_s": time.perf_counter() - start, "stages": stages}
     if config.prune:
@@ -147,6 +148,39 @@ def _run(config: Config, out: Path, echo) -> dict[str, Any]:
     report.write(out, results)
     echo(f"wrote {out / 'report.md'}, {out / 'report.html'} and {out / 'results.json'}")
     return results
+
+
+def _in_order(stage) -> dict[str, dict[str, Any]]:
+    stages: dict[str, dict[str, Any]] = {}
+    for name in STAGES:
+        stages[name] = stage(name, stages)
+    return stages
+
+
+def _side_by_side(stage) -> dict[str, dict[str, Any]]:
+    """Each stage in a thread of its own, started when the stages it reads have finished:
+    independent stages (localization, policy, action, ablation) share the executor's
+    workers instead of waiting for each other."""
+    stages: dict[str, dict[str, Any]] = {}
+    done = {name: threading.Event() for name in STAGES}
+
+    def run(name: str) -> None:
+        try:
+            for needed_stage in INPUTS[name]:
+                done[needed_stage].wait()
+            stages[name] = stage(name, stages)
+        except BaseException as error:  # an item interrupted in its worker
+            stages[name] = {"status": "failed", "reason": f"{type(error).__name__}: {error}"}
+        finally:
+            done[name].set()
+
+    threads = [threading.Thread(target=run, args=(name,), daemon=True) for name in STAGES]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        while thread.is_alive():  # a timed join keeps Ctrl-C working in this thread
+            thread.join(0.5)
+    return {name: stages[name] for name in STAGES}
 
 
 def _prune(out: Path, stages: dict[str, dict[str, Any]], echo) -> None:
