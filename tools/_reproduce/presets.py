@@ -368,8 +368,9 @@ def cpu() -> Config:
     results/ibc-cpu (64x128 frames, 1000 demonstrations, 2 seeds, 4000 steps of batch 32,
     head 256, goal FiLM, the goal block's GT mask for rgb+gtseg, 50 held-out
     configurations) reading the 8-block localization encoders, as results/ibc-cpu does.
-    Two items of a stage run side by side (--jobs 2: 1.2x the throughput of one at a time
-    on 2 cores)."""
+    Two runs side by side (--jobs 2): two 1-thread Slot Attention trainings made 3.3-3.9
+    steps/s each against 6.7 for one on 2 threads (1.0-1.2x); the gain is in what one process
+    cannot spread over 2 cores (rollouts, tiled reading) and in independent stages at once."""
     recipe = SlotRecipe(
         size=EncoderSize(image_size=(96, 192), channels=32, decoder_grid=(12, 24),
                          decoder_channels=32, decoder_stride=2),
