@@ -2,7 +2,7 @@
 
 presets  the stage configs (one dataclass a stage) and the four presets
 cache    content-addressed items (one tool run each) and stage records, both with done markers
-executor the sweep of independent items: one after another, or as Ray tasks
+executor the sweep of independent items: in order here, in worker processes, or as Ray tasks
 runners  what one item does: a call of an existing tool's main (collect, train, evaluate)
 action   the action-prediction item (an MSE policy scored on held-out episodes' steps)
 stages   the six stages: which items each needs and what it keeps of their results

@@ -1,4 +1,7 @@
-"""The job: run the stages in order, each skipped when its record matches, then the report.
+"""The job: run the stages, each skipped when its record matches, then the report.
+
+Stages run in order; with an executor that runs items side by side (--jobs > 1, Ray) each
+stage starts as soon as the stages it reads have finished, so independent ones run at once.
 
 A stage's hash covers its own settings and the keys of the items of earlier stages it reads
 (each key a hash of that item's settings and of its own inputs' keys), so a changed setting
