@@ -268,8 +268,8 @@ def test_local_jobs_run_items_side_by_side_in_worker_processes(load_tool, tmp_pa
     results = executor.map(tmp_path, items + items[1:])  # asked twice: run once
     executor.close()
     assert len(list((tmp_path / "items" / "started").iterdir())) == 2
-    assert [status for _, status in results] == ["cached", "computed", "computed"] * 1 + [
-        "computed", "computed"]  # the repeats wait for the same runs
+    # the repeats of items 1 and 2 wait for the same runs
+    assert [status for _, status in results] == ["cached"] + ["computed"] * 4
     assert results[0][0]["pid"] == os.getpid()  # found cached: not run again
     workers = [result for result, _ in results[1:]]
     assert all(r["met"] for r in workers)  # the two ran at the same time

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from _reproduce.cache import relative
-from _reproduce.runners import run_tool
+from _reproduce.runners import call_tool
 
 SQUARED_CM = 1e4  # m^2 -> cm^2
 BATCH = 256
@@ -34,7 +34,7 @@ def action_prediction(folder: Path, root: Path, data: Path, representation: str,
     split = open_demos(data).split(test_fraction=heldout)
     episodes = max(1, round(fraction * split.train.num_episodes))
     run = folder / "train"
-    run_tool("train_policy", train_policy.Args(
+    call_tool("train_policy", train_policy.Args(
         data=data, out=run, representation=representation, encoder=encoder,
         feature_size=feature_size, num_episodes=episodes, network=network,
         train=replace(train, seed=seed, device=device, eval_every=0), resume=True), ddp)

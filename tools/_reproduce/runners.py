@@ -41,7 +41,7 @@ def train_repr(folder: Path, root: Path, data: Path, model, train, heldout: floa
     import train_repr as tool
 
     run = folder / "run"
-    processes = run_tool("train_repr", tool.Args(
+    processes = call_tool("train_repr", tool.Args(
         data=data, model=model, out=run, heldout=heldout, resume=True,
         train=replace(train, device=device)), ddp)
     masks = sorted(run.glob("masks_*.png"))
@@ -79,7 +79,7 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
 
     t = training
     train_dir, eval_dir = folder / "train", folder / "eval"
-    processes = run_tool("train_policy", train_policy.Args(
+    processes = call_tool("train_policy", train_policy.Args(
         data=data, out=train_dir, representation=representation, encoder=encoder,
         feature_size=t.feature_size, num_episodes=episodes, network=t.network,
         train=replace(t.train, seed=seed, device=device,
@@ -112,7 +112,7 @@ def reference(folder: Path, root: Path, env: str, policy: str, episodes: int,
             **{k: summary[k] for k in SUMMARY_KEYS}}
 
 
-def run_tool(tool: str, args, ddp: int = 1) -> int:
+def call_tool(tool: str, args, ddp: int = 1) -> int:
     """``tool.main(args)`` in this process, or in ``ddp`` processes under DDP as torchrun
     would start them (a local rendezvous on a free port; rank 0 writes, every rank trains
     on batches of its own); returns the number of processes that trained."""
