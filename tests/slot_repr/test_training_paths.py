@@ -179,3 +179,6 @@ def test_held_out_metrics_of_hand_made_masks(square_frames):
     assert uniform["eval/object_iou"] == pytest.approx(np.mean(shares))
     expected_loss = to_model_input(torch.from_numpy(frames)).mean(dim=(1, 2, 3)).mean()
     assert uniform["eval/loss"] == pytest.approx(float(expected_loss), rel=1e-5)
+    # Counting one object, no frame has two: FG-ARI is undefined, so it is left out.
+    single = evaluate(_HandMasks(uniform=False), frames, ids, objects[:1], CPU)
+    assert "eval/fg_ari" not in single and single["eval/object_iou"] == 1.0

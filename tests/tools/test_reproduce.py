@@ -8,6 +8,7 @@ import dataclasses
 import importlib
 import json
 import os
+import re
 import subprocess
 import sys
 from dataclasses import replace
@@ -54,6 +55,7 @@ def test_the_report_has_every_table(run):
         assert heading in md, heading
     assert "(95.8, " in md and "36.9, 5.8" in md and "(1.57, " in md  # the paper beside us
     assert "not run" not in md
+    assert not re.search(r"\bnan\b", md)  # FG-ARI is undefined on one block: left out
     assert "uniform random actions 0.0% (0 of 1;" in md and "the scripted oracle" in md
     page = (out / "report.html").read_text()
     assert page.count("data:image/png;base64,") >= 5  # masks, PCK, success, ablation

@@ -4,6 +4,7 @@ numbers beside ours and the difference, the figures, mask pictures and rollout v
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -69,7 +70,8 @@ def _repr(doc: Doc, stage: dict) -> None:
     rows = []
     for name, e in encoders.items():
         last = e.get("final_eval") or {}
-        shown = ", ".join(f"{k.split('/')[-1]} {v:.4g}" for k, v in last.items()
+        shown = ", ".join(f"{k.split('/')[-1]} {v:.4g}" if math.isfinite(v) else
+                          f"{k.split('/')[-1]} n/a" for k, v in last.items()
                           if k.startswith("eval/"))
         rows.append([name, str(last.get("step", "")), shown, e["run"]])
     doc.table(["encoder", "step", "held-out metrics", "run"], rows)

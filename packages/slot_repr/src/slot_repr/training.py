@@ -262,7 +262,8 @@ def evaluate(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray | No
              generator: torch.Generator | None = None, batch_size: int = 32) -> dict[str, float]:
     """Held-out loss (in eval mode, so the loss changes no state); for a model with masks and
     GT segmentation also FG-ARI and the objects' best overlap (mean over the ``object_ids`` in
-    view of the best slot's IoU)."""
+    view of the best slot's IoU). FG-ARI is left out when no frame shows two objects (one
+    block: it is undefined there)."""
     model.eval()
     losses, scores, overlaps = [], [], []
     for start in range(0, len(frames), batch_size):
@@ -276,9 +277,9 @@ def evaluate(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray | No
             if object_ids is not None:
                 overlaps.append(best_overlap(truth, masks, object_ids))
     record = {"eval/loss": float(np.sum(losses) / len(frames))}
-    if scores:
-        ari = np.concatenate(scores)
-        record["eval/fg_ari"] = float(ari.mean()) if len(ari) else math.nan
+    ari = np.concatenate(scores) if scores else np.empty(0)
+    if len(ari):
+        record["eval/fg_ari"] = float(ari.mean())
     if overlaps:
         overlap = np.concatenate(overlaps)
         seen = ~np.isnan(overlap)
