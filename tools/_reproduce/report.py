@@ -26,6 +26,10 @@ def _vs(ours: float | None, paper: float | None, digits: int = 1) -> str:
     return f"{ours:.{digits}f} ({paper:.{digits}f}, {ours - paper:+.{digits}f})"
 
 
+def _metric(value: float) -> str:
+    return f"{value:.4g}" if math.isfinite(value) else "n/a"  # e.g. FG-ARI of older runs
+
+
 def _not_run(doc: Doc, stage: dict) -> bool:
     if stage["status"] in ("cached", "computed"):
         return False
@@ -70,8 +74,7 @@ def _repr(doc: Doc, stage: dict) -> None:
     rows = []
     for name, e in encoders.items():
         last = e.get("final_eval") or {}
-        shown = ", ".join(f"{k.split('/')[-1]} {v:.4g}" if math.isfinite(v) else
-                          f"{k.split('/')[-1]} n/a" for k, v in last.items()
+        shown = ", ".join(f"{k.split('/')[-1]} {_metric(v)}" for k, v in last.items()
                           if k.startswith("eval/"))
         rows.append([name, str(last.get("step", "")), shown, e["run"]])
     doc.table(["encoder", "step", "held-out metrics", "run"], rows)
