@@ -1,0 +1,67 @@
+"""Copy what a cpu-preset job has made so far into a folder small enough to commit.
+
+    uv run results/reproduce-cpu/save_partial.py [RUN] [DEST]
+
+(defaults: runs/reproduce-cpu, results/reproduce-cpu/partial). A session ends before the
+job does; copying DEST/items back into RUN/items lets the next one resume (see DEST's
+README). Per item folder of RUN/items:
+
+- datasets (``data-*``) are left out: the collect stage makes the same bytes again;
+- an encoder run keeps its result, metrics, last mask picture and the checkpoint its
+  ``latest.json`` names (with the optimizer state only while the run is unfinished);
+- any other item keeps every file, but its ``checkpoint/`` (the resume state) only while it
+  is unfinished (no ``item.json`` yet).
+
+Files over 20 MB are left out and named.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+MAX_BYTES = 20 << 20
+
+
+def wanted_files(item: Path) -> list[Path]:
+    finished = (item / "item.json").exists()
+    latest = item / "run" / "latest.json"
+    if latest.exists():  # an encoder run
+        step = item / "run" / json.loads(latest.read_text())["checkpoint"]
+        masks = sorted((item / "run").glob("masks_*.png"))[-1:]
+        weights = [p for p in step.iterdir()
+                   if not (finished and p.name.startswith("optimizer"))]
+        return [item / "item.json"] * finished + [item / "run" / "metrics.jsonl", latest,
+                                                   *masks, *sorted(weights)]
+    files = [p for p in item.rglob("*") if p.is_file() and not p.name.startswith(".")]
+    if finished:
+        files = [p for p in files if "checkpoint" not in p.relative_to(item).parts]
+    return sorted(files)
+
+
+def main() -> None:
+    run = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/reproduce-cpu")
+    dest = Path(sys.argv[2] if len(sys.argv) > 2 else "results/reproduce-cpu/partial")
+    if not (run / "items").is_dir():
+        sys.exit(f"error: {run}/items is not a folder")
+    for item in sorted((run / "items").iterdir()):
+        if item.name.startswith("data-") or not item.is_dir():
+            continue
+        target = dest / "items" / item.name
+        if target.exists():  # a stale resume state must not outlive the finished run
+            shutil.rmtree(target)
+        for path in wanted_files(item):
+            if path.stat().st_size > MAX_BYTES:
+                print(f"left out {path} ({path.stat().st_size >> 20} MB)")
+                continue
+            out = target / path.relative_to(item)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(path, out)
+        state = "done" if (item / "item.json").exists() else "in progress"
+        print(f"{item.name}: {state}")
+
+
+if __name__ == "__main__":
+    main()
