@@ -70,7 +70,7 @@ def test_the_report_has_every_table(run):
     assert len(saved["stages"]["action"]["result"]["rows"]) == 3 * 2
     assert [r["slots"] for r in saved["stages"]["ablation"]["result"]["rows"]] == [2, 3]
     assert set(saved["stages"]["localization"]["result"]["pck"]) == {"1", "4", "8"}
-    assert saved["machine"]["cpus"] >= 1 and all(
+    assert saved["machine"]["cpus"] >= 1 and saved["machine"]["cpu_kernels"] and all(
         saved["stages"][s]["wall_s"] >= 0 for s in STAGES)
 
 

@@ -60,8 +60,24 @@ def machine() -> dict[str, Any]:
     import torch
 
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
-    return {"cpus": os.cpu_count(), "gpu": gpu, "platform": platform.platform(),
-            "python": platform.python_version(), "torch": torch.__version__}
+    # The CPU's kernels (AVX2, AVX512...) decide float sums: results of one preset can
+    # differ in the last digits between machines, and by a little more after training.
+    return {"cpus": os.cpu_count(), "cpu": cpu_model(),
+            "cpu_kernels": torch.backends.cpu.get_cpu_capability(), "gpu": gpu,
+            "platform": platform.platform(), "python": platform.python_version(),
+            "torch": torch.__version__}
+
+
+def cpu_model() -> str:
+    """The processor's name (/proc/cpuinfo's on Linux, where platform.processor() is empty)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
 
 
 def git_commit() -> str | None:

@@ -40,7 +40,8 @@ def _not_run(doc: Doc, stage: dict) -> bool:
 def _overview(doc: Doc, results: dict) -> None:
     m = results["machine"]
     doc.text(f"Preset **{results['preset']}**; git commit {results['git_commit']}; machine: "
-             f"{m['cpus']} CPUs, GPU {m['gpu'] or 'none'}, {m['platform']}, Python "
+             f"{m['cpus']} CPUs ({m.get('cpu', '?')}, torch kernels "
+             f"{m.get('cpu_kernels', '?')}), GPU {m['gpu'] or 'none'}, {m['platform']}, Python "
              f"{m['python']}, torch {m['torch']}; this invocation took "
              f"{results['wall_s']:.0f} s.")
     rows = []
