@@ -110,6 +110,22 @@ def test_a_damaged_entry_is_computed_again(encoder_dir, frames, tmp_path, damage
     assert not _cache(_features(encoder_dir), frames, cache, encoder_dir).computed
 
 
+def test_the_next_writer_removes_a_killed_writers_temporary(encoder_dir, frames, tmp_path):
+    """A writer killed mid-encoding (kill -9) leaves its temporary; the next writer of that
+    entry removes it, and leaves another entry's (whose writer may be alive) alone."""
+    cache = tmp_path / "cache"
+    first = _cache(_features(encoder_dir), frames, cache, encoder_dir)
+    key = first.key
+    del first
+    (cache / f"{key}.npy").unlink()
+    stale = cache / f".{key}.npy.999999.1.tmp"
+    other = cache / ".0123456789abcdef01234567.npy.999999.1.tmp"
+    stale.write_bytes(b"half an encoding")
+    other.write_bytes(b"another entry, being written")
+    assert _cache(_features(encoder_dir), frames, cache, encoder_dir).computed
+    assert not stale.exists() and other.exists()
+
+
 def test_bad_calls_leave_nothing_behind(encoder_dir, frames, tmp_path):
     cache = tmp_path / "cache"
     with pytest.raises(ValueError, match="yielded 50 frames, num_frames=51"):

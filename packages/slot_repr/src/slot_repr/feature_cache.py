@@ -14,9 +14,11 @@ settings, the encoder's path and digest, the frames' source). The key is a hash 
 
 An entry is written to a temporary private to the process and renamed into place, the
 ``.npy`` before its ``.json``, so a reader sees a whole entry or none; processes that ask for
-one missing entry at once encode it once (the others wait on ``.<key>.lock`` and read it). An
-entry whose ``.npy`` is missing, truncated or differs from its recorded sha256, or whose
-``.json`` is corrupt, is computed again (and replaced). Old entries are never reused for a
+one missing entry at once encode it once (the others wait on ``.<key>.lock`` and read it);
+the writer holding that lock removes the temporaries a killed writer of the same entry left
+(a killed encoding of a large dataset leaves gigabytes). An entry whose ``.npy`` is
+missing, truncated or differs from its recorded sha256, or whose ``.json`` is corrupt, is
+computed again (and replaced). Old entries are never reused for a
 new key nor removed.
 
 A policy evaluated in an env must see the same values: wrap the env with the same
@@ -139,6 +141,7 @@ def cached_features(features: FrozenFeatures, frames: Callable[[], Iterable[np.n
         if problem != "missing":
             logger.warning("feature cache entry %s is unusable (%s): computing it again", npy,
                            problem)
+        _remove_stale_temporaries(cache_dir, key)
         return _compute(features, frames, shape, npy, meta_path, key, digest, encoder_path,
                         source, progress)
 
@@ -155,12 +158,24 @@ def _entry_lock(path: Path):
         yield
 
 
+def _temporary(cache_dir: Path, key: str) -> Path:
+    return cache_dir / f".{key}.npy.{os.getpid()}.{threading.get_ident()}.tmp"
+
+
+def _remove_stale_temporaries(cache_dir: Path, key: str) -> None:
+    """Delete the temporaries of ``key``'s earlier writers: under the entry's lock no other
+    writer of it is alive, so any left are a killed process's."""
+    for stale in cache_dir.glob(f".{key}.npy.*.tmp"):
+        logger.warning("removing %s, left by a killed writer of the entry", stale)
+        stale.unlink(missing_ok=True)
+
+
 def _compute(features: FrozenFeatures, frames: Callable[[], Iterable[np.ndarray]],
              shape: tuple[int, ...], npy: Path, meta_path: Path, key: str, digest: str,
              encoder_path: str | Path, source: dict[str, Any] | None,
              progress: Callable[[int], None] | None) -> CachedFeatures:
     num_frames = shape[0]
-    tmp = npy.parent / f".{key}.npy.{os.getpid()}.{threading.get_ident()}.tmp"
+    tmp = _temporary(npy.parent, key)
     try:
         out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=shape)
         start = 0
