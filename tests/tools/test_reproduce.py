@@ -67,7 +67,10 @@ def test_the_report_has_every_table(run):
                                                                           ("slot", 2)]
     references = stage["references"]
     assert list(references) == ["random", "oracle"] and references["oracle"]["successes"] == 1
-    assert len(saved["stages"]["action"]["result"]["rows"]) == 3 * 2
+    action = saved["stages"]["action"]["result"]["rows"]
+    assert [(r["representation"], r["reference"]) for r in action[::2]] == [
+        ("rgb", False), ("slot", False), ("rgb+slot", False), ("state", True)]
+    assert "*GT state + the goal block's entries*" in md and "*predict the held-out mean*" in md
     assert [r["slots"] for r in saved["stages"]["ablation"]["result"]["rows"]] == [2, 3]
     assert set(saved["stages"]["localization"]["result"]["pck"]) == {"1", "4", "8"}
     assert saved["machine"]["cpus"] >= 1 and saved["machine"]["cpu_kernels"] and all(

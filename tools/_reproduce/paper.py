@@ -28,4 +28,5 @@ NAMES = {"rgb": "RGB", "rgb+gtseg": "RGB + GT segmentation (oracle)", "ae": "Aut
          "rgb+ae": "RGB + Autoencoder", "slot": "Slot Attention",
          "rgb+slot": "RGB + Slot Attention", "moco": "MoCo", "slot-matched": "slot-matched",
          "pixels": "raw pixels (CNN)", "gt-seg": "GT-segmentation centres",
-         "gt-matched": "slot-matched on shuffled GT masks"}
+         "gt-matched": "slot-matched on shuffled GT masks",
+         "state": "GT state + the goal block's entries"}

@@ -212,6 +212,10 @@ class ActionStage:
     train: PolicyTrainConfig = field(default_factory=lambda: PolicyTrainConfig(
         steps=3000, batch_size=64))
     """Its optimisation."""
+    references: tuple[Literal["state"], ...] = ("state",)
+    """Reference rows: the same network and training on the GT state vector, the goal
+    block's entries handed over (goal_object): what a read-out of where every object is
+    gives from one step, the floor a frame row can hope for."""
 
 
 @dataclass(frozen=True)

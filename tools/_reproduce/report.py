@@ -175,23 +175,33 @@ def _action(doc: Doc, stage: dict) -> None:
     doc.heading("5. Action prediction (paper Table V)")
     if _not_run(doc, stage):
         return
-    rows = stage["result"]["rows"]
+    rows, runs = stage["result"]["rows"], stage["result"]["runs"]
     fractions = sorted({r["fraction"] for r in rows})
     doc.text("MSE of the predicted action on the held-out episodes' steps, in cm² (ours, "
              "simulated BlockPush8) beside the paper's (a real robot, no unit given), and "
-             "their difference; the numbers are not on one scale, the trend is what compares.")
+             "their difference; the numbers are not on one scale, the trend is what compares. "
+             "Below the line: references of ours, not in the paper.")
     table = []
-    for rep in dict.fromkeys(r["representation"] for r in rows):
-        cells = [NAMES.get(rep, rep)]
-        for f in fractions:
-            row = next(r for r in rows if r["representation"] == rep and r["fraction"] == f)
-            cells.append(_vs(row["mse_cm2"], ACTION.get(rep, {}).get(f), 2))
-        table.append(cells)
-    doc.table(["input", *[f"{f:g}" for f in fractions]], table)
-    runs = stage["result"]["runs"]
+    for rep in dict.fromkeys(r["representation"] for r in rows if not r.get("reference")):
+        table.append([NAMES.get(rep, rep), *[_vs(_mse(rows, rep, f), ACTION.get(rep, {}).get(f),
+                                                 2) for f in fractions]])
     if runs:
-        doc.text(f"Predicting the held-out mean scores {runs[0]['mean_prediction_mse_cm2']:.2f}"
-                 f" cm² ({runs[0]['test_steps']} steps of {runs[0]['test_episodes']} episodes).")
+        mean = runs[0]["mean_prediction_mse_cm2"]
+        table.append(["*predict the held-out mean*", *[f"{mean:.2f}"] * len(fractions)])
+    for rep in dict.fromkeys(r["representation"] for r in rows if r.get("reference")):
+        table.append([f"*{NAMES.get(rep, rep)}*", *[_vs(_mse(rows, rep, f), None, 2)
+                                                    for f in fractions]])
+    doc.table(["input", *[f"{f:g}" for f in fractions]], table)
+    if runs:
+        train = {r["fraction"]: r["train_episodes"] for r in runs}
+        doc.text(f"Training episodes: {', '.join(f'{train[f]} ({f:g})' for f in fractions)}; "
+                 f"scored on {runs[0]['test_steps']} steps of {runs[0]['test_episodes']} "
+                 f"held-out episodes.")
+
+
+def _mse(rows: list[dict], representation: str, fraction: float) -> float | None:
+    return next((r["mse_cm2"] for r in rows if r["representation"] == representation
+                 and r["fraction"] == fraction), None)
 
 
 def _ablation(doc: Doc, stage: dict) -> None:

@@ -7,7 +7,7 @@ import functools
 import os
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +22,17 @@ ENCODER_KIND = {"slot": "slot", "rgb+slot": "slot", "ae": "ae", "rgb+ae": "ae", 
 """The encoder each frozen-feature representation reads."""
 
 
+ADDED_FIELDS = {"augment_shift": 0}
+"""Config fields added after runs were cached, and their defaults: a spec leaves a field out
+at its default, so the runs made before it existed keep their keys."""
+
+
 def settings(value: Any) -> Any:
-    """A config as hashed: plain JSON without the device (it does not change a result)."""
+    """A config as hashed: plain JSON without the device (it does not change a result) and
+    without the ADDED_FIELDS at their defaults."""
     if isinstance(value, dict):
-        return {k: settings(v) for k, v in value.items() if k != "device"}
+        return {k: settings(v) for k, v in value.items() if k != "device"
+                and not (k in ADDED_FIELDS and v == ADDED_FIELDS[k])}
     if isinstance(value, list):
         return [settings(v) for v in value]
     return value
@@ -179,17 +186,20 @@ def reference(ctx: Context, policy: str) -> Item:
 def action(ctx: Context, representation: str, fraction: float, seed: int) -> Item:
     a = ctx.config.action
     data, enc = datasets(ctx)["policy"], policy_encoder(ctx, representation)
+    network = a.network
+    if representation == "state":  # a reference row: no image options, the goal's entries
+        network = replace(network, goal_object=True, goal_film=False, keypoints=False)
     feature_size = ctx.config.policy.training.feature_size
     spec = {"tool": "train_policy+mse", "data": data.key, "encoder": enc and enc.key,
             "representation": representation, "fraction": fraction, "seed": seed,
-            "heldout": a.heldout, "network": as_dict(a.network),
+            "heldout": a.heldout, "network": as_dict(network),
             "train": settings(as_dict(a.train)), "feature_size": as_dict(feature_size),
             **ddp_spec(ctx)}
     name = f"action-{representation.replace('+', '-')}-f{fraction:g}-s{seed}"
     return Item(name, spec, functools.partial(
         action_prediction, root=ctx.out, data=ctx.path(data, "data"),
         representation=representation, encoder=enc and ctx.path(enc, "run"),
-        fraction=fraction, heldout=a.heldout, network=a.network, train=a.train,
+        fraction=fraction, heldout=a.heldout, network=network, train=a.train,
         feature_size=feature_size, seed=seed, device=ctx.config.device,
         ddp=ddp_processes(ctx)))
 
@@ -268,15 +278,16 @@ def policies(ctx: Context) -> dict:
 def action_prediction_stage(ctx: Context) -> dict:
     a = ctx.config.action
     ctx.run([e for e in (policy_encoder(ctx, r) for r in a.representations) if e])  # cached
-    runs = ctx.run([action(ctx, r, f, s) for r in a.representations for f in a.fractions
-                    for s in a.seeds])
+    runs = ctx.run([action(ctx, r, f, s) for r in (*a.representations, *a.references)
+                    for f in a.fractions for s in a.seeds])
     rows = []
-    for rep in a.representations:
+    for rep in (*a.representations, *a.references):
         for f in a.fractions:
             mine = [r["mse_cm2"] for r in runs if r["representation"] == rep
                     and r["fraction"] == f]
             rows.append({"representation": rep, "fraction": f,
-                         "mse_cm2": sum(mine) / len(mine), "seeds": len(mine)})
+                         "mse_cm2": sum(mine) / len(mine), "seeds": len(mine),
+                         "reference": rep in a.references})
     return {"runs": runs, "rows": rows}
 
 

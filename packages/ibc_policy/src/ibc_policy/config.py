@@ -240,6 +240,9 @@ class TrainConfig:
     """Weight of max(0, ||dE/da||_inf - 1)^2 when langevin_negatives."""
     grad_clip: float | None = None
     """Clip the gradient norm (None: no clipping)."""
+    augment_shift: int = 0
+    """Shift each training image by up to this many pixels (random shift, edges repeated;
+    0: none). Against memorising the layouts of few demonstrations."""
     seed: int = 0
     """Seeds the weights, the batches and the counter-examples."""
     device: str = "auto"
@@ -259,6 +262,8 @@ class TrainConfig:
         if self.margin < 0 or self.eval_every < 0:
             raise ValueError(f"margin and eval_every must be >= 0, got {self.margin}, "
                              f"{self.eval_every}")
+        if self.augment_shift < 0:
+            raise ValueError(f"augment_shift must be >= 0 pixels, got {self.augment_shift}")
         if self.grad_clip is not None and self.grad_clip <= 0:
             raise ValueError(f"grad_clip must be > 0 or None, got {self.grad_clip}")
 

@@ -16,7 +16,7 @@ import os
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import MISSING, asdict, fields, is_dataclass
+from dataclasses import MISSING, asdict, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,7 @@ import torch.distributed as dist
 import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 
+from ibc_policy.augment import random_shift
 from ibc_policy.config import PolicyConfig, SamplerConfig, TrainConfig
 from ibc_policy.data import PolicyData
 from ibc_policy.inference import langevin, uniform
@@ -71,6 +72,8 @@ def loss_fn(policy: BasePolicy, network: torch.nn.Module, data: PolicyData, rows
     cfg = policy.config
     x = policy.normalizer.inputs(
         stack_inputs(data.histories(rows, cfg.keys, cfg.history), cfg).to(device))
+    if x.images is not None and config.augment_shift:
+        x = replace(x, images=random_shift(x.images, config.augment_shift, generator))
     target = policy.normalizer.normalise_action(data.action_tensor(rows).to(device))
     amp = device.type == "cuda" and config.bf16
     with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
