@@ -4,7 +4,9 @@
 
 (defaults: runs/reproduce-cpu, results/reproduce-cpu/partial). A session ends before the
 job does; copying DEST/items back into RUN/items lets the next one resume (see DEST's
-README). Per item folder of RUN/items:
+README). Once the job has written its report, ``report.html`` (self-contained),
+``results.json`` and ``preset.json`` go beside DEST (results/reproduce-cpu). Per item folder
+of RUN/items:
 
 - datasets (``data-*``) are left out: the collect stage makes the same bytes again;
 - an encoder run keeps its result, metrics, last mask picture and the checkpoint its
@@ -23,6 +25,7 @@ import sys
 from pathlib import Path
 
 MAX_BYTES = 20 << 20
+REPORT_FILES = ("report.html", "results.json", "preset.json")
 
 
 def wanted_files(item: Path) -> list[Path]:
@@ -61,6 +64,10 @@ def main() -> None:
             shutil.copy2(path, out)
         state = "done" if (item / "item.json").exists() else "in progress"
         print(f"{item.name}: {state}")
+    for name in REPORT_FILES:
+        if (run / name).is_file():
+            shutil.copy2(run / name, dest.parent / name)
+            print(f"{name} -> {dest.parent / name}")
 
 
 if __name__ == "__main__":

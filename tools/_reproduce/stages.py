@@ -278,8 +278,10 @@ def policies(ctx: Context) -> dict:
 def action_prediction_stage(ctx: Context) -> dict:
     a = ctx.config.action
     ctx.run([e for e in (policy_encoder(ctx, r) for r in a.representations) if e])  # cached
-    runs = ctx.run([action(ctx, r, f, s) for r in (*a.representations, *a.references)
-                    for f in a.fractions for s in a.seeds])
+    # fraction-major, as the policy stage is seed-major: two items side by side (--jobs)
+    # read different encoders, so one does not wait on the other's feature encoding
+    runs = ctx.run([action(ctx, r, f, s) for s in a.seeds for f in a.fractions
+                    for r in (*a.representations, *a.references)])
     rows = []
     for rep in (*a.representations, *a.references):
         for f in a.fractions:
