@@ -180,7 +180,7 @@ def _action(doc: Doc, stage: dict) -> None:
     doc.text("MSE of the predicted action on the held-out episodes' steps, in cm² (ours, "
              "simulated BlockPush8) beside the paper's (a real robot, no unit given), and "
              "their difference; the numbers are not on one scale, the trend is what compares. "
-             "Below the line: references of ours, not in the paper.")
+             "The rows in italics are references of ours, not in the paper.")
     table = []
     for rep in dict.fromkeys(r["representation"] for r in rows if not r.get("reference")):
         table.append([NAMES.get(rep, rep), *[_vs(_mse(rows, rep, f), ACTION.get(rep, {}).get(f),
