@@ -18,8 +18,7 @@ one missing entry at once encode it once (the others wait on ``.<key>.lock`` and
 the writer holding that lock removes the temporaries a killed writer of the same entry left
 (a killed encoding of a large dataset leaves gigabytes). An entry whose ``.npy`` is
 missing, truncated or differs from its recorded sha256, or whose ``.json`` is corrupt, is
-computed again (and replaced). Old entries are never reused for a
-new key nor removed.
+computed again (and replaced). Old entries are never reused for a new key nor removed.
 
 A policy evaluated in an env must see the same values: wrap the env with the same
 ``FrozenFeatures`` (float16), :class:`slot_repr.wrappers.FeatureWrapper`.
