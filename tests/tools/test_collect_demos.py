@@ -24,11 +24,9 @@ def _run(*args, **kwargs):
 
 
 def error_line(stderr: str) -> str:
-    """The one `error:` line, which ends stderr (pybullet's banner may come before it)."""
-    assert "Traceback" not in stderr
-    errors = [line for line in stderr.splitlines() if line.startswith("error:")]
-    assert len(errors) == 1 and stderr.rstrip().endswith(errors[0]), stderr
-    return errors[0]
+    """The one `error:` line, all of stderr."""
+    assert stderr.startswith("error:") and stderr.count("\n") == 1, stderr
+    return stderr.rstrip("\n")
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +112,8 @@ def test_ctrl_c_exits_130_in_one_line_and_the_same_command_resumes(tmp_path):
     _, stderr = proc.communicate(timeout=30)
     assert json.loads(state.read_text())["episodes"] < 6, "the interrupt should land mid-run"
     assert proc.returncode == 130
-    assert error_line(stderr).startswith("error: interrupted")
+    assert "Traceback" not in stderr  # the progress bar, then one line
+    assert stderr.splitlines()[-1].startswith("error: interrupted")
     resumed = subprocess.run(args, capture_output=True, text=True, timeout=120)
     assert resumed.returncode == 0, resumed.stderr
     assert f"{out}: 6 episodes" in resumed.stdout

@@ -57,5 +57,5 @@ def test_demo_bad_input_is_one_line_and_status_2(tmp_path):
         [sys.executable, str(TOOLS / "demo.py"), "--num-episodes", "0", "--out",
          str(tmp_path / "v.mp4")], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
-    assert result.stderr.strip().splitlines()[-1] == "error: --num-episodes must be >= 1, got 0"
+    assert result.stderr == "error: --num-episodes must be >= 1, got 0\n"
     assert "Traceback" not in result.stderr

@@ -176,9 +176,8 @@ def _cli(*args):
 def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
     done = _cli("--preset", "huge", "--out", str(tmp_path / "x"))
     assert done.returncode == 2
-    errors = [line for line in done.stderr.splitlines() if "error" in line.lower()]
-    assert errors == [  # one line, no traceback (pybullet prints its build time too)
-        "error: --preset must be one of ['smoke', 'cpu', 'paper', 'test'], got 'huge'"]
+    assert done.stderr == (  # one line, no traceback
+        "error: --preset must be one of ['smoke', 'cpu', 'paper', 'test'], got 'huge'\n")
     assert not (tmp_path / "x").exists()
     tool = load_tool("reproduce")
     from _reproduce.presets import test

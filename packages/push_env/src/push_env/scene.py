@@ -24,9 +24,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pybullet
-import pybullet_data
-from pybullet_utils.bullet_client import BulletClient
 
 from push_env.geometry import (
     BOARD_X,
@@ -37,6 +34,7 @@ from push_env.geometry import (
     SUBSTEPS,
     TIME_STEP,
 )
+from push_env.quiet import quiet_fds
 from push_env.segmentation import segmentation_ids, segmentation_names
 from push_env.shapes import (
     BLOCK_FRICTION,
@@ -46,6 +44,11 @@ from push_env.shapes import (
     BlockSpec,
     mesh_file,
 )
+
+with quiet_fds():  # the import prints PyBullet's build time
+    import pybullet
+    import pybullet_data
+    from pybullet_utils.bullet_client import BulletClient
 
 BOARD_COLOUR = (0.22, 0.22, 0.24, 1.0)
 FLOOR_COLOUR = (0.55, 0.55, 0.58, 1.0)
@@ -135,6 +138,12 @@ def _load_backdrop(client: BulletClient) -> list[int]:
     ]
 
 
+def _connect(mode: int) -> BulletClient:
+    """A new PyBullet client, without the ``argv[0]=`` line each connection prints."""
+    with quiet_fds():
+        return BulletClient(connection_mode=mode)
+
+
 # TinyRenderer leaves 1 - 6e-8 where nothing was drawn; every body in view lies far nearer.
 _EMPTY_DEPTH = 0.9999
 _BACKDROPS: dict[tuple[int, int], np.ndarray] = {}
@@ -144,7 +153,7 @@ def _backdrop(camera: Camera) -> np.ndarray:
     """The backdrop seen by a camera, ``[H, W, 3]`` uint8, rendered once per process."""
     key = (camera.height, camera.width)
     if key not in _BACKDROPS:
-        client = BulletClient(connection_mode=pybullet.DIRECT)
+        client = _connect(pybullet.DIRECT)
         try:
             _load_backdrop(client)
             _, _, rgba, _, _ = client.getCameraImage(
@@ -195,7 +204,7 @@ class Scene:
             raise RuntimeError(
                 "render_mode='human' opens PyBullet's GUI and needs a display, but DISPLAY is "
                 "not set: use render_mode='rgb_array' on a headless machine")
-        self.client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self.client = _connect(pybullet.GUI if gui else pybullet.DIRECT)
         self._gui = gui
         self.segmentation_names = segmentation_names([b.name for b in blocks])
         self.segmentation_ids = segmentation_ids(self.segmentation_names)
