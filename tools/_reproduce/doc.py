@@ -35,9 +35,22 @@ class Doc:
         self.blocks.append(("table", header, rows))
 
     def media(self, path: str | None, caption: str) -> None:
-        """An image or video by its path relative to the run folder (skipped when absent)."""
-        if path and (self.out / path).is_file():
+        """An image or video by its path relative to the run folder (skipped when absent).
+
+        Raises:
+            ValueError: ``path`` is absolute or leads out of the run folder (symlinks
+                followed): a run folder someone hands over could otherwise put any local file
+                into a report that is then published.
+        """
+        if path and self._inside(path).is_file():
             self.blocks.append(("media", path, caption))
+
+    def _inside(self, path: str) -> Path:
+        file = self.out / path
+        if Path(path).is_absolute() or not file.resolve().is_relative_to(self.out.resolve()):
+            raise ValueError(f"report media {path!r} is not inside the run folder {self.out}; "
+                             f"refusing to embed it")
+        return file
 
     def markdown(self) -> str:
         lines: list[str] = []
