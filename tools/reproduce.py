@@ -21,10 +21,11 @@ OUT/report.md, a self-contained OUT/report.html and every number in OUT/results.
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Sequence
 
 import tyro
-from _cli import run_tool
+from _cli import UNEXPECTED, run_tool
 from _reproduce import pipeline, presets
 from _reproduce.estimate import describe
 from _reproduce.presets import Config, as_dict
@@ -63,5 +64,17 @@ def main(config: Config, echo=print) -> dict:
     return pipeline.run(config, echo)
 
 
+def command(config: Config) -> None:
+    """``main`` for the command line: a failed stage ends the job with status 1, after its
+    report is written, so a script or CI that runs the job sees the failure."""
+    results = main(config)
+    failed = [name for name, s in results["stages"].items() if s["status"] == "failed"]
+    if failed:
+        print(f"error: stage{'s' * (len(failed) > 1)} {', '.join(failed)} failed (the reasons "
+              f"are in {config.folder / 'report.md'} and the tracebacks in results.json); "
+              f"the same command resumes after a fix", file=sys.stderr)
+        sys.exit(UNEXPECTED)
+
+
 if __name__ == "__main__":
-    run_tool(main, Config, parse=parse)
+    run_tool(command, Config, parse=parse)
