@@ -1,3 +1,6 @@
+import copy
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -145,3 +148,16 @@ def test_a_registered_id_keeps_its_block_count():
                    blocks=("red_pentagon", "blue_moon", "green_cube", "yellow_star"))
     assert env.unwrapped.block_names[0] == "red_pentagon"  # another choice of 4 is fine
     env.close()
+
+
+@pytest.mark.parametrize(("duplicate", "unwrap"), [
+    (copy.deepcopy, False), (pickle.dumps, False), (copy.deepcopy, True), (pickle.dumps, True),
+    (copy.copy, True),  # a shallow copy of a wrapper is only another handle on the same env
+])
+def test_an_env_refuses_copies_that_would_share_its_simulator(duplicate, unwrap, make_env):
+    env = make_env("BlockPush1-v0")
+    env.reset(seed=0)
+    with pytest.raises(TypeError, match=r"BlockPush1-v0 cannot be copied or pickled.*"
+                                        r"gym\.make\('BlockPush1-v0'"):
+        duplicate(env.unwrapped if unwrap else env)
+    env.step(np.zeros(2, np.float32))  # the original still works

@@ -225,6 +225,14 @@ class BlockPushEnv(gym.Env[dict[str, Any], np.ndarray]):
             self.scene.close()
             self.scene = None
 
+    def __reduce_ex__(self, protocol: object) -> tuple:
+        # copy, deepcopy and pickle all come here: a copy would hold this env's PyBullet client
+        # and drive its simulator, and a client cannot leave its process.
+        name = self.spec.id if self.spec is not None else type(self).__name__
+        raise TypeError(f"{name} cannot be copied or pickled: its simulator is a PyBullet "
+                        f"client of this process; make a new env with gym.make({name!r}, ...) "
+                        "and reset it with the same seed instead")
+
     def _check_open(self, method: str) -> None:
         if self.scene is None:
             raise RuntimeError(
