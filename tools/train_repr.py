@@ -9,7 +9,9 @@
 
 An --out that holds a run already is refused unless --resume (continue the newest intact
 checkpoint; nothing there to resume: a new run) or --overwrite (remove that run's checkpoints,
-latest.json, metrics and pictures, then start over; other files in --out stay).
+latest.json, metrics and pictures, then start over; other files in --out stay). --resume
+refuses another dataset, --heldout, --num-episodes or training setting (only --train.steps,
+.device, .checkpoint-every and .image-every may change), and one run at a time holds --out.
 
 The model is a subcommand (slot, ae, moco) followed by its options, so an option of another
 model is refused rather than ignored. The last --heldout fraction of the episodes is held out
@@ -21,6 +23,9 @@ reconstructions and masks.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated
@@ -28,8 +33,9 @@ from typing import Annotated
 import numpy as np
 import tyro
 from _cli import StepBar, run_tool
+from _run_lock import run_lock
 
-from push_env.data import open_demos
+from push_env.data import DemoDataset, open_demos
 from slot_repr.autoencoder import AutoencoderConfig
 from slot_repr.checkpoint import plan_run
 from slot_repr.encoding import resize_frames
@@ -82,11 +88,22 @@ def main(args: Args):
     object_ids = np.array([layout[b] for b in ds.block_names])  # frames with >= 2 blocks count
     print(f"{name}: {len(train_frames)} training frames ({train_ds.num_episodes} "
           f"episodes), {len(eval_frames)} held-out, image {size}")
-    with StepBar(args.train.steps, f"train {name}") as progress:
+    data = {"path": str(args.data), "env_id": ds.env_id, "image_size": list(ds.image_size),
+            "episode_seeds": _digest(ds), "split": split.record()}
+    # Taken once the data is in, so a refused dataset leaves no --out behind; train() looks
+    # at the folder again under it. Under torchrun the ranks are one run: rank 0 holds it.
+    lock = run_lock(args.out, "train_repr") if int(os.environ.get("RANK", "0")) == 0 \
+        else contextlib.nullcontext()
+    with lock, StepBar(args.train.steps, f"train {name}") as progress:
         return train(model_config, args.train, args.out, train_frames, eval_frames,
                      segmentation, object_ids, resume=args.resume, overwrite=args.overwrite,
-                     progress=progress, data={"path": str(args.data), "env_id": ds.env_id,
-                                              "split": split.record()})
+                     progress=progress, data=data)
+
+
+def _digest(ds: DemoDataset) -> str:
+    """Which episodes the frames come from (their seeds), so a resume on another dataset of
+    the same size is refused; the path may change (a moved folder)."""
+    return hashlib.sha256(ds.episode_seeds.astype("<i8").tobytes()).hexdigest()[:16]
 
 
 if __name__ == "__main__":

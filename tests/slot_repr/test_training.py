@@ -1,4 +1,5 @@
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from slot_repr.metrics import best_overlap, fg_ari
 from slot_repr.moco import MoCoConfig
 from slot_repr.modules import to_model_input
 from slot_repr.slot_autoencoder import SlotAttentionConfig
-from slot_repr.training import TrainConfig, learning_rate_factor, train
+from slot_repr.training import SettingsChangedError, TrainConfig, learning_rate_factor, train
 
 SLOT = SlotAttentionConfig(image_size=(16, 32), num_slots=3, channels=16, slot_dim=16,
                            mlp_hidden=32, decoder_grid=(4, 8), decoder_channels=16)
@@ -143,3 +144,41 @@ def test_schedule_warms_up_then_decays():
     assert learning_rate_factor(0, config) == pytest.approx(0.1)
     assert learning_rate_factor(9, config) == pytest.approx(0.5 ** 0.09)
     assert learning_rate_factor(100, config) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize(("change", "named"), [
+    ({"lr": 2e-3}, "train.lr"), ({"seed": 1}, "train.seed"),
+    ({"batch_size": 4}, "train.batch_size"), ({"eval_frames": 8}, "train.eval_frames"),
+    ({"data": {"path": "d", "split": "other"}}, "data.split"),
+])
+def test_resume_refuses_other_settings_or_data(tmp_path, square_frames, change, named):
+    frames, _ = square_frames
+    data = {"path": "d", "split": "first"}
+    train(SLOT, _config(steps=2), tmp_path, frames[:32], frames[32:48], data=data)
+    data = change.pop("data", data)
+    with pytest.raises(SettingsChangedError, match=rf"other settings or data \({named}\)"):
+        train(SLOT, _config(steps=4, **change), tmp_path, frames[:32], frames[32:48],
+              resume=True, data=data)
+    assert [m["step"] for m in _metrics(tmp_path)] == [2]  # nothing was trained or removed
+
+
+def test_resume_may_change_the_steps_device_checkpoints_and_the_data_path(tmp_path,
+                                                                          square_frames):
+    frames, _ = square_frames
+    train(SLOT, _config(steps=2), tmp_path, frames[:32], frames[32:48],
+          data={"path": "here", "split": "s"})
+    train(SLOT, _config(steps=4, device="auto", checkpoint_every=1, image_every=2), tmp_path,
+          frames[:32], frames[32:48], resume=True, data={"path": "moved", "split": "s"})
+    assert [m["step"] for m in _metrics(tmp_path)] == [2, 4]
+
+
+def test_resume_skips_a_metrics_line_cut_by_a_kill(tmp_path, square_frames):
+    frames, _ = square_frames
+    train(SLOT, _config(steps=4), tmp_path, frames[:32], frames[32:48])
+    metrics = tmp_path / "metrics.jsonl"
+    lines = metrics.read_text().splitlines()
+    # killed while writing step 4's line, before its checkpoint
+    metrics.write_text(lines[0] + "\n" + lines[1][:15])
+    shutil.rmtree(tmp_path / "step_00000004")
+    train(SLOT, _config(steps=6), tmp_path, frames[:32], frames[32:48], resume=True)
+    assert [m["step"] for m in _metrics(tmp_path)] == [2, 4, 6]

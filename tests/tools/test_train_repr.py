@@ -45,3 +45,34 @@ def test_rerun_refuses_resume_continues_overwrite_starts_over(load_tool, tmp_pat
     ds = open_demos(data)
     assert saved["split"] == ds.split(test_fraction=0.5).record()
     assert saved["split"]["episodes"]["test"] == {"count": 1, "ranges": [[1, 2]]}
+
+
+def test_resume_refuses_another_dataset_or_split_and_a_second_run(load_tool, tmp_path):
+    from _run_lock import FolderInUseError, run_lock
+
+    from slot_repr.training import SettingsChangedError
+
+    tool = load_tool("train_repr")
+    first, other, out = tmp_path / "a", tmp_path / "b", tmp_path / "run"
+    for seed, data in ((0, first), (7, other)):  # the same size, other episodes
+        collect(CollectConfig(env="BlockPush1-v0", num_episodes=2, image_size=(16, 32),
+                              out=data, seed=seed))
+    slot = SlotAttentionConfig(image_size=(16, 32), num_slots=2, channels=4, slot_dim=4,
+                               mlp_hidden=4, decoder_grid=(4, 8), decoder_channels=4)
+
+    def run(data=first, heldout=0.5, resume=True):
+        config = TrainConfig(steps=2, batch_size=2, warmup_steps=0, checkpoint_every=1,
+                             eval_every=1, image_every=0, eval_frames=2, device="cpu")
+        tool.main(tool.Args(model=slot, data=data, out=out, heldout=heldout, train=config,
+                            resume=resume))
+
+    run(resume=False)
+    with pytest.raises(SettingsChangedError, match=r"data\.episode_seeds"):
+        run(data=other)
+    with pytest.raises(SettingsChangedError, match=r"data\.split"):
+        run(heldout=0.4)  # the same one episode held out, by another rule
+    with run_lock(out, "another train_repr"), pytest.raises(FolderInUseError,
+                                                            match="another train_repr"):
+        run()
+    run()  # the same data and settings resume
+    assert not (tmp_path / "a" / ".lock").exists()

@@ -12,7 +12,7 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import MISSING, asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +82,32 @@ class TrainConfig:
         if self.lr <= 0 or self.warmup_steps < 0 or not 0 < self.decay_rate <= 1:
             raise ValueError(f"bad schedule: lr={self.lr}, warmup_steps={self.warmup_steps}, "
                              f"decay_rate={self.decay_rate}")
+
+
+class SettingsChangedError(ValueError):
+    """A resume asked with settings or data other than the run's: its checkpoints and its
+    recorded held-out split would describe another run."""
+
+
+# Train settings a resumed run may change: they do not alter the weights (steps may grow).
+# The evaluations draw from the augmentation generator (MoCo's views), so eval_* are not free.
+_RESUME_FREE = {"steps", "device", "checkpoint_every", "image_every"}
+# What a data record may differ in: where the dataset lies, not which frames it holds.
+_DATA_FREE = {"path"}
+
+
+def _changed_settings(saved: dict[str, Any], config: TrainConfig,
+                      data: dict[str, Any] | None) -> list[str]:
+    """The settings and data facts of this run that differ from those of checkpoint
+    ``saved``. Fields added since it was written read as their defaults; data facts it does
+    not record are not compared, so older runs stay resumable."""
+    defaults = {f.name: f.default for f in fields(TrainConfig) if f.default is not MISSING}
+    old = {**_jsonable(defaults), **saved.get("train", {})}
+    changed = [f"train.{k}" for k, v in _jsonable(asdict(config)).items()
+               if k not in _RESUME_FREE and old.get(k) != v]
+    old_data, new_data = saved.get("data") or {}, _jsonable(data or {})
+    return changed + [f"data.{k}" for k in sorted(old_data.keys() & new_data.keys())
+                      if k not in _DATA_FREE and old_data[k] != new_data[k]]
 
 
 def learning_rate_factor(step: int, config: TrainConfig) -> float:
@@ -160,6 +186,12 @@ def train(model_config: EncoderSettings, config: TrainConfig, out: str | Path,
                 or config_to_dict(model.config) != config_to_dict(model_config)):
             raise CheckpointError(f"{out} holds a {saved['model']} model with another config: "
                                   "resume with the same model settings or choose another out")
+        changed = _changed_settings(saved, config, data)
+        if changed:
+            raise SettingsChangedError(
+                f"{out} was trained with other settings or data ({', '.join(changed)}): "
+                "resume with the same ones, pass --overwrite to start over, or choose another "
+                "out")
         start_step = int(saved["step"])
     else:
         model = build(model_config)
@@ -323,9 +355,19 @@ def _log(out: Path, writer, step: int, record: dict[str, float]) -> None:
 
 
 def _truncate_metrics(path: Path, step: int) -> None:
-    """Drop metrics logged after the checkpoint being resumed (they will be redone)."""
+    """Drop metrics logged after the checkpoint being resumed (they will be redone), and a
+    line a kill cut short."""
     if not path.exists():
         return
     lines = [line for line in path.read_text().splitlines()
-             if line.strip() and json.loads(line)["step"] <= step]
+             if (logged := _line_step(line)) is not None and logged <= step]
     path.write_text("".join(line + "\n" for line in lines))
+
+
+def _line_step(line: str) -> int | None:
+    """The step of a metrics line; None for a line that is not a whole record."""
+    try:
+        record = json.loads(line)
+    except json.JSONDecodeError:
+        return None
+    return record.get("step") if isinstance(record, dict) else None
