@@ -6,6 +6,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
 import torch
 
 from ibc_policy import load_run_policy
@@ -35,6 +36,7 @@ def _torchrun(tmp_path, out, resume=False):
                    capture_output=True)
 
 
+@pytest.mark.slow
 def test_two_gloo_processes_train_one_policy(tmp_path):
     out = tmp_path / "run"
     _torchrun(tmp_path, out)

@@ -5,6 +5,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 from slot_repr.checkpoint import load_model
 
 SCRIPT = textwrap.dedent("""
@@ -25,6 +27,7 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_two_gloo_processes_train_in_lockstep(tmp_path):
     script = tmp_path / "ddp_train.py"
     out = tmp_path / "run"

@@ -77,6 +77,7 @@ def test_frozen_encoding_leaves_the_callers_model_alone():
     assert encoding.encoder is not model and not encoding.encoder.training
 
 
+@pytest.mark.slow
 def test_inference_does_not_import_training():
     code = ("import sys, slot_repr.encoding, slot_repr.wrappers, slot_repr.probe_inputs; "
             "print('slot_repr.training' in sys.modules)")

@@ -75,6 +75,7 @@ def test_the_learned_head_draws_edges_finer_than_a_decoded_cell():
     assert errors[True] < 0.3 * errors[False], errors
 
 
+@pytest.mark.slow
 def test_a_subtracting_model_with_the_learned_head_learns_sprites_on_a_textured_board(tmp_path):
     """Sprites pasted on a fixed random texture: the held-out loss falls and the checkpoint
     (with its median frame) reloads to the same reconstruction."""

@@ -60,6 +60,7 @@ def test_bad_configs_are_refused():
         sprite_mask("star", 8)
 
 
+@pytest.mark.slow
 def test_slot_attention_separates_two_sprites_far_better_than_fixed_regions(tmp_path):
     """The known-answer check in small: the paper's model (learned fixed slots), shrunk to
     16x16 frames of two sprites, K=3, after 400 steps of 32 frames."""

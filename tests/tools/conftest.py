@@ -1,5 +1,7 @@
 import importlib.util
+import runpy
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -21,3 +23,32 @@ def load_tool():
         return module
 
     return load
+
+
+@dataclass
+class ToolResult:
+    """What a tool run in-process ended with, as a subprocess's would read."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture
+def run_cli(capsys, monkeypatch):
+    """Run ``tools/NAME.py ARGS...`` in this process, as ``python`` runs it (``__main__``),
+    without the few seconds a new interpreter takes to import torch."""
+
+    def run(tool: str, *args) -> ToolResult:
+        script = TOOLS / f"{tool}.py"
+        monkeypatch.setattr(sys, "argv", [str(script), *map(str, args)])
+        capsys.readouterr()  # what the test printed before is not the tool's
+        code = 0
+        try:
+            runpy.run_path(str(script), run_name="__main__")
+        except SystemExit as done:
+            code = done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
+        out, err = capsys.readouterr()
+        return ToolResult(code, out, err)
+
+    return run

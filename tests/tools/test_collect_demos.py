@@ -18,9 +18,10 @@ TOOL = Path(__file__).resolve().parents[2] / "tools" / "collect_demos.py"
 ARGS = ("--env", "BlockPush1-v0", "--image-size", "32", "64")
 
 
-def _run(*args, **kwargs):
-    return subprocess.run([sys.executable, str(TOOL), *ARGS, *map(str, args)],
-                          capture_output=True, text=True, timeout=120, **kwargs)
+@pytest.fixture
+def collect_cli(run_cli):
+    """collect_demos in-process, on a tiny BlockPush1."""
+    return lambda *args: run_cli("collect_demos", *ARGS, *args)
 
 
 def error_line(stderr: str) -> str:
@@ -43,27 +44,27 @@ def collected(tmp_path_factory):
     (("--seed", "-1"), "seed must be >= 0, got -1"),
     (("--noise-std", "nan"), "noise_std must be finite and >= 0, got nan"),
 ])
-def test_bad_settings_are_one_line_and_leave_no_folder(tmp_path, args, named):
+def test_bad_settings_are_one_line_and_leave_no_folder(collect_cli, tmp_path, args, named):
     out = tmp_path / "never"
-    result = _run("--out", out, *args)
+    result = collect_cli("--out", out, *args)
     assert result.returncode == 2
     assert named in error_line(result.stderr)
     assert not out.exists()
 
 
-def test_unknown_env_is_refused_by_the_parser_with_the_choices(tmp_path):
+def test_unknown_env_is_refused_by_the_parser_with_the_choices(collect_cli, tmp_path):
     """--env is a choice (EnvId): tyro refuses it with its usage box, before any work."""
     out = tmp_path / "never"
-    result = _run("--out", out, "--env", "BlockPush3-v0")
+    result = collect_cli("--out", out, "--env", "BlockPush3-v0")
     assert result.returncode == 2
     assert "BlockPush3-v0" in result.stderr and "BlockPush8-v0" in result.stderr
     assert "Traceback" not in result.stderr and not out.exists()
 
 
-def test_out_that_is_a_file(tmp_path):
+def test_out_that_is_a_file(collect_cli, tmp_path):
     out = tmp_path / "notes.txt"
     out.write_text("mine")
-    result = _run("--out", out, "--num-episodes", "1")
+    result = collect_cli("--out", out, "--num-episodes", "1")
     assert result.returncode == 2
     assert "is a file, not a dataset folder" in error_line(result.stderr)
     assert out.read_text() == "mine"
@@ -73,26 +74,27 @@ def test_out_that_is_a_file(tmp_path):
     (("--seed", "3", "--num-episodes", "2"), "seed=0 (now 3)"),
     (("--num-episodes", "1"), "holds 2 episodes, more than the 1 asked for"),
 ])
-def test_a_collection_that_does_not_match_is_refused(tmp_path, collected, args, named):
+def test_a_collection_that_does_not_match_is_refused(collect_cli, tmp_path, collected, args, named):
     out = tmp_path / "copy"
     shutil.copytree(collected, out)
-    result = _run("--out", out, *args)
+    result = collect_cli("--out", out, *args)
     assert result.returncode == 2
     assert named in error_line(result.stderr)
 
 
-def test_the_same_command_repairs_and_says_so(tmp_path, collected):
+def test_the_same_command_repairs_and_says_so(collect_cli, tmp_path, collected):
     out = tmp_path / "copy"
     shutil.copytree(collected, out)
     part = out / "data" / "1" / "part-0.arrow"
     part.write_bytes(part.read_bytes()[:100])
-    result = _run("--out", out, "--num-episodes", "2")
+    result = collect_cli("--out", out, "--num-episodes", "2")
     assert result.returncode == 0, result.stderr
     assert "2 episodes (0 new" in result.stdout
     assert "1 damaged or missing collected again" in result.stdout
     assert part.read_bytes() == (collected / "data" / "1" / "part-0.arrow").read_bytes()
 
 
+@pytest.mark.slow
 def test_ctrl_c_exits_130_in_one_line_and_the_same_command_resumes(tmp_path):
     """Ctrl-C in a terminal signals the whole process group, workers included."""
     out = tmp_path / "interrupted"

@@ -173,6 +173,7 @@ def _write_many(out, rep, n):
                                 "source": {}, "encoder": None, "pck": {"mean": float(i)}})
 
 
+@pytest.mark.slow
 def test_concurrent_processes_writing_other_representations_keep_both(tmp_path):
     ctx = mp.get_context("spawn")
     workers = [ctx.Process(target=_write_many, args=(tmp_path, rep, 30)) for rep in ("a", "b")]

@@ -56,6 +56,7 @@ def _eval(policy, out, episodes=2, check=True):
                 check=check)
 
 
+@pytest.mark.slow
 def test_a_slot_policy_trains_and_evaluates_from_its_folder_alone(demos, encoder, tmp_path):
     out = tmp_path / "slot"
     _run("train_policy", "--data", demos, "--representation", "slot", "--encoder", encoder,

@@ -10,10 +10,10 @@ from _run_lock import LOCK_FILE, FolderInUseError, run_lock
 
 
 def test_a_second_holder_is_refused_with_the_first_ones_name(tmp_path):
-    with run_lock(tmp_path / "run", "train_policy"):
-        with pytest.raises(FolderInUseError, match=r"in use by train_policy \(pid \d+\)"):
-            with run_lock(tmp_path / "run", "eval_policy"):
-                pass
+    with (run_lock(tmp_path / "run", "train_policy"),
+          pytest.raises(FolderInUseError, match=r"in use by train_policy \(pid \d+\)"),
+          run_lock(tmp_path / "run", "eval_policy")):
+        pass
     with run_lock(tmp_path / "run", "eval_policy"):  # free again once the first one ends
         pass
 
