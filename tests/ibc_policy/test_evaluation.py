@@ -62,7 +62,7 @@ def test_the_perfect_policy_succeeds_exactly_where_it_can(num_envs):
 
 def test_a_random_policy_is_scored_by_the_same_loop():
     space = spaces.Box(-1, 1, (1,), np.float32)
-    results = evaluate(RandomPolicy(space, seed=0), _envs(2), list(range(0, 40, 2)))
+    results = evaluate(RandomPolicy(space, seed=0), _envs(2), list(range(0, 200, 2)))
     rate = summarise(results)["success_rate"]
     assert 0 < rate < 1  # a random walk sometimes reaches 3 in 10 steps, not always
 
@@ -100,3 +100,49 @@ def test_across_seeds_gives_the_mean_the_sample_std_and_the_pooled_interval():
     assert across_seeds(runs[:1])["std"] == 0.0
     with pytest.raises(ValueError, match="at least one"):
         across_seeds([])
+
+
+class Walk(gym.Env):
+    """A walk in the plane read by a state policy: success once x reaches 0.3 (three net
+    steps of the 0.1 action box), so every sampled action changes an episode's length."""
+
+    def __init__(self):
+        self.observation_space = spaces.Dict({
+            "state": spaces.Box(-9, 9, (4,), np.float32), "target": spaces.Discrete(2)})
+        self.action_space = spaces.Box(-0.1, 0.1, (2,), np.float32)
+
+    def _obs(self):
+        return {"state": np.array([*self.xy, *self.goal], np.float32), "target": self.target}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.xy, self.t = np.zeros(2), 0
+        self.goal, self.target = self.np_random.uniform(-1, 1, 2), int(self.np_random.integers(2))
+        return self._obs(), {}
+
+    def step(self, action):
+        self.xy = self.xy + np.clip(action, -0.1, 0.1)
+        self.t += 1
+        success = bool(self.xy[0] >= 0.3 - 1e-6)
+        return self._obs(), float(success), success, self.t >= 15, {"is_success": success}
+
+
+def test_a_stochastic_policys_episodes_depend_on_their_seeds_alone():
+    from policy_cases import state_config
+
+    from ibc_policy import SamplerConfig, make_policy
+
+    # best of 4 uniform candidates: the sampler, not the (untrained) network, picks actions
+    policy = make_policy(state_config(), SamplerConfig(samples=4, iterations=1))
+    seeds = list(range(100, 112))
+
+    def run(num_envs, episodes):
+        envs = SyncVectorEnv([Walk] * num_envs, autoreset_mode=AutoresetMode.DISABLED)
+        return [(r.seed, r.success, r.length) for r in evaluate(policy, envs, episodes)]
+
+    one = run(1, seeds)
+    assert len({length for _, _, length in one}) > 2  # the draws matter
+    assert run(2, seeds) == one and run(3, seeds) == one
+    assert run(2, seeds[5:]) == one[5:]  # a resumed evaluation runs the rest as the whole did
+    action, _ = policy.predict(Walk().reset(seed=0)[0])  # the policy's own generator again
+    assert action.shape == (2,)

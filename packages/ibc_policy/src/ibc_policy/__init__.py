@@ -27,12 +27,19 @@ from ibc_policy.policy import (
     load_policy,
     make_policy,
 )
-from ibc_policy.training import RunExistsError, load_run_policy, train
+from ibc_policy.training import (
+    RunExistsError,
+    SettingsChangedError,
+    load_run_policy,
+    run_weights,
+    train,
+)
 
 __version__ = "0.1.0"
 __all__ = [
     "BasePolicy", "IBCPolicy", "ImageInput", "MSEPolicy", "ObservationActionPolicy",
     "PolicyConfig", "PolicyData", "PolicyFileError", "RandomPolicy", "RunExistsError",
-    "SamplerConfig", "TrainConfig", "__version__", "across_seeds", "evaluate", "load_policy",
-    "load_run_policy", "make_policy", "make_vector_env", "summarise", "train", "wilson_interval",
+    "SamplerConfig", "SettingsChangedError", "TrainConfig", "__version__", "across_seeds",
+    "evaluate", "load_policy", "load_run_policy", "make_policy", "make_vector_env",
+    "run_weights", "summarise", "train", "wilson_interval",
 ]

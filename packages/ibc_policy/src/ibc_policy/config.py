@@ -13,6 +13,12 @@ ImageLayout = Literal["hwc", "chw", "ids"]
 """How an image key arrives: hwc [H, W, C] (the env's rgb), chw [C, H, W]
 (maps added by wrappers), ids an [H, W] integer map the policy one-hot encodes."""
 PolicyKind = Literal["ibc", "mse"]
+MAX_IMAGE_SIDE = 2048
+"""The largest image (or feature map) side a policy reads: beyond it a batch of histories
+would not fit in memory; a larger value is a typo or a crafted file."""
+MAX_DEPTH = 64
+"""The most history frames, head blocks or state layers (the network's size is checked too,
+by ``ibc_policy.networks.check_network_size``)."""
 
 
 def _check_choice(name: str, value: Any, choices: tuple) -> None:
@@ -111,6 +117,13 @@ class PolicyConfig:
                         "state_width", "state_layers")
         if self.head_blocks < 0:
             raise ValueError(f"head_blocks must be >= 0, got {self.head_blocks}")
+        for name in ("history", "head_blocks", "state_layers"):
+            if getattr(self, name) > MAX_DEPTH:
+                raise ValueError(f"{name} must be at most {MAX_DEPTH}, got "
+                                 f"{getattr(self, name)}")
+        if self.image_size is not None and max(self.image_size, default=0) > MAX_IMAGE_SIDE:
+            raise ValueError(f"image_size sides must be at most {MAX_IMAGE_SIDE} pixels, got "
+                             f"{self.image_size}")
         if not self.images and self.state_key is None:
             raise ValueError("a policy needs images or a state_key to read")
         if self.images and (self.image_size is None or len(self.image_size) != 2

@@ -3,12 +3,16 @@
 Any object with the stable-baselines3 ``predict`` runs through :func:`evaluate`: the policies
 of this package and :class:`ObservationActionPolicy`, which replays an action the env puts in
 its observation (the scripted oracle computed in the env's process), so the oracle is scored
-by exactly the same loop as a learned policy.
+by exactly the same loop as a learned policy. A predictor with ``seed_envs(seeds)`` has
+each env's randomness reseeded by its episode's seed at every reset, so an episode's result
+depends on its seed alone, not on the number of envs or on the episodes run before it.
 """
 
 from __future__ import annotations
 
 import math
+import signal
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -41,11 +45,25 @@ class RandomPolicy:
 
     def __init__(self, space: gym.spaces.Box, seed: int = 0):
         self.space, self.rng = space, np.random.default_rng(seed)
+        self.env_rngs: list[np.random.Generator] | None = None
+
+    def seed_envs(self, seeds: Sequence[int | None] | None) -> None:
+        """A generator per env of a batch, env ``i``'s reseeded by ``seeds[i]`` (None: kept);
+        ``seeds=None`` goes back to the one generator."""
+        if seeds is None or self.env_rngs is None or len(self.env_rngs) != len(seeds):
+            self.env_rngs = None if seeds is None else [np.random.default_rng(0) for _ in seeds]
+        for i, seed in enumerate(seeds or ()):
+            if seed is not None:
+                self.env_rngs[i] = np.random.default_rng(seed)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         batch = np.shape(observation["target"])
-        size = (*batch, *self.space.shape)
-        return self.rng.uniform(self.space.low, self.space.high, size).astype(np.float32), state
+        low, high = self.space.low, self.space.high
+        if self.env_rngs is None or batch != (len(self.env_rngs),):
+            action = self.rng.uniform(low, high, (*batch, *self.space.shape))
+        else:
+            action = np.stack([r.uniform(low, high, self.space.shape) for r in self.env_rngs])
+        return action.astype(np.float32), state
 
 
 @dataclass
@@ -95,10 +113,20 @@ def across_seeds(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 def make_vector_env(env_fns: Sequence[Callable[[], gym.Env]]) -> gym.vector.VectorEnv:
-    """Worker processes for several envs, this process for one; episodes end, not restart."""
+    """Worker processes for several envs, this process for one; episodes end, not restart.
+
+    The workers ignore SIGINT (spawned processes keep an ignored signal ignored): Ctrl-C
+    reaches the whole process group, and this process, which closes them, reports it once.
+    """
     if len(env_fns) == 1:
         return SyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.DISABLED)
-    return AsyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.DISABLED, context="spawn")
+    if threading.current_thread() is not threading.main_thread():  # signals: main thread only
+        return AsyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.DISABLED, context="spawn")
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return AsyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.DISABLED, context="spawn")
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def evaluate(policy: Predictor, envs: gym.vector.VectorEnv, seeds: Sequence[int],
@@ -117,6 +145,18 @@ def evaluate(policy: Predictor, envs: gym.vector.VectorEnv, seeds: Sequence[int]
     """
     if envs.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP) != AutoresetMode.DISABLED:
         raise ValueError("evaluate needs a vector env with autoreset_mode=DISABLED")
+    seed_envs = getattr(policy, "seed_envs", None)
+    try:
+        return _rollouts(policy, envs, seeds, record, on_episode, seed_envs)
+    finally:
+        if seed_envs is not None:
+            seed_envs(None)  # the policy's own generator again, for its other users
+
+
+def _rollouts(policy: Predictor, envs: gym.vector.VectorEnv, seeds: Sequence[int], record: int,
+              on_episode: Callable[[EpisodeResult], None] | None,
+              seed_envs: Callable[[list[int | None]], None] | None) -> list[EpisodeResult]:
+    """:func:`evaluate`'s loop; ``seed_envs`` reseeds each env's randomness at its reset."""
     w = envs.num_envs
     queue = list(enumerate(seeds))
     slot: list[tuple[int, int] | None] = [None] * w
@@ -132,8 +172,10 @@ def evaluate(policy: Predictor, envs: gym.vector.VectorEnv, seeds: Sequence[int]
             for i in np.flatnonzero(restart):
                 slot[i] = queue.pop(0) if queue else None
                 lengths[i], frames[i] = 0, []
-            new, _ = envs.reset(seed=[slot[i][1] if restart[i] and slot[i] else None
-                                      for i in range(w)], options={"reset_mask": restart})
+            reset_seeds = [slot[i][1] if restart[i] and slot[i] else None for i in range(w)]
+            if seed_envs is not None:
+                seed_envs(reset_seeds)
+            new, _ = envs.reset(seed=reset_seeds, options={"reset_mask": restart})
             obs = new if obs is None else _merge(obs, new, restart)
         for i in range(w):
             if slot[i] is not None and slot[i][0] < record:

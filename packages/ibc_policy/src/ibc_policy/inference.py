@@ -1,32 +1,59 @@
 """Inference of an implicit policy: derivative-free optimisation and Langevin MCMC.
 
 Both take a :data:`~ibc_policy.losses.ScoreFn` over normalised actions, the box to search
-(``low``/``high`` ``[A]``) and an explicit ``torch.Generator``; they never touch global RNG
-state, so a seeded generator makes an action reproducible.
+(``low``/``high`` ``[A]``) and an explicit ``torch.Generator`` (or one per batch row); they
+never touch global RNG state, so a seeded generator makes an action reproducible.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable, Sequence
 
 import torch
 
 from ibc_policy.config import SamplerConfig
 from ibc_policy.losses import ScoreFn
 
+Generators = torch.Generator | Sequence[torch.Generator]
+"""One generator for the whole batch, or one per row: each row's draws then come from its own
+generator alone (an evaluation episode's actions depend on its seed, not on the envs beside
+it in the batch)."""
+
+
+def _draw(fn: Callable[..., torch.Tensor], shape: tuple[int, ...], generator: Generators,
+          device: torch.device) -> torch.Tensor:
+    """``fn(shape)`` (torch.rand, torch.randn) from ``generator``, or row by row from each
+    row's generator, on ``device``."""
+    if isinstance(generator, torch.Generator):
+        return fn(shape, generator=generator, device=generator.device).to(device)
+    if len(generator) != shape[0]:
+        raise ValueError(f"{len(generator)} generators for a batch of {shape[0]} rows")
+    return torch.stack([fn(shape[1:], generator=g, device=g.device).to(device)
+                        for g in generator])
+
+
+def _multinomial(probs: torch.Tensor, n: int, generator: Generators) -> torch.Tensor:
+    """``n`` indices per row of ``probs [B, M]``, drawn with replacement."""
+    if isinstance(generator, torch.Generator):
+        return torch.multinomial(probs.to(generator.device), n, replacement=True,
+                                 generator=generator).to(probs.device)
+    return torch.stack([torch.multinomial(p.to(g.device), n, replacement=True, generator=g)
+                        .to(probs.device) for p, g in zip(probs, generator, strict=True)])
+
 
 def uniform(batch: int, n: int, low: torch.Tensor, high: torch.Tensor,
-            generator: torch.Generator) -> torch.Tensor:
+            generator: Generators) -> torch.Tensor:
     """``[batch, n, A]`` uniform samples in the box, on ``low``'s device."""
-    u = torch.rand(batch, n, len(low), generator=generator, device=generator.device)
-    return low + u.to(low.device) * (high - low)
+    return low + _draw(torch.rand, (batch, n, len(low)), generator, low.device) * (high - low)
 
 
-def _normal(like: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-    return torch.randn(like.shape, generator=generator, device=generator.device).to(like.device)
+def _normal(like: torch.Tensor, generator: Generators) -> torch.Tensor:
+    return _draw(torch.randn, tuple(like.shape), generator, like.device)
 
 
 @torch.no_grad()
 def dfo(score: ScoreFn, batch: int, low: torch.Tensor, high: torch.Tensor,
-        config: SamplerConfig, generator: torch.Generator) -> torch.Tensor:
+        config: SamplerConfig, generator: Generators) -> torch.Tensor:
     """IBC's derivative-free optimiser: the best of ``config.samples`` candidates, ``[B, A]``.
 
     ``config.iterations`` rounds each score the candidates; between rounds they are resampled
@@ -43,8 +70,7 @@ def dfo(score: ScoreFn, batch: int, low: torch.Tensor, high: torch.Tensor,
         if i == config.iterations - 1:
             break
         probs = torch.softmax(logits, dim=-1)
-        idx = torch.multinomial(probs.to(generator.device), config.samples, replacement=True,
-                                generator=generator).to(low.device)
+        idx = _multinomial(probs, config.samples, generator)
         samples = samples[rows, idx]
         samples = torch.clamp(samples + noise * _normal(samples, generator), low, high)
         noise *= config.noise_shrink
@@ -59,7 +85,7 @@ def langevin_step_sizes(config: SamplerConfig) -> list[float]:
 
 
 def langevin(score: ScoreFn, actions: torch.Tensor, low: torch.Tensor, high: torch.Tensor,
-             config: SamplerConfig, generator: torch.Generator) -> torch.Tensor:
+             config: SamplerConfig, generator: Generators) -> torch.Tensor:
     """Langevin MCMC on ``actions [B, N, A]``: ascend the logit with noise, stay in the box.
 
     ``a <- clip(a + s * (0.5 * dlogit/da + noise * eps))`` with each step's move clipped to a
@@ -77,7 +103,7 @@ def langevin(score: ScoreFn, actions: torch.Tensor, low: torch.Tensor, high: tor
 
 
 def sample(score: ScoreFn, batch: int, low: torch.Tensor, high: torch.Tensor,
-           config: SamplerConfig, generator: torch.Generator) -> torch.Tensor:
+           config: SamplerConfig, generator: Generators) -> torch.Tensor:
     """The action ``[B, A]`` the configured method picks."""
     if config.method == "dfo":
         return dfo(score, batch, low, high, config, generator)

@@ -11,6 +11,11 @@ from torch import nn
 
 from ibc_policy.config import PolicyConfig
 
+MAX_PARAMETERS = 2 ** 30
+"""The most parameters a policy's networks may have (4 GiB of float32 weights, far above any
+setting of this project): more is a typo or a crafted file, refused before anything is
+allocated."""
+
 
 class ConvMaxpool(nn.Module):
     """[conv 3x3, ReLU, maxpool 2] per entry of ``channels``, then a global average pool.
@@ -203,3 +208,17 @@ class PolicyNetwork(nn.Module):
         head = EnergyHead if config.kind == "ibc" else RegressionHead
         self.head = head(self.encoder.out_dim, config.action_dim, config.head_width,
                          config.head_blocks)
+
+
+def check_network_size(config: PolicyConfig) -> None:
+    """Refuse a config whose networks would exceed :data:`MAX_PARAMETERS` (counted on the
+    meta device: nothing is allocated)."""
+    with torch.device("meta"):
+        count = sum(p.numel() for p in PolicyNetwork(config).parameters())
+    if count > MAX_PARAMETERS:
+        raise ValueError(
+            f"the policy's networks would have {count:.3g} parameters, more than the limit of "
+            f"{MAX_PARAMETERS:.3g}: head_width={config.head_width}, "
+            f"head_blocks={config.head_blocks}, state_width={config.state_width}, "
+            f"state_dim={config.state_dim}, encoder_channels={list(config.encoder_channels)}, "
+            f"image channels={config.input_channels}, num_targets={config.num_targets}")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -31,9 +32,10 @@ from ibc_policy.config import (
     PolicyConfig,
     SamplerConfig,
 )
-from ibc_policy.inference import sample
+from ibc_policy.files import replace_folder, saved_folder
+from ibc_policy.inference import Generators, sample
 from ibc_policy.inputs import Inputs, Normalizer, as_tensors, stack_inputs
-from ibc_policy.networks import PolicyNetwork
+from ibc_policy.networks import PolicyNetwork, check_network_size
 
 History = dict[str, np.ndarray]
 """The frames a policy keeps between calls: ``{key: [B, T, ...]}``."""
@@ -65,14 +67,41 @@ class BasePolicy(nn.Module):
         self.normalizer = Normalizer(config)
         self.generator = torch.Generator()
         self.generator.manual_seed(0)
+        self.env_generators: list[torch.Generator] | None = None
 
     @property
     def device(self) -> torch.device:
         return self.normalizer.sample_low.device
 
     def seed(self, seed: int) -> None:
-        """Reseed the sampler's generator (predict is then reproducible)."""
+        """Reseed the sampler's generator (predict is then reproducible); drops the
+        generators of :meth:`seed_envs`."""
         self.generator.manual_seed(seed)
+        self.env_generators = None
+
+    def seed_envs(self, seeds: Sequence[int | None] | None) -> None:
+        """Give each env of a batch a sampler generator of its own, env ``i``'s reseeded by
+        ``seeds[i]`` (None keeps it): an env's actions then depend on its own seed alone,
+        not on how many envs share the batch or what ran before (an evaluation episode
+        seeded by its reset seed). Batches must then hold ``len(seeds)`` observations;
+        ``seeds=None`` goes back to the one generator of :meth:`seed`."""
+        if seeds is None:
+            self.env_generators = None
+            return
+        if self.env_generators is None or len(self.env_generators) != len(seeds):
+            self.env_generators = [torch.Generator() for _ in seeds]
+        for generator, seed in zip(self.env_generators, seeds, strict=True):
+            if seed is not None:
+                generator.manual_seed(int(seed))
+
+    def generators(self, batch: int) -> Generators:
+        """The sampler's generator(s) for a batch of ``batch`` observations."""
+        if self.env_generators is None:
+            return self.generator
+        if len(self.env_generators) != batch:
+            raise ValueError(f"seed_envs seeded {len(self.env_generators)} envs, the batch "
+                             f"holds {batch} observations")
+        return self.env_generators
 
     def embed(self, x: Inputs) -> torch.Tensor:
         """Observation embeddings ``[B, E]`` of unnormalised inputs."""
@@ -151,7 +180,7 @@ class IBCPolicy(BasePolicy):
             emb = self.embed(x)
             n = self.normalizer
             best = sample(self.score(emb), len(emb), n.sample_low, n.sample_high, self.sampler,
-                          self.generator)
+                          self.generators(len(emb)))
         return n.action(best.float())
 
 
@@ -168,7 +197,8 @@ POLICIES: dict[str, type[BasePolicy]] = {"ibc": IBCPolicy, "mse": MSEPolicy}
 
 
 def make_policy(config: PolicyConfig, sampler: SamplerConfig | None = None) -> BasePolicy:
-    """A new (untrained) policy of ``config.kind``."""
+    """A new (untrained) policy of ``config.kind`` (refused past the size limit)."""
+    check_network_size(config)
     return POLICIES[config.kind](config, sampler)
 
 
@@ -176,13 +206,17 @@ def load_policy(path: str | Path, device: str = "cpu",
                 sampler: SamplerConfig | None = None) -> BasePolicy:
     """Load a policy folder written by :meth:`BasePolicy.save`; ``sampler`` overrides the
     saved sampler settings (e.g. Langevin instead of DFO)."""
-    path = Path(path)
+    path = saved_folder(path) or Path(path)
     config_path, weights_path = path / CONFIG_FILE, path / WEIGHTS_FILE
     if not config_path.is_file() or not weights_path.is_file():
         raise PolicyFileError(f"{path} is not a saved policy: it needs {CONFIG_FILE} and "
                               f"{WEIGHTS_FILE}")
     try:
-        meta = _upgrade(json.loads(config_path.read_text()))
+        meta = json.loads(config_path.read_text())
+        if not isinstance(meta, dict):
+            raise PolicyFileError(f"{config_path} holds a JSON {type(meta).__name__}, not a "
+                                  f"policy config")
+        meta = _upgrade(meta)
         if meta.get("format_version") != FORMAT_VERSION:
             raise PolicyFileError(f"{config_path} has format version "
                                   f"{meta.get('format_version')!r}; this code reads "
@@ -191,18 +225,35 @@ def load_policy(path: str | Path, device: str = "cpu",
         policy = make_policy(config, sampler or SamplerConfig(**meta["sampler"]))
     except PolicyFileError:
         raise
-    except (ValueError, KeyError, TypeError) as err:
+    except (ValueError, KeyError, TypeError, AttributeError) as err:
         raise PolicyFileError(f"{config_path} is not a policy config: {err}") from err
     try:
         weights = load_file(str(weights_path))
     except (SafetensorError, OSError) as err:
         raise PolicyFileError(f"{weights_path} is damaged or not safetensors: {err}") from err
-    try:
-        policy.load_state_dict(weights, strict=True)
-    except RuntimeError as err:
-        raise PolicyFileError(f"{weights_path} does not match {config_path}: {err}") from err
+    mismatch = _mismatch(policy.state_dict(), weights)
+    if mismatch:
+        raise PolicyFileError(f"{weights_path} does not match the networks {config_path} "
+                              f"describes: {mismatch}")
+    policy.load_state_dict(weights, strict=True)
     return policy.to(pick_device(device))
 
+
+def _mismatch(expected: dict[str, torch.Tensor], weights: dict[str, torch.Tensor],
+              shown: int = 3) -> str:
+    """The first keys that are missing, unexpected or of another shape, in one line ('' when
+    the weights fit)."""
+    def names(keys: list[str]) -> str:
+        more = f" and {len(keys) - shown} more" if len(keys) > shown else ""
+        return ", ".join(keys[:shown]) + more
+
+    missing = [k for k in expected if k not in weights]
+    unexpected = [k for k in weights if k not in expected]
+    shapes = [f"{k} {list(weights[k].shape)} (needs {list(expected[k].shape)})"
+              for k in expected if k in weights and weights[k].shape != expected[k].shape]
+    parts = [f"{what} {names(keys)}" for what, keys in
+             (("missing", missing), ("unexpected", unexpected), ("shape of", shapes)) if keys]
+    return "; ".join(parts)
 
 def _upgrade(meta: dict) -> dict:
     """A version-1 policy.json read as version 2 (the same sampler, counted the new way)."""
@@ -234,15 +285,3 @@ def _update_history(obs: dict[str, np.ndarray], state: History | None,
         history[key] = rolled
     return history
 
-
-def replace_folder(tmp: Path, path: Path) -> None:
-    """Make the finished folder ``tmp`` durable and put it at ``path`` in place of what was
-    there (a crash leaves the old folder or the new one, never a mix)."""
-    for p in tmp.iterdir():
-        with open(p, "rb") as f:
-            os.fsync(f.fileno())
-    old = path.with_name(f".{path.name}.{os.getpid()}.old")
-    if path.exists():
-        os.rename(path, old)
-    os.rename(tmp, path)
-    shutil.rmtree(old, ignore_errors=True)

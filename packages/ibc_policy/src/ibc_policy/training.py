@@ -2,10 +2,10 @@
 
 A run folder holds ``run.json`` (the settings), ``metrics.jsonl`` (one line per logged step or
 evaluation), ``checkpoint/`` (the policy plus optimizer and generator state, replaced
-atomically), ``best/`` (the policy with the best evaluation success so far) and, at the end,
-``final/``. ``resume=True`` continues from ``checkpoint/`` and gives the same weights as an
-uninterrupted run. Under ``torchrun`` each process trains on its own batches (DDP) and only
-rank 0 writes.
+crash-safely), ``best/`` (only when the run evaluates: the policy with the best evaluation
+success so far) and, at the end, ``final/``. ``resume=True`` continues from ``checkpoint/``
+(or the copy a crash while replacing it left) and gives the same weights as an uninterrupted
+run. Under ``torchrun`` each process trains on its own batches (DDP) and only rank 0 writes.
 """
 
 from __future__ import annotations
@@ -29,10 +29,11 @@ from safetensors.torch import load_file, save_file
 from ibc_policy.augment import random_shift
 from ibc_policy.config import PolicyConfig, SamplerConfig, TrainConfig
 from ibc_policy.data import PolicyData
+from ibc_policy.files import read_json_object, recover_folder, replace_folder, saved_folder
 from ibc_policy.inference import langevin, uniform
 from ibc_policy.inputs import stack_inputs
 from ibc_policy.losses import gradient_penalty, info_nce
-from ibc_policy.policy import BasePolicy, load_policy, make_policy, pick_device, replace_folder
+from ibc_policy.policy import BasePolicy, load_policy, make_policy, pick_device
 
 logger = logging.getLogger(__name__)
 
@@ -50,6 +51,20 @@ Evaluate = Callable[[BasePolicy], dict[str, Any]]
 
 class RunExistsError(ValueError):
     """The output folder already holds a run and neither resume nor overwrite was asked."""
+
+    def __init__(self, out: Path):
+        super().__init__(f"{out} already holds a training run; pass resume (continue it) or "
+                         f"overwrite (start over)")
+        self.out = out
+
+
+class SettingsChangedError(ValueError):
+    """A resumed run was asked to continue with other settings than it was trained with."""
+
+    def __init__(self, out: Path, changed: list[str]):
+        super().__init__(f"{out} was trained with other settings ({', '.join(changed)}); "
+                         f"use another folder or overwrite")
+        self.out, self.changed = out, changed
 
 
 def fit_statistics(policy: BasePolicy, data: PolicyData, margin: float,
@@ -138,13 +153,18 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
                 "sampler": asdict(sampler), "data": {"steps": len(data),
                                                      "episodes": data.num_episodes},
                 **(extra or {})}
+    evaluating = evaluate is not None and config.eval_every > 0
     if main:
         start_step, best = _prepare_folder(out, settings, resume, overwrite)
+        if not evaluating and start_step < config.steps:
+            # the steps to come are not evaluated: a best/ of earlier ones is no best of this run
+            _remove(out, (BEST_DIR,))
+            best = None
     if world > 1:  # the other ranks follow what rank 0 found in the folder
         dist.barrier()
         trainer = out / CHECKPOINT_DIR / "trainer.json"
         if not main:
-            start_step = json.loads(trainer.read_text())["step"] if resume and \
+            start_step = read_json_object(trainer)["step"] if resume and \
                 trainer.is_file() else 0
             best = None
 
@@ -183,9 +203,7 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
                     "perf/steps_per_s": config.log_every / max(now - timer, 1e-9)}
             timer = now
             _log(out, line, on_metrics)
-        evaluating = evaluate is not None and config.eval_every and (
-            step % config.eval_every == 0 or step == config.steps)
-        if main and evaluating:
+        if main and evaluating and (step % config.eval_every == 0 or step == config.steps):
             result = evaluate(policy)
             _log(out, {"step": step, **{f"eval/{k}": v for k, v in result.items()
                                         if isinstance(v, int | float)}}, on_metrics)
@@ -197,52 +215,73 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
             _save_checkpoint(out / CHECKPOINT_DIR, policy, optimizer, generator, step, best)
     if main:
         policy.save(out / FINAL_DIR)
-        if not (out / BEST_DIR).exists():
-            policy.save(out / BEST_DIR)
     return policy
+
+
+def run_weights(path: str | Path) -> Path:
+    """The saved policy a run folder is scored with: ``best/`` when the run evaluated (the
+    best by success), else ``final/``, else ``checkpoint/`` (an unfinished run); ``path``
+    itself when it is a saved policy folder."""
+    path = Path(path)
+    evaluated = any("eval/success_rate" in m for m in _metric_lines(path / METRICS_FILE)
+                    if m is not None)
+    for sub in ((BEST_DIR,) if evaluated else ()) + (FINAL_DIR, CHECKPOINT_DIR):
+        if saved_folder(path / sub) is not None:
+            return path / sub
+    return path
 
 
 def load_run_policy(path: str | Path, device: str = "cpu",
                     sampler: SamplerConfig | None = None) -> BasePolicy:
-    """A policy from a run folder (its ``best/``, else ``final/``, else ``checkpoint/``) or
-    from a saved policy folder."""
-    path = Path(path)
-    for sub in (BEST_DIR, FINAL_DIR, CHECKPOINT_DIR):
-        if (path / sub).is_dir():
-            return load_policy(path / sub, device, sampler)
-    return load_policy(path, device, sampler)
+    """The policy of a run folder (:func:`run_weights`) or of a saved policy folder."""
+    return load_policy(run_weights(path), device, sampler)
 
 
 # ----------------------------------------------------------------------------- run folder
+def check_run_folder(out: str | Path, resume: bool, overwrite: bool) -> None:
+    """The folder rules that need no settings: refuse resume with overwrite, and a folder
+    holding a run when neither is asked (:class:`RunExistsError`)."""
+    out = Path(out)
+    if resume and overwrite:
+        raise ValueError("choose resume or overwrite, not both")
+    has_run = out.is_dir() and any(saved_folder(out / f) is not None or (out / f).exists()
+                                   for f in RUN_FILES)
+    if has_run and not (resume or overwrite):
+        raise RunExistsError(out)
+
+
 def _prepare_folder(out: Path, settings: dict[str, Any], resume: bool, overwrite: bool
                     ) -> tuple[int, float | None]:
     """The step to start from and the best success so far, after the folder rules."""
-    if resume and overwrite:
-        raise ValueError("choose resume or overwrite, not both")
-    has_run = out.is_dir() and any((out / f).exists() for f in RUN_FILES)
-    if has_run and not (resume or overwrite):
-        raise RunExistsError(f"{out} already holds a training run; pass resume (continue it) "
-                             f"or overwrite (start over)")
+    check_run_folder(out, resume, overwrite)
     if overwrite:
-        for name in RUN_FILES:
-            target = out / name
-            shutil.rmtree(target, ignore_errors=True) if target.is_dir() else \
-                target.unlink(missing_ok=True)
+        _remove(out, RUN_FILES)
     start, best = 0, None
-    if resume and (out / CHECKPOINT_DIR / "trainer.json").is_file():
-        saved = json.loads((out / RUN_FILE).read_text())
-        changed = _changed_settings(saved, _jsonable(settings))
+    trainer_path = out / CHECKPOINT_DIR / "trainer.json"
+    if resume:
+        recover_folder(out / CHECKPOINT_DIR)
+    if resume and trainer_path.is_file():
+        changed = _changed_settings(read_json_object(out / RUN_FILE), _jsonable(settings))
         if changed:
-            raise ValueError(f"{out} was trained with other settings ({', '.join(changed)}); "
-                             f"use another folder or overwrite")
-        trainer = json.loads((out / CHECKPOINT_DIR / "trainer.json").read_text())
+            raise SettingsChangedError(out, changed)
+        trainer = read_json_object(trainer_path)
         start, best = trainer["step"], trainer["best_success"]
         _truncate_metrics(out / METRICS_FILE, start)
     elif resume:
+        # a run killed before its first checkpoint starts over: its lines and best go too
         logger.info("%s holds no checkpoint to resume: starting a new run", out)
+        _remove(out, (METRICS_FILE, BEST_DIR, FINAL_DIR))
     out.mkdir(parents=True, exist_ok=True)
     _write_json(out / RUN_FILE, settings)
     return start, best
+
+
+def _remove(out: Path, names: tuple[str, ...]) -> None:
+    """Remove these run files (files or folders) from ``out``."""
+    for name in names:
+        target = out / name
+        shutil.rmtree(target, ignore_errors=True) if target.is_dir() else \
+            target.unlink(missing_ok=True)
 
 
 # Train settings a resumed run may change: they do not alter the result (steps may grow).
@@ -297,19 +336,25 @@ def _log(out: Path, line: dict[str, Any], on_metrics) -> None:
         on_metrics(line)
 
 
+def _metric_lines(path: Path) -> list[dict[str, Any] | None]:
+    """The lines of a metrics file, None for one a kill cut short (none for no file)."""
+    if not path.is_file():
+        return []
+    lines: list[dict[str, Any] | None] = []
+    for s in path.read_text().splitlines():
+        try:
+            line = json.loads(s)
+        except json.JSONDecodeError:
+            line = None
+        lines.append(line if isinstance(line, dict) and "step" in line else None)
+    return lines
+
+
 def _truncate_metrics(path: Path, step: int) -> None:
     """Drop the lines logged after the checkpoint a resumed run restarts from."""
-    if not path.is_file():
-        return
-    lines = [s for s in path.read_text().splitlines() if s.strip()]
-    kept = []
-    for s in lines:
-        try:
-            if json.loads(s)["step"] <= step:
-                kept.append(s)
-        except (json.JSONDecodeError, KeyError):
-            continue  # a line cut by a kill
-    path.write_text("".join(f"{s}\n" for s in kept))
+    if path.is_file():
+        kept = [m for m in _metric_lines(path) if m is not None and m["step"] <= step]
+        path.write_text("".join(f"{json.dumps(m)}\n" for m in kept))
 
 
 def _save_checkpoint(folder: Path, policy: BasePolicy, optimizer: torch.optim.Optimizer,
@@ -334,7 +379,7 @@ def _load_checkpoint(folder: Path, policy: BasePolicy, optimizer: torch.optim.Op
     policy.load_state_dict(saved.state_dict(), strict=True)
     tensors = load_file(str(folder / "optimizer.safetensors"))
     generator.set_state(tensors.pop("generator"))
-    trainer = json.loads((folder / "trainer.json").read_text())
+    trainer = read_json_object(folder / "trainer.json")
     state: dict[int, dict[str, torch.Tensor]] = {}
     for name, value in tensors.items():
         pid, key = name.split(".", 1)

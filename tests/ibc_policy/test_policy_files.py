@@ -1,0 +1,59 @@
+"""Saved policy files that are crafted or do not fit: one clear line, nothing allocated."""
+
+import json
+import time
+
+import pytest
+from policy_cases import state_config
+
+from ibc_policy import PolicyConfig, PolicyFileError, load_policy, make_policy
+
+
+@pytest.fixture
+def saved(tmp_path):
+    make_policy(state_config(head_width=32)).save(tmp_path / "p")
+    return tmp_path / "p"
+
+
+def _edit(folder, edit):
+    meta = json.loads((folder / "policy.json").read_text())
+    (folder / "policy.json").write_text(json.dumps(edit(meta)))
+
+
+@pytest.mark.parametrize("text", ["[]", "3", '"policy"'])
+def test_a_policy_json_that_is_no_object_is_refused(saved, text):
+    (saved / "policy.json").write_text(text)
+    with pytest.raises(PolicyFileError, match=f"{saved / 'policy.json'} holds a JSON"):
+        load_policy(saved)
+
+
+@pytest.mark.parametrize("field, value, match", [
+    ("head_width", 10 ** 6, "parameters, more than the limit.*head_width=1000000"),
+    ("num_targets", 10 ** 9, "parameters, more than the limit.*num_targets=1000000000"),
+    ("head_blocks", 10 ** 6, "head_blocks must be at most 64"),
+])
+def test_a_policy_json_asking_for_huge_networks_is_refused_before_allocating(saved, field,
+                                                                             value, match):
+    _edit(saved, lambda m: {**m, "config": {**m["config"], field: value}})
+    start = time.perf_counter()
+    with pytest.raises(PolicyFileError, match=match):
+        load_policy(saved)
+    assert time.perf_counter() - start < 2
+
+
+def test_huge_images_are_refused_by_the_config():
+    with pytest.raises(ValueError, match="image_size sides must be at most 2048 pixels"):
+        PolicyConfig(image_size=(100_000, 64))
+
+
+def test_an_architecture_mismatch_is_one_line_naming_the_file_and_the_first_keys(saved):
+    _edit(saved, lambda m: {**m, "config": {**m["config"], "head_width": 64,
+                                            "head_blocks": 2}})
+    with pytest.raises(PolicyFileError) as err:
+        load_policy(saved)
+    text = str(err.value)
+    assert "\n" not in text
+    assert text.startswith(f"{saved / 'policy.safetensors'} does not match")
+    assert "missing network.head.blocks.1.fc1.weight" in text
+    assert "shape of network.head.embed_in.weight [32, 66] (needs [64, 66])" in text
+    assert "more" in text and len(text) < 600
