@@ -12,6 +12,7 @@ usage box instead of the one-line error.
 from __future__ import annotations
 
 import logging
+import signal
 import sys
 from collections.abc import Callable
 from typing import TypeVar
@@ -71,6 +72,7 @@ def run_tool(main: Callable[[T], object], config_type: type[T], description: str
         description = f"{description.rstrip()}\n\nAdd --debug to see tracebacks."
     if parse is None:
         parsed = tyro.cli(config_type, args=argv, description=description, config=config)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         main(parse(argv) if parse is not None else parsed)
     except (Exception, KeyboardInterrupt) as error:
@@ -78,6 +80,14 @@ def run_tool(main: Callable[[T], object], config_type: type[T], description: str
             raise
         print(message(error), file=sys.stderr)
         sys.exit(exit_status(error))
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    """SIGTERM (``kill``, a scheduler's stop) ends a tool as Ctrl-C does: its cleanup runs
+    (workers stopped, temporaries removed) and it prints its one line, status 130."""
+    raise KeyboardInterrupt
 
 
 class StepBar:

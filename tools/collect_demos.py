@@ -9,7 +9,8 @@ to the same bytes. A different setting for the same --out is refused, and so is 
 smaller than the folder holds (a collection only grows). Failed oracle episodes are dropped
 and counted (--keep-failed keeps them). Read the result with push_env.data.open_demos(OUT) or
 minari.MinariDataset(OUT/data). Bad input ends with `error: ...` and exit status 2, Ctrl-C
-with status 130.
+or SIGTERM with status 130; the workers end with the main process, even when it is killed.
+A second collection into an --out in use is refused.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import time
 
 from _cli import run_tool
+from _run_lock import run_lock
 from tqdm import tqdm
 
 from push_env.collect import CollectConfig, CollectProgress, collect
@@ -37,8 +39,10 @@ def main(config: CollectConfig) -> CollectProgress:
         bar.set_postfix(attempts=p.attempts, success=f"{p.success_rate:.1%}", refresh=False)
         bar.refresh()
 
+    config.validate()  # before the lock makes --out, so a bad setting leaves no folder
     try:
-        status = collect(config, progress)
+        with run_lock(config.out, "collect_demos"):  # two collections would mix their files
+            status = collect(config, progress)
     finally:
         for bar in bars:
             bar.close()

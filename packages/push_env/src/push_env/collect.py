@@ -27,6 +27,9 @@ import multiprocessing as mp
 import os
 import shutil
 import signal
+import sys
+import threading
+import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
@@ -58,6 +61,9 @@ logger = logging.getLogger(__name__)
 # 2 added each episode's attempt and checksum; a state of version 1 is upgraded on resume.
 STATE_VERSION = 2
 STAGING_DIR = ".staging"
+# The run lock tools/collect_demos.py holds in the folder (tools/_run_lock.py): not the
+# dataset's, so a new folder that holds only it is still empty.
+LOCK_FILE = ".lock"
 # Minari's metadata.json (megabytes: it holds the serialised spaces) is brought up to date
 # every this many episodes and at the end; collection.json is the truth in between, and a
 # reader of an unfinished folder sees a consistent prefix.
@@ -135,6 +141,8 @@ class CollectConfig:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
         if not (math.isfinite(self.noise_std) and self.noise_std >= 0):
             raise ValueError(f"noise_std must be finite and >= 0, got {self.noise_std}")
+        if self.out.exists() and not self.out.is_dir():
+            raise ValueError(f"{self.out} is a file, not a dataset folder: choose another --out")
 
     @property
     def env_kwargs(self) -> dict[str, Any]:
@@ -298,7 +306,25 @@ def _png(ids: np.ndarray) -> bytes:
     return buffer.getvalue()
 
 
-def _worker_main(config: CollectConfig, name: str, tasks, results) -> None:
+def _die_with_parent(parent: int) -> None:
+    """End this worker when the main process ``parent`` dies, SIGKILL included: it would
+    otherwise wait for tasks forever, holding its simulator (about 360 MB)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1  # <linux/prctl.h>
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+
+    def watch() -> None:  # elsewhere, and if the parent died before prctl
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _worker_main(config: CollectConfig, name: str, tasks, results, parent: int) -> None:
+    _die_with_parent(parent)
     # Ctrl-C in a terminal interrupts every process of the group; the main process alone
     # handles it (it terminates the workers), so that no worker prints a traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -330,8 +356,6 @@ class _Dataset:
 
     def _open(self) -> _State:
         cfg = self.config
-        if self.root.exists() and not self.root.is_dir():
-            raise ValueError(f"{self.root} is a file, not a dataset folder: choose another --out")
         if self.state_path.exists():
             state = self._read_state()
             if state.settings != cfg.settings():
@@ -349,7 +373,7 @@ class _Dataset:
             self._drop_leftovers(state)
             self.damaged = self._check(state)
             return state
-        if self.root.exists() and any(self.root.iterdir()):
+        if self.root.exists() and any(p.name != LOCK_FILE for p in self.root.iterdir()):
             raise ValueError(
                 f"{self.root} exists and is not a collection of this tool (no {STATE_FILE}): "
                 "choose an empty or new --out")
@@ -593,8 +617,9 @@ def _run_in_workers(config: CollectConfig,
     """Run the attempts in ``config.workers`` processes; results come in the order asked."""
     ctx = mp.get_context("spawn")  # no simulator state or threads inherited by workers
     tasks, results = ctx.Queue(), ctx.Queue()
-    workers = [ctx.Process(target=_worker_main, args=(config, f"worker-{k}", tasks, results),
-                           daemon=True) for k in range(config.workers)]
+    workers = [ctx.Process(target=_worker_main, daemon=True,
+                           args=(config, f"worker-{k}", tasks, results, os.getpid()))
+               for k in range(config.workers)]
     for w in workers:
         w.start()
     attempts = iter(attempts)
