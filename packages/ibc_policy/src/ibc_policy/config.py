@@ -6,6 +6,7 @@ beside the weights and PolicyConfig.from_dict what load rebuilds from.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
@@ -13,6 +14,7 @@ ImageLayout = Literal["hwc", "chw", "ids"]
 """How an image key arrives: hwc [H, W, C] (the env's rgb), chw [C, H, W]
 (maps added by wrappers), ids an [H, W] integer map the policy one-hot encodes."""
 PolicyKind = Literal["ibc", "mse"]
+ImageEncoderKind = Literal["convmaxpool", "spatial"]
 MAX_IMAGE_SIDE = 2048
 """The largest image (or feature map) side a policy reads: beyond it a batch of histories
 would not fit in memory; a larger value is a typo or a crafted file."""
@@ -79,8 +81,20 @@ class PolicyConfig:
     action_low: tuple[float, ...] = (-0.1, -0.1)
     """The env's action box; samples and predictions stay inside it."""
     action_high: tuple[float, ...] = (0.1, 0.1)
+    image_encoder: ImageEncoderKind = "convmaxpool"
+    """convmaxpool (IBC's and the paper's: conv + maxpool stages, a global average pool) or
+    spatial (CoordConv stages, keypoints and a goal query: where things are, see
+    ibc_policy.spatial)."""
     encoder_channels: tuple[int, ...] = (32, 64, 128, 256)
     """ConvMaxpool: one [conv 3x3, ReLU, maxpool 2] per entry, then a global average pool."""
+    spatial_channels: tuple[int, ...] = (32, 64, 64)
+    """spatial: one [conv 3x3, ReLU] per entry (coordinate channels on its input)."""
+    spatial_strides: tuple[int, ...] = (2, 2, 1)
+    """spatial: the stride of each of those convs (1 keeps a frozen feature map's size)."""
+    spatial_keypoints: int = 32
+    """spatial: goal-free keypoints (a spatial soft-argmax each; 0: none)."""
+    goal_heads: int = 4
+    """spatial: heads of the goal query's attention over positions (0: none)."""
     state_width: int = 256
     """Width of the MLP that embeds the state vector (a state-only policy's encoder)."""
     goal_slice: tuple[int, int] | None = None
@@ -126,11 +140,24 @@ class PolicyConfig:
                              f"{self.image_size}")
         if not self.images and self.state_key is None:
             raise ValueError("a policy needs images or a state_key to read")
+        _check_choice("image_encoder", self.image_encoder, ("convmaxpool", "spatial"))
         if self.images and (self.image_size is None or len(self.image_size) != 2
-                            or min(self.image_size) < 2 ** len(self.encoder_channels)):
+                            or min(self.image_size) < self.image_reduction):
             raise ValueError(f"image_size must be (H, W) of at least "
-                             f"{2 ** len(self.encoder_channels)} pixels each "
-                             f"(one halving per encoder stage), got {self.image_size}")
+                             f"{self.image_reduction} pixels each (the encoder's strides), "
+                             f"got {self.image_size}")
+        if len(self.spatial_channels) != len(self.spatial_strides) or not self.spatial_channels \
+                or min(self.spatial_channels + self.spatial_strides) < 1:
+            raise ValueError(f"spatial_channels and spatial_strides need one positive entry "
+                             f"per conv each, got {self.spatial_channels} / "
+                             f"{self.spatial_strides}")
+        if self.spatial_keypoints < 0 or self.goal_heads < 0 or (
+                self.image_encoder == "spatial" and not self.spatial_keypoints + self.goal_heads):
+            raise ValueError(f"spatial_keypoints and goal_heads must be >= 0 and not both 0, "
+                             f"got {self.spatial_keypoints} / {self.goal_heads}")
+        if self.image_encoder == "spatial" and (self.goal_film or self.keypoints):
+            raise ValueError("goal_film and keypoints act on ConvMaxpool; the spatial encoder "
+                             "has its own (spatial_keypoints, goal_heads)")
         if self.state_key is not None and self.state_dim <= 0:
             raise ValueError(f"state_dim must be > 0 with state_key={self.state_key!r}")
         if (self.goal_film or self.keypoints) and not self.images:
@@ -154,6 +181,13 @@ class PolicyConfig:
         if any(lo >= hi for lo, hi in zip(self.action_low, self.action_high, strict=True)):
             raise ValueError(f"action_low must be below action_high, got {self.action_low} / "
                              f"{self.action_high}")
+
+    @property
+    def image_reduction(self) -> int:
+        """How many times smaller the image encoder's last map is than its input."""
+        if self.image_encoder == "spatial":
+            return math.prod(self.spatial_strides)
+        return 2 ** len(self.encoder_channels)
 
     @property
     def input_channels(self) -> int:
@@ -186,7 +220,8 @@ class PolicyConfig:
             raise ValueError(f"unknown PolicyConfig fields {unknown}")
         data = dict(data)
         data["images"] = tuple(ImageInput(**i) for i in data.get("images", ()))
-        for key in ("image_size", "action_low", "action_high", "encoder_channels", "goal_slice"):
+        for key in ("image_size", "action_low", "action_high", "encoder_channels",
+                    "spatial_channels", "spatial_strides", "goal_slice"):
             if data.get(key) is not None:
                 data[key] = tuple(data[key])
         return cls(**data)

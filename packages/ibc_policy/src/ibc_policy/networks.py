@@ -1,4 +1,5 @@
-"""Networks: IBC's ConvMaxpool image encoder, the observation embedding and the two heads.
+"""Networks: the image encoders (IBC's ConvMaxpool here, the position-reading one in
+:mod:`ibc_policy.spatial`), the observation embedding and the two heads.
 
 Shapes: ``B`` observations, ``N`` candidate actions per observation, ``A`` action dims,
 ``E`` the observation embedding's width.
@@ -10,6 +11,7 @@ import torch
 from torch import nn
 
 from ibc_policy.config import PolicyConfig
+from ibc_policy.spatial import SpatialEncoder
 
 MAX_PARAMETERS = 2 ** 30
 """The most parameters a policy's networks may have (4 GiB of float32 weights, far above any
@@ -70,6 +72,16 @@ def spatial_softmax(x: torch.Tensor) -> torch.Tensor:
     return torch.cat([(p.sum(3) * ys).sum(2), (p.sum(2) * xs).sum(2)], dim=-1)
 
 
+def image_encoder(config: PolicyConfig) -> nn.Module:
+    """The policy's image encoder, ``(images [B, T*C, H, W], target [B]) -> [B, out_dim]``."""
+    channels = config.history * config.image_channels
+    if config.image_encoder == "spatial":
+        return SpatialEncoder(channels, config.spatial_channels, config.spatial_strides,
+                              config.spatial_keypoints, config.num_targets, config.goal_heads)
+    return ConvMaxpool(channels, config.encoder_channels,
+                       config.num_targets if config.goal_film else 0, config.keypoints)
+
+
 class ObservationEncoder(nn.Module):
     """Normalised inputs to one embedding ``[B, E]``: image features, state, target, effector.
 
@@ -81,10 +93,7 @@ class ObservationEncoder(nn.Module):
         super().__init__()
         self.config = config
         t = config.history
-        self.image = (ConvMaxpool(t * config.image_channels, config.encoder_channels,
-                                  config.num_targets if config.goal_film else 0,
-                                  config.keypoints)
-                      if config.images else None)
+        self.image = image_encoder(config) if config.images else None
         self.state = None
         if config.state_key is not None:
             layers: list[nn.Module] = []

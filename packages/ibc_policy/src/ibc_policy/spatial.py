@@ -1,0 +1,107 @@
+"""An image encoder that says where things are: CoordConv, keypoints and a goal query.
+
+A goal-conditioned policy must turn "the target is block j" into "the target is there". An
+encoder that ends in a global average pool keeps what each channel saw, not where; this one
+reads position out explicitly:
+
+- coordinate channels (y, x in [-1, 1]) on the input and again on the feature map, so a
+  convolution and an attention key can tell positions apart (CoordConv);
+- ``keypoints`` goal-free keypoints: a 1x1 conv to K maps, each map's expected (x, y) under a
+  softmax over positions (a spatial soft-argmax, as robomimic's and Diffusion Policy's);
+- a goal query: the target's embedding is the query of a multi-head attention over the
+  feature map's positions; each head returns the expected (x, y) of its attention and the
+  attended value vector. Several heads, since blocks of one colour come in pairs.
+
+Shapes: ``[B, C, H, W]`` in, ``[B, out_dim]`` out.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def coordinate_grid(h: int, w: int, like: torch.Tensor) -> torch.Tensor:
+    """``[2, H, W]``: each pixel's (y, x), rows top to bottom and columns left to right, in
+    [-1, 1] (pixel centres on a linspace, so a 1-pixel map sits at 0)."""
+    ys = torch.linspace(-1, 1, h, device=like.device, dtype=like.dtype)
+    xs = torch.linspace(-1, 1, w, device=like.device, dtype=like.dtype)
+    return torch.stack(torch.meshgrid(ys, xs, indexing="ij"))
+
+
+def add_coordinates(x: torch.Tensor) -> torch.Tensor:
+    """``[B, C, H, W] -> [B, C + 2, H, W]``: the pixel coordinates as two more channels."""
+    grid = coordinate_grid(x.shape[2], x.shape[3], x).expand(len(x), -1, -1, -1)
+    return torch.cat([x, grid], dim=1)
+
+
+def expected_position(weights: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    """``weights [B, M, H*W]`` (each row sums to 1) and ``grid [2, H, W]`` -> ``[B, M, 2]``:
+    the expected (x, y) of each distribution."""
+    yx = grid.flatten(1)  # [2, HW]
+    return torch.einsum("bmp,cp->bmc", weights, yx).flip(-1)
+
+
+class SpatialReadout(nn.Module):
+    """Feature map ``[B, D, H, W]`` (+ target ``[B]``) -> keypoints, the goal's positions and
+    what the goal heads attended to: ``[B, 2K + heads * (2 + value_dim)]``."""
+
+    def __init__(self, channels: int, keypoints: int, num_targets: int, heads: int,
+                 key_dim: int = 16, value_dim: int = 16):
+        super().__init__()
+        self.heads, self.key_dim, self.value_dim = heads, key_dim, value_dim
+        self.keypoints = nn.Conv2d(channels, keypoints, 1) if keypoints else None
+        if heads:
+            self.query = nn.Embedding(num_targets, heads * key_dim)
+            self.key = nn.Conv2d(channels + 2, heads * key_dim, 1)
+            self.value = nn.Conv2d(channels + 2, heads * value_dim, 1)
+        self.out_dim = 2 * keypoints + heads * (2 + value_dim)
+
+    def forward(self, x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        h, w = x.shape[2:]
+        grid = coordinate_grid(h, w, x)
+        parts = []
+        if self.keypoints is not None:
+            maps = self.keypoints(x).flatten(2).float().softmax(-1).to(x.dtype)
+            parts.append(expected_position(maps, grid).flatten(1))
+        if self.heads:
+            parts += self.goal_query(add_coordinates(x), target, grid)
+        return torch.cat(parts, dim=-1)
+
+    def goal_query(self, x: torch.Tensor, target: torch.Tensor, grid: torch.Tensor
+                   ) -> list[torch.Tensor]:
+        """The goal heads' expected positions ``[B, 2 * heads]`` and attended values
+        ``[B, heads * value_dim]``."""
+        b, m = len(x), self.heads
+        q = self.query(target.long()).view(b, m, 1, self.key_dim).to(x.dtype)
+        k = self.key(x).flatten(2).view(b, m, self.key_dim, -1)
+        v = self.value(x).flatten(2).view(b, m, self.value_dim, -1)
+        logits = (q @ k).squeeze(2) / math.sqrt(self.key_dim)  # [B, M, HW]
+        attention = logits.float().softmax(-1).to(x.dtype)
+        where = expected_position(attention, grid)
+        what = torch.einsum("bmp,bmdp->bmd", attention, v)
+        return [where.flatten(1), what.flatten(1)]
+
+
+class SpatialEncoder(nn.Module):
+    """CoordConv stack (conv 3x3 + ReLU per entry of ``channels``, each at its stride), then
+    the :class:`SpatialReadout`. ``[B, C, H, W] (+ target [B]) -> [B, out_dim]``."""
+
+    def __init__(self, in_channels: int, channels: tuple[int, ...], strides: tuple[int, ...],
+                 keypoints: int, num_targets: int, heads: int):
+        super().__init__()
+        layers: list[nn.Module] = []
+        width = in_channels + 2
+        for c, s in zip(channels, strides, strict=True):
+            layers += [nn.Conv2d(width, c, 3, stride=s, padding=1), nn.ReLU()]
+            width = c
+        self.net = nn.Sequential(*layers)
+        self.readout = SpatialReadout(width, keypoints, num_targets, heads)
+        self.out_dim = self.readout.out_dim
+
+    def forward(self, x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        # channels-last: oneDNN's convolutions run several times faster so on CPUs at batch 1
+        x = add_coordinates(x).contiguous(memory_format=torch.channels_last)
+        return self.readout(self.net(x), target)
