@@ -35,14 +35,14 @@ class ToolResult:
 
 
 @pytest.fixture
-def run_cli(capsys, monkeypatch):
-    """Run ``tools/NAME.py ARGS...`` in this process, as ``python`` runs it (``__main__``),
-    without the few seconds a new interpreter takes to import torch."""
+def run_script(capsys, monkeypatch):
+    """Run a script in this process as ``python SCRIPT ARGS...`` runs it (``__main__``, its
+    folder first on sys.path), without the seconds a new interpreter takes to import torch."""
 
-    def run(tool: str, *args) -> ToolResult:
-        script = TOOLS / f"{tool}.py"
+    def run(script: Path, *args) -> ToolResult:
         monkeypatch.setattr(sys, "argv", [str(script), *map(str, args)])
-        capsys.readouterr()  # what the test printed before is not the tool's
+        monkeypatch.setattr(sys, "path", [str(script.parent), *sys.path])
+        capsys.readouterr()  # what the test printed before is not the script's
         code = 0
         try:
             runpy.run_path(str(script), run_name="__main__")
@@ -52,3 +52,9 @@ def run_cli(capsys, monkeypatch):
         return ToolResult(code, out, err)
 
     return run
+
+
+@pytest.fixture
+def run_cli(run_script):
+    """Run ``tools/NAME.py ARGS...`` in this process (see run_script)."""
+    return lambda tool, *args: run_script(TOOLS / f"{tool}.py", *args)

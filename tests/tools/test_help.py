@@ -1,18 +1,13 @@
 """Every tool and benchmark answers --help with a description and help text on every flag.
 
-Each script runs as a user runs it (`python SCRIPT --help` in a subprocess, so its folder is
-sys.path[0] and tools find tools/_cli.py). The scripts start in a pool of two threads, at the
-first test that needs one, since most spend seconds importing torch.
+Each script runs as a user runs it (`python SCRIPT --help`: its folder first on sys.path, so
+tools find tools/_cli.py), in this process, so torch is imported once for all of them.
 """
 
 from __future__ import annotations
 
 import ast
-import os
 import re
-import subprocess
-import sys
-from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -27,19 +22,14 @@ SPHINX = re.compile(r"``|:(?:func|class|meth|mod|attr|data|obj|ref|doc|py:\w+):`
 DEBUG_LINE = "Add --debug to see tracebacks."
 
 
-def _help(script: Path) -> subprocess.CompletedProcess[str]:
+@pytest.fixture
+def help_of(run_script, monkeypatch):
     # Wide, so that tyro seldom wraps a flag's help onto the lines below it.
-    env = {**os.environ, "COLUMNS": "200"}
-    return subprocess.run([sys.executable, str(script), "--help"], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=180)
-
-
-@pytest.fixture(scope="module")
-def helps():
-    pool = ThreadPoolExecutor(max_workers=2)
-    futures: dict[Path, Future] = {s: pool.submit(_help, s) for s in SCRIPTS}
-    yield futures
-    pool.shutdown(cancel_futures=True)
+    monkeypatch.setenv("COLUMNS", "200")
+    # tyro draws its boxes in UTF-8 only where stdout's encoding is spelt "utf-8" (a pipe's);
+    # pytest's capture spells it "UTF-8".
+    monkeypatch.setattr("tyro._fmtlib._FORCE_UTF8_BOXES", True)
+    return lambda script: run_script(script, "--help")
 
 
 def box_lines(text: str) -> list[str]:
@@ -120,8 +110,8 @@ def test_every_script_is_covered():
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: f"{p.parent.name}/{p.name}")
-def test_help(helps, script):
-    result = helps[script].result()
+def test_help(help_of, script):
+    result = help_of(script)
     assert result.returncode == 0, f"--help exited {result.returncode}:\n{result.stderr[-3000:]}"
     text = result.stdout
     summary = ast.get_docstring(ast.parse(script.read_text())).splitlines()[0]
