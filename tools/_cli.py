@@ -30,6 +30,10 @@ UNEXPECTED = 1
 # ...) derive from ValueError.
 USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, TypeError, OSError)
 
+RESUME_HINT = "rerun the same command to resume where it can"
+"""What an interrupt says by default: right for the tools that resume by themselves; a tool
+that needs a flag to continue passes its own ``interrupt_hint`` to :func:`run_tool`."""
+
 
 def exit_status(error: BaseException) -> int:
     """The exit status a tool ends with after ``error``."""
@@ -38,10 +42,10 @@ def exit_status(error: BaseException) -> int:
     return BAD_INPUT if isinstance(error, USER_ERRORS) else UNEXPECTED
 
 
-def message(error: BaseException) -> str:
+def message(error: BaseException, interrupt_hint: str = RESUME_HINT) -> str:
     """The one line a tool prints for ``error``."""
     if isinstance(error, KeyboardInterrupt):
-        return "error: interrupted (rerun the same command to resume where it can)"
+        return f"error: interrupted ({interrupt_hint})"
     text = str(error) or type(error).__name__
     filename = getattr(error, "filename", None)
     if isinstance(error, OSError) and filename is not None and str(filename) not in text:
@@ -53,7 +57,8 @@ def message(error: BaseException) -> str:
 
 def run_tool(main: Callable[[T], object], config_type: type[T], description: str | None = None,
              log_level: int = logging.WARNING, config: tuple = (),
-             parse: Callable[[list[str]], T] | None = None) -> None:
+             parse: Callable[[list[str]], T] | None = None,
+             interrupt_hint: str = RESUME_HINT) -> None:
     """Parse ``config_type`` from the command line and call ``main`` with it.
 
     Args:
@@ -64,6 +69,8 @@ def run_tool(main: Callable[[T], object], config_type: type[T], description: str
         config: tyro markers for the whole command line (e.g. subcommand layout).
         parse: builds the config from the arguments instead (e.g. on top of a preset); its
             errors end in the one-line form too.
+        interrupt_hint: how to continue after Ctrl-C (e.g. "rerun with --resume to
+            continue").
     """
     debug = "--debug" in sys.argv[1:]
     argv = [a for a in sys.argv[1:] if a != "--debug"]
@@ -78,7 +85,7 @@ def run_tool(main: Callable[[T], object], config_type: type[T], description: str
     except (Exception, KeyboardInterrupt) as error:
         if debug:
             raise
-        print(message(error), file=sys.stderr)
+        print(message(error, interrupt_hint), file=sys.stderr)
         sys.exit(exit_status(error))
     finally:
         signal.signal(signal.SIGTERM, previous)

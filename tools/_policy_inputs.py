@@ -18,7 +18,6 @@ both. The ``encoding`` record (encoder path and sha256, settings) is saved with 
 from __future__ import annotations
 
 import functools
-import json
 from pathlib import Path
 from typing import Any, Literal
 
@@ -36,6 +35,7 @@ from ibc_policy import (
     load_run_policy,
     make_vector_env,
 )
+from ibc_policy.files import read_json_object
 from push_env.data import DemoDataset, open_demos
 from push_env.observations import (
     BLOCK_WIDTH,
@@ -165,12 +165,13 @@ def save_encoding(out: Path, encoding: dict[str, Any] | None) -> None:
 def find_encoding(spec: str) -> dict[str, Any] | None:
     """The encoding record beside a policy: its ``encoding.json``, or its run's ``run.json``."""
     folder = Path(spec)
-    for path in (folder / ENCODING_FILE, folder / "best" / ENCODING_FILE):
+    for path in (folder / ENCODING_FILE, folder / "best" / ENCODING_FILE,
+                 folder / "final" / ENCODING_FILE):
         if path.is_file():
-            return json.loads(path.read_text())
+            return read_json_object(path)
     for run in (folder / "run.json", folder.parent / "run.json"):
         if run.is_file():
-            return json.loads(run.read_text()).get("encoding")
+            return read_json_object(run).get("encoding")
     return None
 
 

@@ -9,8 +9,12 @@ collection seed can be, so no evaluation episode is a demonstration (checked aga
 policy's dataset too). Episodes run in --workers processes with one batched policy call per
 step. Writes OUT/episodes.jsonl (one line per finished episode, so a killed evaluation
 resumes where it stopped), OUT/results.json (success rate, its Wilson 95% interval, mean
-episode length, per-episode seed and success) and videos of the first --videos episodes.
-A rerun with other settings into the same --out is refused unless --overwrite.
+episode length, per-episode seed and success, and which weights were scored: a run's best/
+when it evaluated, else its final/) and videos of the first --videos episodes. Each
+episode's policy randomness is seeded by its own seed, so results depend neither on
+--workers nor on an interruption. A rerun with other settings (another policy by its
+weights' sha256, env, episodes, seed or sampler) into the same --out is refused unless
+--overwrite; one process at a time evaluates into a --out.
 """
 
 from __future__ import annotations
@@ -18,21 +22,27 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import imageio.v2 as imageio
 from _cli import run_tool
-from _policy_inputs import Evaluator, check_disjoint, load_predictor
+from _policy_inputs import ORACLE, RANDOM, Evaluator, check_disjoint, load_predictor
+from _run_lock import run_lock
 from tqdm import tqdm
 
-from ibc_policy import summarise
-from ibc_policy.evaluation import EpisodeResult
+from ibc_policy import run_weights, summarise
+from ibc_policy.evaluation import EpisodeResult, Predictor
+from ibc_policy.files import read_json_object
+from ibc_policy.policy import policy_digest
 from push_env.collect import evaluation_seed
 from push_env.data import open_demos
 from push_env.io import write_json_atomic
 from push_env.registration import EnvId
+
+if TYPE_CHECKING:
+    from slot_repr.wrappers import FrozenFeatures
 
 EPISODES_FILE, RESULTS_FILE, SETTINGS_FILE = "episodes.jsonl", "results.json", "settings.json"
 
@@ -63,28 +73,46 @@ class Args:
     """Replace results of other settings in --out."""
 
 
+COMPARED = ("policy_sha256", "env", "num_episodes", "seed", "sampler")
+"""The settings that decide the results: the policy by what it is, not by the path typed (a
+moved folder or a trailing slash is the same evaluation); workers, device and videos do not."""
+
+
 def _settings(args: Args) -> dict:
-    """What decides the results (workers, device and videos do not)."""
-    skip = ("workers", "device", "overwrite", "videos")
-    return {k: str(v) if isinstance(v, Path) else v
-            for k, v in asdict(args).items() if k not in skip}
+    """The settings saved with an evaluation: :data:`COMPARED`, the policy as typed and the
+    weights it was scored with (a run's best/ or final/)."""
+    named = args.policy in (ORACLE, RANDOM)
+    weights = None if named else run_weights(args.policy)
+    return {"policy": args.policy, "weights": None if named else str(weights),
+            "policy_sha256": args.policy if named else policy_digest(weights),
+            "env": args.env, "num_episodes": args.num_episodes, "seed": args.seed,
+            "sampler": args.sampler, "data": None if args.data is None else str(args.data)}
 
 
-def _prepare(args: Args) -> dict[int, dict]:
+def _changed(old: dict, new: dict) -> list[str]:
+    """The deciding settings that differ (an older settings.json, without the policy's
+    sha256, names the policy by its path)."""
+    if "policy_sha256" not in old:
+        same_policy = Path(str(old.get("policy"))) == Path(new["policy"])
+        return ([] if same_policy else ["policy"]) + [
+            k for k in COMPARED[1:] if old.get(k) != new[k]]
+    return [k for k in COMPARED if old.get(k) != new[k]]
+
+
+def _prepare(args: Args, settings: dict) -> dict[int, dict]:
     """The episodes already done in --out (after the settings rule)."""
     settings_path = args.out / SETTINGS_FILE
-    if args.out.exists() and settings_path.is_file():
-        old = json.loads(settings_path.read_text())
-        if old != _settings(args):
-            if not args.overwrite:
-                changed = sorted(k for k in old if old.get(k) != _settings(args).get(k))
-                raise ValueError(f"{args.out} holds an evaluation with other settings "
-                                 f"({', '.join(changed)}); use another --out or --overwrite")
+    if settings_path.is_file():
+        changed = _changed(read_json_object(settings_path), settings)
+        if changed and not args.overwrite:
+            raise ValueError(f"{args.out} holds an evaluation with other settings "
+                             f"({', '.join(changed)}); use another --out or --overwrite")
+        if changed:
             for name in (EPISODES_FILE, RESULTS_FILE, SETTINGS_FILE, "videos"):
                 p = args.out / name
                 shutil.rmtree(p) if p.is_dir() else p.unlink(missing_ok=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(settings_path, _settings(args), indent=1)
+    write_json_atomic(settings_path, settings, indent=1)
     done: dict[int, dict] = {}
     path = args.out / EPISODES_FILE
     if path.is_file():
@@ -92,7 +120,7 @@ def _prepare(args: Args) -> dict[int, dict]:
             try:
                 record = json.loads(line)
                 done[record["index"]] = record
-            except (json.JSONDecodeError, KeyError):
+            except (json.JSONDecodeError, KeyError, TypeError):
                 continue  # the line a kill cut short: that episode runs again
     return done
 
@@ -104,8 +132,8 @@ def _training_seeds(args: Args):
         return open_demos(args.data).episode_seeds
     for folder in (Path(args.policy), Path(args.policy).parent):
         run = folder / "run.json"
-        if args.policy not in ("oracle", "random") and run.is_file():
-            path = json.loads(run.read_text()).get("dataset", {}).get("path")
+        if args.policy not in (ORACLE, RANDOM) and run.is_file():
+            path = read_json_object(run).get("dataset", {}).get("path")
             if path is not None and Path(path).is_dir():
                 return open_demos(path).episode_seeds
     return None
@@ -122,7 +150,16 @@ def main(args: Args) -> dict:
     predictor, keys, size, oracle, features = load_predictor(args.policy, args.device, sampler)
     seeds = [evaluation_seed(args.seed, i) for i in range(args.num_episodes)]
     check_disjoint(seeds, _training_seeds(args))
-    done = _prepare(args)
+    settings = _settings(args)
+    with run_lock(args.out, "eval_policy"):
+        return _evaluate(args, predictor, keys, size, oracle, features, seeds, settings)
+
+
+def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tuple[int, int],
+              oracle: bool, features: FrozenFeatures | None, seeds: list[int], settings: dict
+              ) -> dict:
+    """Run the episodes --out does not hold yet, then summarise them all."""
+    done = _prepare(args, settings)
     todo = [i for i in range(args.num_episodes) if i not in done]
     bar = tqdm(total=args.num_episodes, initial=len(done), desc=f"{args.policy} on {args.env}",
                unit="ep")
@@ -155,10 +192,11 @@ def main(args: Args) -> dict:
     bar.close()
     episodes = [EpisodeResult(r["index"], r["seed"], r["success"], r["length"])
                 for r in done.values()]
-    summary = {**summarise(episodes), "settings": _settings(args)}
+    summary = {**summarise(episodes), "settings": settings}
     write_json_atomic(args.out / RESULTS_FILE, summary, indent=1)
     low, high = summary["success_rate_ci95"]
-    print(f"{args.policy} on {args.env}: success {summary['success_rate']:.1%} "
+    weights = f" ({settings['weights']})" if settings["weights"] else ""
+    print(f"{args.policy}{weights} on {args.env}: success {summary['success_rate']:.1%} "
           f"({summary['successes']}/{summary['num_episodes']}, 95% CI {low:.1%}-{high:.1%}), "
           f"mean length {summary['mean_length']:.1f} steps -> {args.out / RESULTS_FILE}")
     return summary

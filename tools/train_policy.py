@@ -9,8 +9,10 @@ The first --num-episodes episodes of the dataset are used (deterministic prefixe
 a 3000-episode dataset are the same 1000 every time). With --eval-episodes N the policy is
 rolled out every --train.eval-every steps on N configurations of evaluation seed
 --eval-seed (1 by default, so the final evaluation with eval_policy.py --seed 0 is on other
-configurations) and OUT/best keeps the best; OUT/final holds the last weights. A killed run
-continues exactly with --resume; --overwrite starts over in the same --out. Metrics go to
+configurations) and OUT/best keeps the best (--eval-episodes and --train.eval-every go
+together; without them there is no best/); OUT/final holds the last weights. A killed run
+continues exactly with --resume; --overwrite starts over in the same --out; one process at
+a time trains in a --out (a second is refused). Metrics go to
 OUT/metrics.jsonl (and TensorBoard when it is installed); evaluate with
 eval_policy.py --policy OUT. Frozen-encoder representations (slot, rgb+slot, ae, rgb+ae,
 moco) read --encoder's features at --feature-size, encoded once per dataset into --cache
@@ -20,11 +22,13 @@ encoder's path and sha256 are saved with the policy, which evaluates with the sa
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from _cli import run_tool
 from _policy_inputs import (
@@ -36,11 +40,26 @@ from _policy_inputs import (
     policy_inputs,
     save_encoding,
 )
+from _run_lock import run_lock
 from tqdm import tqdm
 
-from ibc_policy import PolicyConfig, SamplerConfig, TrainConfig, summarise, train
+from ibc_policy import (
+    PolicyConfig,
+    RunExistsError,
+    SamplerConfig,
+    SettingsChangedError,
+    TrainConfig,
+    summarise,
+    train,
+)
+from ibc_policy.config import MAX_IMAGE_SIDE
+from ibc_policy.networks import check_network_size
+from ibc_policy.training import check_run_folder
 from push_env.collect import evaluation_seed
-from push_env.data import open_demos
+from push_env.data import DemoDataset, open_demos
+
+if TYPE_CHECKING:
+    from slot_repr.wrappers import FrozenFeatures
 
 
 @dataclass(frozen=True)
@@ -53,8 +72,19 @@ class NetworkOptions:
     """Dense ResNet head width."""
     head_blocks: int = 1
     """Residual blocks in the head."""
+    image_encoder: Literal["spatial", "convmaxpool"] = "spatial"
+    """images: spatial (CoordConv, keypoints and a goal query over positions: reads where the
+    goal block is) or convmaxpool (IBC's and the paper's, ending in an average pool)."""
     encoder_channels: tuple[int, ...] = (32, 64, 128, 256)
     """ConvMaxpool channels, one [conv, ReLU, maxpool] stage each."""
+    spatial_channels: tuple[int, ...] = (32, 64, 64)
+    """spatial: channels of its [conv 3x3, ReLU] stages."""
+    spatial_strides: tuple[int, ...] = (2, 2, 1)
+    """spatial: stride of each stage (frozen feature maps: 1 1)."""
+    spatial_keypoints: int = 32
+    """spatial: goal-free keypoints (spatial soft-argmax)."""
+    goal_heads: int = 4
+    """spatial: heads of the goal query (the target's embedding attending over positions)."""
     state_width: int = 256
     """Width of the state vector's embedding."""
     state_layers: int = 1
@@ -114,7 +144,47 @@ def _tensorboard(out: Path):
     return SummaryWriter(str(out / "tensorboard"))
 
 
+@contextlib.contextmanager
+def _flag_names(args: Args) -> Iterator[None]:
+    """The library's folder refusals, told with this tool's flags."""
+    try:
+        yield
+    except RunExistsError:
+        raise ValueError(f"{args.out} already holds a training run; pass --resume (continue "
+                         f"it) or --overwrite (start over)") from None
+    except SettingsChangedError as err:
+        raise ValueError(f"{args.out} was trained with other settings "
+                         f"({', '.join(err.changed)}); use another --out, or --overwrite to "
+                         f"start over") from None
+
+
+def _check(args: Args, main_rank: bool) -> list[int]:
+    """Refuse bad values before any data is read or file made; the periodic evaluation
+    seeds (none on a DDP rank other than 0, which neither evaluates nor looks at --out)."""
+    if args.eval_episodes < 0 or args.eval_workers < 1:
+        raise ValueError(f"need --eval-episodes >= 0 and --eval-workers >= 1, got "
+                         f"{args.eval_episodes} and {args.eval_workers}")
+    if bool(args.eval_episodes) != bool(args.train.eval_every):
+        raise ValueError(f"--eval-episodes {args.eval_episodes} and --train.eval-every "
+                         f"{args.train.eval_every} go together: periodic evaluations need "
+                         f"both > 0 (or both 0 for none)")
+    if isinstance(args.feature_size, tuple) and not all(
+            0 < n <= MAX_IMAGE_SIDE for n in args.feature_size):
+        raise ValueError(f"--feature-size sides must be in 1..{MAX_IMAGE_SIDE}, got "
+                         f"{args.feature_size[0]} {args.feature_size[1]}")
+    if args.resume and args.overwrite:
+        raise ValueError("choose --resume or --overwrite, not both")
+    seeds = [evaluation_seed(args.eval_seed, i) for i in range(args.eval_episodes)]
+    if not main_rank:
+        return []
+    with _flag_names(args):
+        check_run_folder(args.out, args.resume, args.overwrite)
+    return seeds
+
+
 def main(args: Args) -> None:
+    main_rank = int(os.environ.get("RANK", 0)) == 0  # DDP: rank 0 writes, the others train
+    seeds = _check(args, main_rank)
     ds = open_demos(args.data)
     if args.num_episodes is not None:
         if not 0 < args.num_episodes <= ds.num_episodes:
@@ -130,6 +200,14 @@ def main(args: Args) -> None:
         inputs.pop("goal_channel", None)
     options = {k: v for k, v in vars(args.network).items() if k != "goal_object"}
     config = PolicyConfig(**options, **inputs)
+    check_network_size(config)
+    with run_lock(args.out, "train_policy") if main_rank else contextlib.nullcontext():
+        _train(args, ds, config, features, encoding, seeds)
+
+
+def _train(args: Args, ds: DemoDataset, config: PolicyConfig, features: FrozenFeatures | None,
+           encoding: dict | None, seeds: list[int]) -> None:
+    """Read the data (encoding it once) and train into --out."""
     with tqdm(desc="encoding", unit="frame", disable=not features) as b:
         data, key = policy_data(ds, config, features, encoding, args.cache, b.update)
     dataset = {"path": str(args.data), "env_id": ds.env_id, "episodes": ds.num_episodes,
@@ -139,8 +217,7 @@ def main(args: Args) -> None:
 
     evaluator = None
     evaluate = None
-    if args.eval_episodes and int(os.environ.get("RANK", 0)) == 0:  # DDP: rank 0 evaluates
-        seeds = [evaluation_seed(args.eval_seed, i) for i in range(args.eval_episodes)]
+    if seeds:
         evaluator = Evaluator(ds.env_id, ds.image_size if features else config.image_size,
                               config.keys, False, min(args.eval_workers, args.eval_episodes),
                               features)
@@ -163,8 +240,10 @@ def main(args: Args) -> None:
                     board.add_scalar(k, v, line["step"])
 
     try:
-        train(config, args.train, data, args.out, sampler=args.sampler, evaluate=evaluate,
-              resume=args.resume, overwrite=args.overwrite, extra=extra, on_metrics=on_metrics)
+        with _flag_names(args):
+            train(config, args.train, data, args.out, sampler=args.sampler, evaluate=evaluate,
+                  resume=args.resume, overwrite=args.overwrite, extra=extra,
+                  on_metrics=on_metrics)
         save_encoding(args.out, extra.get("encoding"))
     finally:
         bar.close()
@@ -177,4 +256,5 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    run_tool(main, Args, description=__doc__, log_level=logging.INFO)
+    run_tool(main, Args, description=__doc__, log_level=logging.INFO,
+             interrupt_hint="rerun with --resume to continue")

@@ -11,6 +11,7 @@ rebuilds the networks from the JSON and loads the weights strictly; nothing is u
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -254,6 +255,18 @@ def _mismatch(expected: dict[str, torch.Tensor], weights: dict[str, torch.Tensor
     parts = [f"{what} {names(keys)}" for what, keys in
              (("missing", missing), ("unexpected", unexpected), ("shape of", shapes)) if keys]
     return "; ".join(parts)
+
+def policy_digest(path: str | Path) -> str:
+    """sha256 of a saved policy's config and weights: what decides its actions, wherever the
+    folder lies."""
+    folder = saved_folder(path) or Path(path)
+    digest = hashlib.sha256()
+    for name in (CONFIG_FILE, WEIGHTS_FILE):
+        with open(folder / name, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                digest.update(chunk)
+    return digest.hexdigest()
+
 
 def _upgrade(meta: dict) -> dict:
     """A version-1 policy.json read as version 2 (the same sampler, counted the new way)."""

@@ -1,0 +1,199 @@
+"""train_policy.py and eval_policy.py in-process: bad input, held folders, crafted policy files
+and moved folders give one `error:` line and exit 2 before any work, or resume as they
+should."""
+
+import json
+import runpy
+import shutil
+import sys
+
+import numpy as np
+import pytest
+import torch
+from _run_lock import run_lock
+from conftest import TOOLS
+
+from ibc_policy import PolicyConfig, PolicyData, SamplerConfig, TrainConfig, make_policy, train
+from ibc_policy.policy import policy_digest
+from push_env.collect import CollectConfig, collect
+from push_env.observations import STATE_KEY, state_dim
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tool-errors") / "bp1"
+    collect(CollectConfig(env="BlockPush1-v0", num_episodes=2, image_size=(32, 64), out=out))
+    return out
+
+
+def _tool(name, *args, monkeypatch, capsys):
+    """``tools/NAME.py ARGS`` as from the command line, in this process: (status, stderr)."""
+    monkeypatch.setattr(sys, "argv", [name, *map(str, args)])
+    with pytest.raises(SystemExit) as done:
+        runpy.run_path(str(TOOLS / f"{name}.py"), run_name="__main__")
+    return done.value.code, capsys.readouterr().err
+
+
+def _error(stderr):
+    """The one `error:` line (and nothing that looks like a traceback)."""
+    assert "Traceback" not in stderr
+    errors = [s for s in stderr.splitlines() if "error" in s.lower()]
+    assert len(errors) == 1 and errors[0].startswith("error: "), stderr
+    return errors[0]
+
+
+@pytest.mark.parametrize("flags, match", [
+    (["--eval-episodes", -1], "need --eval-episodes >= 0 and --eval-workers >= 1, got -1"),
+    (["--eval-workers", 0], "--eval-workers >= 1, got 0 and 0"),
+    (["--eval-episodes", 2], "--eval-episodes 2 and --train.eval-every 0 go together"),
+    (["--train.eval-every", 5], "--eval-episodes 0 and --train.eval-every 5 go together"),
+    (["--representation", "slot", "--feature-size", 100000, 100000],
+     "--feature-size sides must be in 1..2048, got 100000 100000"),
+    (["--network.head-width", 1000000], "more than the limit.*head_width=1000000"),
+    (["--network.history", 1000], "history must be at most 64, got 1000"),
+    (["--resume", "--overwrite"], "choose --resume or --overwrite"),
+])
+def test_train_policy_refuses_bad_values_before_any_work(demos, tmp_path, monkeypatch, capsys,
+                                                        flags, match):
+    out = tmp_path / "run"
+    status, err = _tool("train_policy", "--data", demos, "--representation", "state",
+                        "--out", out, *flags, monkeypatch=monkeypatch, capsys=capsys)
+    assert status == 2
+    assert __import__("re").search(match, _error(err)), err
+    assert not out.exists()
+
+
+def test_train_policy_names_its_flags_for_an_existing_run(demos, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "run.json").write_text("{}")
+    status, err = _tool("train_policy", "--data", demos, "--out", out,
+                        monkeypatch=monkeypatch, capsys=capsys)
+    assert status == 2
+    assert _error(err) == (f"error: {out} already holds a training run; pass --resume "
+                           f"(continue it) or --overwrite (start over)")
+
+
+def test_train_policy_and_eval_policy_refuse_a_folder_in_use(demos, tmp_path, monkeypatch,
+                                                            capsys):
+    out = tmp_path / "run"
+    with run_lock(out, "another_tool"):
+        status, err = _tool("train_policy", "--data", demos, "--representation", "state",
+                            "--out", out, "--train.steps", 1, monkeypatch=monkeypatch,
+                            capsys=capsys)
+        assert status == 2 and "in use by another_tool (pid" in _error(err)
+        status, err = _tool("eval_policy", "--policy", "oracle", "--env", "BlockPush1-v0",
+                            "--num-episodes", 1, "--workers", 1, "--out", out,
+                            monkeypatch=monkeypatch, capsys=capsys)
+        assert status == 2 and "in use by another_tool (pid" in _error(err)
+    assert sorted(p.name for p in out.iterdir()) == [".lock"]  # nothing written
+
+
+def test_an_interrupted_training_says_to_resume_with_the_flag(demos, tmp_path, monkeypatch,
+                                                            capsys):
+    import push_env.data
+
+    def interrupted(path):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(push_env.data, "open_demos", interrupted)
+    status, err = _tool("train_policy", "--data", demos, "--out", tmp_path / "run",
+                        monkeypatch=monkeypatch, capsys=capsys)
+    assert status == 130
+    assert _error(err) == "error: interrupted (rerun with --resume to continue)"
+
+
+def _bp1_state_config(**kwargs):
+    return PolicyConfig(images=(), image_size=None, state_key=STATE_KEY,
+                        state_dim=state_dim(1), num_targets=1, head_width=16, state_width=16,
+                        **kwargs)
+
+
+def _saved_policy(folder):
+    make_policy(_bp1_state_config(), SamplerConfig(samples=8, iterations=1)).save(folder)
+    return folder
+
+
+def _edit_config(folder, edit):
+    meta = json.loads((folder / "policy.json").read_text())
+    (folder / "policy.json").write_text(json.dumps(edit(meta)))
+
+
+@pytest.mark.parametrize("damage, match", [
+    (lambda p: (p / "policy.json").write_text("[]"), "policy.json holds a JSON list"),
+    (lambda p: _edit_config(p, lambda m: {**m, "config": {**m["config"],
+                                                          "head_width": 10 ** 6}}),
+     "more than the limit of 1.07e\\+09: head_width=1000000"),
+    (lambda p: _edit_config(p, lambda m: {**m, "config": {**m["config"], "head_width": 32}}),
+     "policy.safetensors does not match the networks .*policy.json describes: shape of "
+     "network.head.embed_in.weight \\[16, 17\\] \\(needs \\[32, 17\\]\\)"),
+    (lambda p: (p / "run.json").write_text('{"dataset": '), "run.json is not valid JSON"),
+])
+def test_eval_policy_refuses_a_crafted_policy_in_one_line(tmp_path, monkeypatch, capsys,
+                                                         damage, match):
+    policy = _saved_policy(tmp_path / "p")
+    damage(policy)
+    status, err = _tool("eval_policy", "--policy", policy, "--env", "BlockPush1-v0",
+                        "--num-episodes", 1, "--workers", 1, "--out", tmp_path / "eval",
+                        monkeypatch=monkeypatch, capsys=capsys)
+    assert status == 2
+    assert __import__("re").search(match, _error(err)), err
+    assert not (tmp_path / "eval").exists()
+
+
+def _eval(tool, policy, out, **kwargs):
+    return tool.main(tool.Args(policy=str(policy), env="BlockPush1-v0", num_episodes=1,
+                               workers=1, out=out, videos=0, device="cpu", **kwargs))
+
+
+def test_a_moved_evaluation_resumes_and_names_the_weights_it_scored(tmp_path, load_tool):
+    """A run trained without evaluations, then resumed for as many steps again: its
+    evaluation scores the last weights, says so, and resumes wherever the folders go."""
+    torch.set_num_threads(1)
+    eval_policy = load_tool("eval_policy")
+    n, rng = 40, np.random.default_rng(0)
+    data = PolicyData({STATE_KEY: rng.normal(size=(n, state_dim(1))).astype(np.float32),
+                       "target": np.zeros(n, int)},
+                      rng.uniform(-0.1, 0.1, (n, 2)).astype(np.float32), np.arange(n) // 10)
+    fast = {"batch_size": 8, "counter_examples": 8, "log_every": 5, "checkpoint_every": 5,
+            "device": "cpu"}
+    run = tmp_path / "runs" / "r"
+    sampler = SamplerConfig(samples=8, iterations=1)
+    train(_bp1_state_config(), TrainConfig(steps=5, **fast), data, run, sampler=sampler)
+    train(_bp1_state_config(), TrainConfig(steps=10, **fast), data, run, sampler=sampler,
+          resume=True)
+    first = _eval(eval_policy, run, tmp_path / "eval")
+    assert first["settings"]["weights"] == str(run / "final")
+    assert first["settings"]["policy_sha256"] == policy_digest(run / "final")
+    shutil.move(tmp_path / "runs", tmp_path / "moved")
+    shutil.move(tmp_path / "eval", tmp_path / "eval2")
+    episodes = (tmp_path / "eval2" / "episodes.jsonl").read_text()
+    again = _eval(eval_policy, f"{tmp_path / 'moved' / 'r'}/", tmp_path / "eval2")
+    assert again["episodes"] == first["episodes"]
+    assert (tmp_path / "eval2" / "episodes.jsonl").read_text() == episodes  # nothing rerun
+    with pytest.raises(ValueError, match="other settings \\(seed\\)"):
+        _eval(eval_policy, tmp_path / "moved" / "r", tmp_path / "eval2", seed=3)
+
+
+@pytest.mark.slow
+def test_ctrl_c_of_an_evaluation_with_workers_is_one_line_without_worker_tracebacks(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import time
+
+    out = tmp_path / "eval"
+    # a new session: the SIGINT goes to the tool and its workers, as a terminal's Ctrl-C does
+    proc = subprocess.Popen([sys.executable, str(TOOLS / "eval_policy.py"), "--policy",
+                             "oracle",
+                             "--env", "BlockPush1-v0", "--num-episodes", "40", "--workers",
+                             "2", "--videos", "0", "--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while not (out / "episodes.jsonl").is_file() or not (out / "episodes.jsonl").read_text():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert _error(err) == "error: interrupted (rerun the same command to resume where it can)"
