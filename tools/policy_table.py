@@ -12,7 +12,6 @@ success rates, every episode pooled with its Wilson 95% interval, and each seed'
 
 from __future__ import annotations
 
-import json
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +20,7 @@ import tyro
 from _cli import run_tool
 
 from ibc_policy import across_seeds
+from ibc_policy.files import read_json_object
 from push_env.io import write_json_atomic
 
 
@@ -37,13 +37,13 @@ def describe(evaluation: Path) -> tuple[tuple[str, str, int], int, dict]:
     path = evaluation / "results.json"
     if not path.is_file():
         raise FileNotFoundError(f"{path} does not exist: not an eval_policy.py output folder")
-    results = json.loads(path.read_text())
+    results = read_json_object(path)
     policy = Path(results["settings"]["policy"])
     runs = [p / "run.json" for p in (policy, policy.parent) if (p / "run.json").is_file()]
     if not runs:
         raise FileNotFoundError(f"no run.json in {policy} or {policy.parent} (the policy "
                                 f"{path} evaluated): cannot tell its representation and seed")
-    run = json.loads(runs[0].read_text())
+    run = read_json_object(runs[0])
     key = (results["settings"]["env"], run["dataset"]["representation"],
            int(run["dataset"]["episodes"]))
     return key, int(run["train"]["seed"]), results

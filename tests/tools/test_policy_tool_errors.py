@@ -197,3 +197,20 @@ def test_ctrl_c_of_an_evaluation_with_workers_is_one_line_without_worker_traceba
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert _error(err) == "error: interrupted (rerun the same command to resume where it can)"
+
+
+@pytest.mark.parametrize("name", ["results.json", "run.json"])
+def test_policy_table_names_a_damaged_file(tmp_path, monkeypatch, capsys, name):
+    run, evaluation = tmp_path / "run", tmp_path / "eval"
+    run.mkdir()
+    evaluation.mkdir()
+    (run / "run.json").write_text(json.dumps({"dataset": {"representation": "rgb",
+                                                          "episodes": 10},
+                                              "train": {"seed": 0}}))
+    (evaluation / "results.json").write_text(json.dumps({
+        "num_episodes": 1, "successes": 0, "success_rate": 0.0,
+        "settings": {"policy": str(run), "env": "BlockPush8-v0"}}))
+    damaged = (evaluation if name == "results.json" else run) / name
+    damaged.write_text(damaged.read_text()[:-5])
+    status, err = _tool("policy_table", evaluation, monkeypatch=monkeypatch, capsys=capsys)
+    assert status == 2 and _error(err).startswith(f"error: {damaged} is not valid JSON")
