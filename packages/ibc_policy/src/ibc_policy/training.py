@@ -136,8 +136,10 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
 
     Args:
         evaluate: rollout scoring run every ``config.eval_every`` steps and at the end; the
-            policy with the best ``success_rate`` (the later one on a tie) is kept in ``out/best``.
-        resume: continue ``out/checkpoint`` exactly (a new run when there is none).
+            policy with the best ``success_rate`` (the later one on a tie) is kept in ``out/best``
+            (without it there is no best: one left by earlier, evaluated steps is removed).
+        resume: continue ``out/checkpoint`` exactly (a new run when there is none: its
+            metrics and best/ start over).
         overwrite: remove this run's files from ``out`` first.
         extra: JSON-able facts saved in ``run.json`` (the data, the representation...).
         on_metrics: called with each metrics line (a progress bar, TensorBoard).
