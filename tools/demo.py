@@ -9,6 +9,7 @@ with the same --seed (tools/collect_demos.py), so any demonstration can be watch
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +47,8 @@ def main(args: Args) -> float:
         raise ValueError(f"--num-episodes must be >= 1, got {args.num_episodes}")
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    if not (math.isfinite(args.noise_std) and args.noise_std >= 0):
+        raise ValueError(f"--noise-std must be finite and >= 0, got {args.noise_std}")
     if args.out.suffix.lower() not in (".mp4", ".gif"):
         raise ValueError(f"--out must end in .mp4 or .gif, got {args.out}")
     env = gym.make(args.env, image_size=args.image_size)

@@ -34,7 +34,7 @@ from _cli import run_tool  # noqa: E402
 from push_env.data import open_demos  # noqa: E402
 from push_env.geometry import BOARD_DEPTH  # noqa: E402
 from slot_repr import localization_results as store  # noqa: E402
-from slot_repr.checkpoint import resolve_checkpoint, write_json  # noqa: E402
+from slot_repr.checkpoint import read_config, resolve_checkpoint, write_json  # noqa: E402
 from slot_repr.localization import ProbeConfig  # noqa: E402
 from slot_repr.probe_study import (  # noqa: E402
     ENCODER_OF,
@@ -90,9 +90,18 @@ def _encoders(args: Args) -> dict[str, tuple[str | None, ...]]:
         if paths and len(paths) != len(args.data):
             raise ValueError(f"--{name} needs one entry per --data ({len(args.data)}), "
                              f"got {len(paths)}: {list(paths)}")
-        out[name] = tuple(None if p in ("-", "") else str(resolve_checkpoint(p))
+        out[name] = tuple(None if p in ("-", "") else _checkpoint(name, p)
                           for p in paths) or (None,) * len(args.data)
     return out
+
+
+def _checkpoint(kind: str, path: str) -> str:
+    """``path``'s checkpoint, which must hold a model of ``kind`` (slot, ae or moco)."""
+    checkpoint = resolve_checkpoint(path)
+    found = read_config(checkpoint)["model"]
+    if found != kind:
+        raise ValueError(f"--{kind} {path} holds a {found} model: --{kind} takes {kind} runs")
+    return str(checkpoint)
 
 
 def settings(args: Args) -> dict[str, object]:

@@ -35,7 +35,17 @@ class Args:
 def main(args: Args) -> Path:
     if args.out.suffix.lower() not in (".mp4", ".gif"):  # before any work
         raise ValueError(f"--out must end in .mp4 or .gif, got {args.out}")
+    if args.fps < 1:
+        raise ValueError(f"--fps must be >= 1, got {args.fps}")
+    if not 0.0 <= args.alpha <= 1.0:
+        raise ValueError(f"--alpha must be in [0, 1], got {args.alpha}")
+    if not args.episode_ids:
+        raise ValueError("--episode-ids: give at least one episode")
     ds = open_demos(args.data)
+    wrong = [i for i in args.episode_ids if not 0 <= i < ds.num_episodes]
+    if wrong:
+        raise ValueError(f"--episode-ids {wrong} out of range: {args.data} holds "
+                         f"{ds.num_episodes} episodes (0 to {ds.num_episodes - 1})")
     if args.overlay and not ds.has_segmentation:
         raise ValueError(f"--overlay needs GT segmentation, and {args.data} has none: "
                          "collect with --segmentation")

@@ -30,10 +30,14 @@ class Args:
     segmentation: bool = True
     """Put the GT segmentation (one colour per id) beside the frame."""
     out: Path = Path("out/scene.png")
-    """PNG to write."""
+    """Picture to write: .png (or .jpg)."""
 
 
 def main(args: Args) -> None:
+    if args.seed < 0:  # before any work
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    if args.out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise ValueError(f"--out must end in .png or .jpg, got {args.out}")
     env = gym.make(args.env, image_size=args.image_size, segmentation=args.segmentation)
     obs, info = env.reset(seed=args.seed)
     picture = obs["rgb"]

@@ -51,6 +51,8 @@ class Args:
 def main(args: Args) -> dict:
     if not args.run:
         raise ValueError("--run: give at least one Slot Attention run")
+    if args.frames < 1:
+        raise ValueError(f"--frames must be >= 1, got {args.frames}")
     ds = open_demos(args.data)
     if not ds.has_segmentation:
         raise ValueError(f"{args.data} has no GT segmentation: collect with --segmentation")

@@ -16,6 +16,7 @@ from push_env.geometry import BOARD_DEPTH
 from slot_repr import SlotAttentionAutoEncoder, SlotAttentionConfig, probe_study, save_checkpoint
 from slot_repr import localization_results as store
 from slot_repr.autoencoder import AutoencoderConfig, ConvAutoencoder
+from slot_repr.checkpoint import load_model
 from slot_repr.localization import ProbeConfig, fit_probe
 from slot_repr.moco import MoCo, MoCoConfig
 from slot_repr.probe_study import ProbeData, probe_data, probe_one
@@ -89,8 +90,9 @@ def test_study_writes_one_file_per_result_tables_plot_and_resumes(load_tool, stu
     # Other settings or encoders are refused unless --overwrite, naming what differs.
     with pytest.raises(ValueError, match="differ: settings.frame_stride"):
         tool.main(_args(tool, root, data, out, frame_stride=3))
+    save_checkpoint(root / "ae2", load_model(root / "ae")[0], step=1)  # trained further
     with pytest.raises(ValueError, match="results of ae came from another"):
-        tool.main(_args(tool, root, data, out, ae=(str(root / "moco"),)))
+        tool.main(_args(tool, root, data, out, ae=(str(root / "ae2"),)))
     # With --overwrite a new encoder redoes only the results it feeds.
     retrained = []
     monkeypatch.setattr(probe_study, "fit_probe", lambda kind, *a, **k: retrained.append(kind)

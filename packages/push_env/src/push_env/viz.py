@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 # One distinct colour per segmentation id; 0, the background, is black.
@@ -41,8 +43,16 @@ def save_video(path, frames, fps: int = 10) -> None:
     suffix = path.suffix.lower()
     if suffix not in (".mp4", ".gif"):
         raise ValueError(f"video path must end in .mp4 or .gif, got {path}")
+    if fps < 1:
+        raise ValueError(f"fps must be >= 1, got {fps}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    if suffix == ".gif":  # Pillow takes a duration per frame, in ms
-        imageio.mimsave(path, list(frames), duration=1000 / fps, loop=0)
-    else:
-        imageio.mimsave(path, list(frames), fps=fps)
+    # Written beside it, then renamed: a failure or a kill leaves no half-written video.
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        if suffix == ".gif":  # Pillow takes a duration per frame, in ms
+            imageio.mimsave(tmp, list(frames), duration=1000 / fps, loop=0)
+        else:
+            imageio.mimsave(tmp, list(frames), fps=fps)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)

@@ -190,10 +190,12 @@ def scan_checkpoints(run_dir: str | Path) -> tuple[list[Path], dict[Path, str]]:
 
 
 def _latest_name(run_dir: Path) -> str | None:
+    """The checkpoint latest.json names; None when it is missing or of another shape."""
     try:
-        return json.loads((run_dir / LATEST_FILE).read_text())["checkpoint"]
+        name = json.loads((run_dir / LATEST_FILE).read_text())["checkpoint"]
     except (OSError, ValueError, KeyError, TypeError):
         return None
+    return name if isinstance(name, str) else None
 
 
 @dataclass
@@ -283,10 +285,10 @@ def resolve_checkpoint(path: str | Path) -> Path:
     """A checkpoint folder, or a run folder (its latest checkpoint)."""
     path = Path(path)
     if (path / LATEST_FILE).exists():
-        try:
-            name = json.loads((path / LATEST_FILE).read_text())["checkpoint"]
-        except (ValueError, KeyError) as e:
-            raise CheckpointError(f"{path / LATEST_FILE} is corrupt: {e}") from e
+        name = _latest_name(path)
+        if name is None or not _STEP_DIR.fullmatch(name):
+            raise CheckpointError(f"{path / LATEST_FILE} is corrupt: it must hold "
+                                  '{"checkpoint": "step_<N>", ...}')
         path = path / name
     if not (path / CONFIG_FILE).exists():
         raise CheckpointError(f"{path} is not a slot_repr checkpoint: no {CONFIG_FILE}")
