@@ -26,15 +26,23 @@ def quiet_fds() -> Iterator[None]:
     for stream in (sys.stdout, sys.stderr):
         if stream is not None:
             stream.flush()  # what Python printed before goes out, not to /dev/null
-    saved = [os.dup(fd) for fd in _FDS]
+    saved = {fd: os.dup(fd) for fd in _FDS if _is_open(fd)}
     null = os.open(os.devnull, os.O_WRONLY)
     try:
-        for fd in _FDS:
+        for fd in saved:
             os.dup2(null, fd)
         yield
     finally:
         _flush_c_stdio()
-        for fd, copy in zip(_FDS, saved, strict=True):
+        for fd, copy in saved.items():
             os.dup2(copy, fd)
             os.close(copy)
         os.close(null)
+
+
+def _is_open(fd: int) -> bool:
+    try:
+        os.fstat(fd)
+    except OSError:  # a daemon may run with its stdout closed
+        return False
+    return True
