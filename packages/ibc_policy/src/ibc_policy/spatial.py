@@ -102,6 +102,6 @@ class SpatialEncoder(nn.Module):
         self.out_dim = self.readout.out_dim
 
     def forward(self, x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        # channels-last: oneDNN's convolutions run several times faster so on CPUs at batch 1
-        x = add_coordinates(x).contiguous(memory_format=torch.channels_last)
-        return self.readout(self.net(x), target)
+        # NCHW: training steps ran 1.5x faster than channels-last on this CPU (whose strided
+        # convolutions' backward copied the maps back and forth)
+        return self.readout(self.net(add_coordinates(x)), target)
