@@ -90,6 +90,12 @@ def langevin(score: ScoreFn, actions: torch.Tensor, low: torch.Tensor, high: tor
 
     ``a <- clip(a + s * (0.5 * dlogit/da + noise * eps))`` with each step's move clipped to a
     tenth of the box width. The result is detached.
+
+    This is IBC's update as its reference implementation writes it (and as its paper's
+    appendix does): the noise is scaled by the step size ``s``, where Langevin dynamics
+    scales it by ``sqrt(2 s)``. With IBC's schedule (0.1 down to 1e-5) the noise thus fades
+    faster than the drift and the chain ends as noisy gradient ascent on the logit, which is
+    what IBC's results were measured with; the code keeps it so.
     """
     max_move = 0.1 * (high - low)
     a = actions.detach()
