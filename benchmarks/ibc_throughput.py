@@ -1,13 +1,17 @@
 """IBC cost: training steps/s and the latency of one action, against the floor of an action.
 
     uv run benchmarks/ibc_throughput.py              # CPU and paper sizes, on this machine
+    uv run benchmarks/ibc_throughput.py --sizes cpu --methods dfo   # both encoders, quickly
 
 Sizes: "cpu" = 64x128 RGB, head width 256, batch 64 with 64 counter-examples (the CPU
 recipe of results/ibc-cpu); "paper" = IBC's pixel setting: 180x240 RGB, head width 1024,
-batch 128 with 256 counter-examples. Both: 2-frame history, ConvMaxpool 32/64/128/256, 8
-targets. Latency is one predict for 1 observation and for a batch of 8 (a VectorEnv's),
-with DFO (2048 samples, 3 scoring rounds: 3 x 2048 scored candidates, the floor's count),
-in float32 and under bfloat16 autocast, and Langevin (100 steps).
+batch 128 with 256 counter-examples. Both: 2-frame history, 8 targets, and each image
+encoder in turn, measured in one run: ConvMaxpool 32/64/128/256 (IBC's and the paper's) and
+the position-reading spatial encoder (CoordConv 32/64/64 at strides 2/2/1, 32 keypoints, a
+4-head goal query: ibc_policy.spatial). Latency is one predict for 1 observation and for a
+batch of 8 (a VectorEnv's), with DFO (2048 samples, 3 scoring rounds: 3 x 2048 scored
+candidates, the floor's count), in float32 and under bfloat16 autocast, and Langevin (100
+steps).
 
 The floor of an action is the head's matrix multiplies for 6,144 candidates (2048 x 3) as
 bare float32 GEMMs of the same shapes, in the head's row chunks, into preallocated outputs
@@ -45,6 +49,8 @@ class Args:
     """Where to run: auto (CUDA when present), cpu, cuda."""
     methods: tuple[str, ...] = ("dfo", "dfo-bf16", "langevin")
     """Which samplers to time (Langevin at the paper size takes minutes)."""
+    encoders: tuple[str, ...] = ("convmaxpool", "spatial")
+    """Which image encoders to measure (convmaxpool, spatial)."""
 
 
 def _median_time(fn, repeats: int, sync) -> float:
@@ -107,11 +113,14 @@ SAMPLERS = {"dfo": ("dfo 2048x3", SamplerConfig()),
             "langevin": ("langevin 100", SamplerConfig(method="langevin"))}
 
 
+ENCODERS = ("convmaxpool", "spatial")
+
+
 def measure(name: str, repeats: int, device: torch.device, sync,
-            methods: tuple[str, ...] = tuple(SAMPLERS)) -> None:
+            methods: tuple[str, ...] = tuple(SAMPLERS), encoder: str = "convmaxpool") -> None:
     s = SIZES[name]
     config = PolicyConfig(images=(ImageInput("rgb", 3, "hwc"),), image_size=s["image_size"],
-                          num_targets=8, head_width=s["head_width"])
+                          num_targets=8, head_width=s["head_width"], image_encoder=encoder)
     policy = make_policy(config).to(device)
     data = _data(s["image_size"])
     fit_statistics(policy, data, 0.05, torch.Generator().manual_seed(0))
@@ -129,7 +138,7 @@ def measure(name: str, repeats: int, device: torch.device, sync,
         optimizer.step()
 
     step_s = _median_time(step, repeats, sync)
-    print(f"\n[{name}] {s['image_size'][0]}x{s['image_size'][1]} rgb, head width "
+    print(f"\n[{name}, {encoder}] {s['image_size'][0]}x{s['image_size'][1]} rgb, head width "
           f"{s['head_width']}, batch {s['batch']} x {s['negatives']} counter-examples: "
           f"{1 / step_s:.2f} train steps/s ({step_s * 1e3:.0f} ms/step)")
     floor = floor_gemms(s["head_width"], config.head_blocks, 6144, device)
@@ -153,12 +162,15 @@ def main(args: Args) -> None:
     device = pick_device(args.device)
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     print(f"device {device}, torch threads {torch.get_num_threads()}")
-    unknown = set(args.sizes) - set(SIZES) | set(args.methods) - set(SAMPLERS)
+    unknown = (set(args.sizes) - set(SIZES) | set(args.methods) - set(SAMPLERS)
+               | set(args.encoders) - set(ENCODERS))
     if unknown:
-        raise SystemExit(f"error: unknown size or method {sorted(unknown)}; sizes "
-                         f"{sorted(SIZES)}, methods {sorted(SAMPLERS)}")
+        raise SystemExit(f"error: unknown size, method or encoder {sorted(unknown)}; sizes "
+                         f"{sorted(SIZES)}, methods {sorted(SAMPLERS)}, encoders "
+                         f"{list(ENCODERS)}")
     for name in args.sizes:
-        measure(name, args.repeats, device, sync, args.methods)
+        for encoder in args.encoders:
+            measure(name, args.repeats, device, sync, args.methods, encoder)
 
 
 if __name__ == "__main__":
