@@ -381,9 +381,11 @@ def cpu() -> Config:
         train=replace(_repr_train(18_000, 16, eval_frames=64), lr=4e-4, warmup_steps=200),
         train_crop=(32, 32), slot_noise_steps=3000, implicit=True, inference="tiled",
         posterior_sigma=0.2)
+    # ConvMaxpool + goal FiLM, the recipe results/reproduce-cpu was made with (the rerun
+    # with the spatial encoder, train_policy's default now, is pending: issue 29)
     training = PolicyTraining(
-        network=NetworkOptions(head_width=256, goal_film=True, goal_object=True,
-                               use_effector=True),
+        network=NetworkOptions(head_width=256, image_encoder="convmaxpool", goal_film=True,
+                               goal_object=True, use_effector=True),
         train=PolicyTrainConfig(steps=4000, batch_size=32, counter_examples=64,
                                 checkpoint_every=250, eval_every=2000),
         periodic_eval_episodes=10, eval_episodes=50)
@@ -396,7 +398,9 @@ def cpu() -> Config:
                   localization=LocalizationStage(frame_stride=12),
                   policy=PolicyStage(representations=("rgb", "rgb+gtseg", "slot"),
                                      demos=(1000,), seeds=(0, 1), training=training),
-                  action=ActionStage(train=PolicyTrainConfig(steps=1500, batch_size=64)),
+                  action=ActionStage(network=NetworkOptions(
+                      kind="mse", history=1, head_width=256, image_encoder="convmaxpool"),
+                                     train=PolicyTrainConfig(steps=1500, batch_size=64)),
                   ablation=AblationStage(slots=(4, 8), seeds=(0,)))
 
 
@@ -420,13 +424,15 @@ def paper() -> Config:
                                                 eval_frames=256, image_every=10_000)),
         localization=LocalizationStage(frame_stride=4, pixel_size=(128, 128),
                                        probe=ProbeConfig(steps=4000)),
+        # the paper's ConvMaxpool encoder (IBC's), not train_policy's spatial default
         policy=PolicyStage(demos=(1000, 2000, 3000, 10_000), seeds=(0, 1, 2, 3),
                            training=PolicyTraining(
-                               network=NetworkOptions(),
+                               network=NetworkOptions(image_encoder="convmaxpool"),
                                train=PolicyTrainConfig(steps=100_000, eval_every=5000),
                                feature_size="frame", periodic_eval_episodes=100,
                                eval_episodes=200, videos=3)),
-        action=ActionStage(network=NetworkOptions(kind="mse", history=1),
+        action=ActionStage(network=NetworkOptions(kind="mse", history=1,
+                                                  image_encoder="convmaxpool"),
                            train=PolicyTrainConfig(steps=20_000)),
         ablation=AblationStage(slots=(4, 8, 12, 16, 20), demos=1000, seeds=(0, 1, 2, 3)))
 

@@ -22,9 +22,14 @@ ENCODER_KIND = {"slot": "slot", "rgb+slot": "slot", "ae": "ae", "rgb+ae": "ae", 
 """The encoder each frozen-feature representation reads."""
 
 
-ADDED_FIELDS = {"augment_shift": 0}
-"""Config fields added after runs were cached, and their defaults: a spec leaves a field out
-at its default, so the runs made before it existed keep their keys."""
+ADDED_FIELDS = {"augment_shift": 0,
+                # NetworkOptions' spatial encoder: runs before it read ConvMaxpool, and the
+                # spatial fields at these values did not change what they trained
+                "image_encoder": "convmaxpool", "spatial_channels": [32, 64, 64],
+                "spatial_strides": [2, 2, 1], "spatial_keypoints": 32, "goal_heads": 4}
+"""Config fields added after runs were cached, and the values the runs made before they
+existed effectively had: a spec leaves a field out at that value, so those runs keep their
+keys."""
 
 
 def settings(value: Any) -> Any:
@@ -192,7 +197,7 @@ def action(ctx: Context, representation: str, fraction: float, seed: int) -> Ite
     feature_size = ctx.config.policy.training.feature_size
     spec = {"tool": "train_policy+mse", "data": data.key, "encoder": enc and enc.key,
             "representation": representation, "fraction": fraction, "seed": seed,
-            "heldout": a.heldout, "network": as_dict(network),
+            "heldout": a.heldout, "network": settings(as_dict(network)),
             "train": settings(as_dict(a.train)), "feature_size": as_dict(feature_size),
             **ddp_spec(ctx)}
     name = f"action-{representation.replace('+', '-')}-f{fraction:g}-s{seed}"
