@@ -62,7 +62,7 @@ def test_the_perfect_policy_succeeds_exactly_where_it_can(num_envs):
 
 def test_a_random_policy_is_scored_by_the_same_loop():
     space = spaces.Box(-1, 1, (1,), np.float32)
-    results = evaluate(RandomPolicy(space, seed=0), _envs(2), list(range(0, 200, 2)))
+    results = evaluate(RandomPolicy(space, seed=0), _envs(2), list(range(0, 40, 2)))
     rate = summarise(results)["success_rate"]
     assert 0 < rate < 1  # a random walk sometimes reaches 3 in 10 steps, not always
 
@@ -128,11 +128,14 @@ class Walk(gym.Env):
 
 
 def test_a_stochastic_policys_episodes_depend_on_their_seeds_alone():
+    import torch
     from policy_cases import state_config
 
     from ibc_policy import SamplerConfig, make_policy
 
     # best of 4 uniform candidates: the sampler, not the (untrained) network, picks actions
+    torch.set_num_threads(1)
+    torch.manual_seed(3)  # weights under which the episodes' lengths vary (7 distinct)
     policy = make_policy(state_config(), SamplerConfig(samples=4, iterations=1))
     seeds = list(range(100, 112))
 

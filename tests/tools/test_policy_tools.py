@@ -60,7 +60,7 @@ def test_a_tiny_state_policy_beats_a_random_one(state_run, tmp_path):
     trained = _eval(state_run, tmp_path / "trained")
     random = _eval("random", tmp_path / "random")
     assert random["success_rate"] == 0.0
-    assert trained["success_rate"] > random["success_rate"]  # 2/6 measured
+    assert trained["success_rate"] > random["success_rate"]  # 1/6 measured (0/6 random)
     metrics = [json.loads(s) for s in (state_run / "metrics.jsonl").read_text().splitlines()]
     assert [m["step"] for m in metrics if "eval/success_rate" in m] == [200, 400]
     assert (state_run / "best" / "policy.json").is_file()

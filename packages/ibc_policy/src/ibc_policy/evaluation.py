@@ -41,29 +41,16 @@ class ObservationActionPolicy:
 
 
 class RandomPolicy:
-    """Uniform actions in a box, from a seeded generator (the trivial baseline)."""
+    """Uniform actions in a box, from a seeded generator (the trivial baseline; one stream for
+    the batch, so its episodes, unlike a seeded policy's, depend on the number of envs)."""
 
     def __init__(self, space: gym.spaces.Box, seed: int = 0):
         self.space, self.rng = space, np.random.default_rng(seed)
-        self.env_rngs: list[np.random.Generator] | None = None
-
-    def seed_envs(self, seeds: Sequence[int | None] | None) -> None:
-        """A generator per env of a batch, env ``i``'s reseeded by ``seeds[i]`` (None: kept);
-        ``seeds=None`` goes back to the one generator."""
-        if seeds is None or self.env_rngs is None or len(self.env_rngs) != len(seeds):
-            self.env_rngs = None if seeds is None else [np.random.default_rng(0) for _ in seeds]
-        for i, seed in enumerate(seeds or ()):
-            if seed is not None:
-                self.env_rngs[i] = np.random.default_rng(seed)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         batch = np.shape(observation["target"])
-        low, high = self.space.low, self.space.high
-        if self.env_rngs is None or batch != (len(self.env_rngs),):
-            action = self.rng.uniform(low, high, (*batch, *self.space.shape))
-        else:
-            action = np.stack([r.uniform(low, high, self.space.shape) for r in self.env_rngs])
-        return action.astype(np.float32), state
+        size = (*batch, *self.space.shape)
+        return self.rng.uniform(self.space.low, self.space.high, size).astype(np.float32), state
 
 
 @dataclass
