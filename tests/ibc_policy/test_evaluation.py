@@ -62,9 +62,9 @@ def test_the_perfect_policy_succeeds_exactly_where_it_can(num_envs):
 
 def test_a_random_policy_is_scored_by_the_same_loop():
     space = spaces.Box(-1, 1, (1,), np.float32)
-    results = evaluate(RandomPolicy(space, seed=0), _envs(2), list(range(0, 40, 2)))
+    results = evaluate(RandomPolicy(space, seed=0), _envs(2), list(range(0, 200, 2)))
     rate = summarise(results)["success_rate"]
-    assert 0 < rate < 1  # a random walk sometimes reaches 3 in 10 steps, not always
+    assert 0.02 < rate < 0.3  # a random walk reaches 3 in 10 steps about 9% of the time
 
 
 def test_recorded_episodes_keep_their_frames_and_callbacks_see_each_episode():
@@ -149,3 +149,17 @@ def test_a_stochastic_policys_episodes_depend_on_their_seeds_alone():
     assert run(2, seeds[5:]) == one[5:]  # a resumed evaluation runs the rest as the whole did
     action, _ = policy.predict(Walk().reset(seed=0)[0])  # the policy's own generator again
     assert action.shape == (2,)
+
+
+def test_the_random_baselines_episodes_depend_on_their_seeds_alone():
+    random = RandomPolicy(Walk().action_space, seed=0)
+    seeds = list(range(100, 112))
+
+    def run(num_envs, episodes):
+        envs = SyncVectorEnv([Walk] * num_envs, autoreset_mode=AutoresetMode.DISABLED)
+        return [(r.seed, r.length) for r in evaluate(random, envs, episodes)]
+
+    one = run(1, seeds)
+    assert len({length for _, length in one}) > 1  # the draws matter
+    assert run(2, seeds) == one and run(3, seeds) == one and run(2, seeds[5:]) == one[5:]
+    assert random.predict({"target": 0})[0].shape == (2,)  # its own generator again

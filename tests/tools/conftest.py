@@ -1,4 +1,6 @@
+import contextlib
 import importlib.util
+import io
 import runpy
 import sys
 from dataclasses import dataclass
@@ -34,27 +36,34 @@ class ToolResult:
     stderr: str
 
 
-@pytest.fixture
-def run_script(capsys, monkeypatch):
+def run_script_here(script: Path, *args) -> ToolResult:
     """Run a script in this process as ``python SCRIPT ARGS...`` runs it (``__main__``, its
-    folder first on sys.path), without the seconds a new interpreter takes to import torch."""
-
-    def run(script: Path, *args) -> ToolResult:
-        monkeypatch.setattr(sys, "argv", [str(script), *map(str, args)])
-        monkeypatch.setattr(sys, "path", [str(script.parent), *sys.path])
-        capsys.readouterr()  # what the test printed before is not the script's
-        code = 0
-        try:
+    folder first on sys.path), without the seconds a new interpreter takes to import torch;
+    its output is captured (and usable in module-scope fixtures, unlike capsys)."""
+    out, err = io.StringIO(), io.StringIO()
+    argv, path = sys.argv, sys.path
+    sys.argv, sys.path = [str(script), *map(str, args)], [str(script.parent), *sys.path]
+    code = 0
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             runpy.run_path(str(script), run_name="__main__")
-        except SystemExit as done:
-            code = done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
-        out, err = capsys.readouterr()
-        return ToolResult(code, out, err)
+    except SystemExit as done:
+        code = done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
+    finally:
+        sys.argv, sys.path = argv, path
+    return ToolResult(code, out.getvalue(), err.getvalue())
 
-    return run
+
+def run_tool_here(tool: str, *args) -> ToolResult:
+    """``tools/NAME.py ARGS...`` in this process (see run_script_here)."""
+    return run_script_here(TOOLS / f"{tool}.py", *args)
 
 
 @pytest.fixture
-def run_cli(run_script):
-    """Run ``tools/NAME.py ARGS...`` in this process (see run_script)."""
-    return lambda tool, *args: run_script(TOOLS / f"{tool}.py", *args)
+def run_script():
+    return run_script_here
+
+
+@pytest.fixture
+def run_cli():
+    return run_tool_here

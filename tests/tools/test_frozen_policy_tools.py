@@ -45,7 +45,8 @@ def encoder(tmp_path_factory):
     return path
 
 
-TINY = ("--network.head-width", 16, "--network.encoder-channels", 4, 4, "--train.steps", 3,
+TINY = ("--network.head-width", 16, "--network.spatial-channels", 4, 4,
+        "--network.spatial-strides", 1, 2, "--network.spatial-keypoints", 4, "--train.steps", 3,
         "--train.batch-size", 4, "--train.counter-examples", 4, "--train.device", "cpu",
         "--feature-size", 16, 32)
 
@@ -110,7 +111,7 @@ def test_autoencoder_and_moco_policies_train(demos, baselines, tmp_path, represe
                                              channels):
     out = tmp_path / "run"
     _run("train_policy", "--data", demos, "--representation", representation, "--encoder",
-         baselines[representation.split("+")[-1]], "--out", out, *TINY)
+         baselines[representation.split("+")[-1]], "--out", out, *TINY, here=True)
     run = json.loads((out / "run.json").read_text())
     key = representation.split("+")[-1] + "_features"
     assert run["policy"]["images"] == [{"key": key, "channels": channels, "layout": "chw"}]
@@ -119,7 +120,7 @@ def test_autoencoder_and_moco_policies_train(demos, baselines, tmp_path, represe
 
 def test_an_encoded_representation_needs_the_encoder(demos, tmp_path):
     done = _run("train_policy", "--data", demos, "--representation", "rgb+slot", "--out",
-                tmp_path / "x", check=False)
+                tmp_path / "x", check=False, here=True)
     assert done.returncode == 2
     assert "--representation rgb+slot reads a frozen encoder's features: pass --encoder" \
         in done.stderr

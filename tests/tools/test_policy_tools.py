@@ -7,7 +7,7 @@ import sys
 import pytest
 import torch
 from _policy_inputs import policy_inputs
-from conftest import TOOLS
+from conftest import TOOLS, run_tool_here
 
 from ibc_policy import PolicyConfig
 from ibc_policy.inputs import stack_inputs
@@ -24,9 +24,14 @@ def demos(tmp_path_factory):
     return out
 
 
-def _run(tool, *args, check=True):
-    done = subprocess.run([sys.executable, str(TOOLS / f"{tool}.py"), *map(str, args)],
-                          capture_output=True, text=True, timeout=600)
+def _run(tool, *args, check=True, here=False):
+    """A tool in a new process, as a user runs it (with its env worker processes), or
+    ``here``, in this one (faster; for runs with one env)."""
+    if here:
+        done = run_tool_here(tool, *args)
+    else:
+        done = subprocess.run([sys.executable, str(TOOLS / f"{tool}.py"), *map(str, args)],
+                              capture_output=True, text=True, timeout=600)
     if check:
         assert done.returncode == 0, done.stderr[-2000:]
     return done
@@ -34,7 +39,8 @@ def _run(tool, *args, check=True):
 
 def _eval(policy, out, *extra, episodes=6, workers=2):
     _run("eval_policy", "--policy", policy, "--env", "BlockPush1-v0", "--num-episodes",
-         episodes, "--workers", workers, "--videos", 1, "--out", out, *extra)
+         episodes, "--workers", workers, "--videos", 1, "--out", out, *extra,
+         here=workers == 1)
     return json.loads((out / "results.json").read_text())
 
 
@@ -48,6 +54,7 @@ def state_run(demos, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_the_oracle_scores_through_the_evaluation_path(tmp_path):
     result = _eval("oracle", tmp_path / "oracle")
     assert result["success_rate"] == 1.0 and result["num_episodes"] == 6
@@ -56,6 +63,7 @@ def test_the_oracle_scores_through_the_evaluation_path(tmp_path):
     assert (tmp_path / "oracle" / "videos" / "episode_000.mp4").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_a_tiny_state_policy_beats_a_random_one(state_run, tmp_path):
     trained = _eval(state_run, tmp_path / "trained")
     random = _eval("random", tmp_path / "random")
@@ -66,6 +74,7 @@ def test_a_tiny_state_policy_beats_a_random_one(state_run, tmp_path):
     assert (state_run / "best" / "policy.json").is_file()
 
 
+@pytest.mark.slow
 def test_a_killed_evaluation_resumes_and_other_settings_are_refused(demos, tmp_path):
     out = tmp_path / "oracle"
     first = _eval("oracle", out)
@@ -81,6 +90,7 @@ def test_a_killed_evaluation_resumes_and_other_settings_are_refused(demos, tmp_p
     assert len(errors) == 1 and errors[0].startswith("error: ")  # no traceback
 
 
+@pytest.mark.slow
 def test_training_refuses_an_existing_run_and_bad_episode_counts(demos, state_run, tmp_path):
     again = _run("train_policy", "--data", demos, "--representation", "state", "--out",
                  state_run, "--train.steps", 10, check=False)
@@ -106,11 +116,13 @@ def test_rgb_gtseg_goal_channel_is_the_goal_blocks_gt_mask(demos):
     torch.testing.assert_close(images[:, 0, -1], truth)
 
 
+@pytest.mark.slow
 def test_an_rgb_gtseg_policy_trains_and_evaluates(demos, tmp_path):
     out = tmp_path / "gtseg"
     _run("train_policy", "--data", demos, "--representation", "rgb+gtseg", "--out", out,
-         "--network.head-width", 32, "--network.encoder-channels", 8, 8, "--train.steps", 5,
-         "--train.batch-size", 8, "--train.counter-examples", 8)
+         "--network.head-width", 32, "--network.spatial-channels", 8, 8,
+         "--network.spatial-strides", 2, 2, "--train.steps", 5, "--train.batch-size", 8,
+         "--train.counter-examples", 8, here=True)
     config = json.loads((out / "final" / "policy.json").read_text())["config"]
     assert [i["key"] for i in config["images"]] == ["rgb", "segmentation"]
     result = _eval(out, tmp_path / "eval", "--sampler", "dfo", episodes=2, workers=1)

@@ -245,7 +245,9 @@ class SamplerConfig:
     langevin_steps: int = 100
     """Langevin: gradient steps."""
     langevin_step_start: float = 0.1
+    """Langevin: the first step's size."""
     langevin_step_end: float = 1e-5
+    """Langevin: the last step's size."""
     langevin_power: float = 2.0
     """Langevin: polynomial decay of the step size from start to end."""
     langevin_noise: float = 1.0

@@ -41,16 +41,38 @@ class ObservationActionPolicy:
 
 
 class RandomPolicy:
-    """Uniform actions in a box, from a seeded generator (the trivial baseline; one stream for
-    the batch, so its episodes, unlike a seeded policy's, depend on the number of envs)."""
+    """Uniform actions in a box (the trivial baseline). Seeded like a learned policy: under
+    :func:`evaluate` each env draws from a generator reseeded by its episode's seed, so its
+    episodes do not depend on the number of envs either."""
 
     def __init__(self, space: gym.spaces.Box, seed: int = 0):
         self.space, self.rng = space, np.random.default_rng(seed)
+        self.env_rngs: list[np.random.Generator] | None = None
+
+    def seed_envs(self, seeds: Sequence[int | None] | None) -> None:
+        """As :meth:`ibc_policy.policy.BasePolicy.seed_envs`: env ``i`` draws from its own
+        generator, reseeded by ``seeds[i]`` (None keeps it); None: the one generator."""
+        if seeds is None:
+            self.env_rngs = None
+            return
+        if self.env_rngs is None or len(self.env_rngs) != len(seeds):
+            self.env_rngs = [np.random.default_rng(0) for _ in seeds]
+        for i, seed in enumerate(seeds):
+            if seed is not None:
+                self.env_rngs[i] = np.random.default_rng(int(seed))
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         batch = np.shape(observation["target"])
-        size = (*batch, *self.space.shape)
-        return self.rng.uniform(self.space.low, self.space.high, size).astype(np.float32), state
+        if self.env_rngs is None or not batch:
+            return self._draw(self.rng, batch), state
+        if len(self.env_rngs) != batch[0]:
+            raise ValueError(f"seed_envs seeded {len(self.env_rngs)} envs, the batch holds "
+                             f"{batch[0]} observations")
+        return np.stack([self._draw(rng, ()) for rng in self.env_rngs]), state
+
+    def _draw(self, rng: np.random.Generator, batch: tuple[int, ...]) -> np.ndarray:
+        return rng.uniform(self.space.low, self.space.high,
+                           (*batch, *self.space.shape)).astype(np.float32)
 
 
 @dataclass
