@@ -77,6 +77,43 @@ def test_the_report_has_every_table(run):
         saved["stages"][s]["wall_s"] >= 0 for s in STAGES)
 
 
+def test_the_sanity_checks_are_a_part_of_table_iv_of_their_own(run):
+    config, results, _ = run
+    md = (config.out / "report.md").read_text()
+    table_iv = md.split("## 4. IBC policies")[1].split("## 5. Action prediction")[0]
+    paper_rows, part = table_iv.split("### Sanity checks: BlockPush1, not in the paper")
+    assert "| RGB |" in paper_rows and "GT state" not in paper_rows
+    assert "| GT state | 4 |" in part and "| RGB (spatial encoder) | 4 |" in part
+    assert "| *uniform random actions* | — | 0.0% (0 of 1;" in part
+    assert "| *the scripted oracle* | — | 100.0% (1 of 1;" in part
+    assert "RGB + Slot" not in part and "[36.9" not in part  # no paper numbers there
+    sanity = results["stages"]["policy"]["result"]["sanity"]
+    assert sanity["env"] == "BlockPush1-v0" and sanity["image_encoder"] == "spatial"
+    assert [(r["representation"], r["demonstrations"], r["seeds"]) for r in sanity["rows"]] \
+        == [("state", 4, 1), ("rgb", 4, 1)]
+    for run_ in sanity["runs"]:  # trained on BlockPush1 and scored there
+        scored = json.loads((config.out / run_["eval"] / "settings.json").read_text())
+        assert scored["env"] == "BlockPush1-v0"
+    # its dataset is the collect stage's BlockPush1 one (one item), listed with the others
+    datasets = results["stages"]["collect"]["result"]["datasets"]
+    assert datasets["sanity"]["path"] == datasets["bp1"]["path"]
+    assert "rollout-blockpush1-rgb.gif" in md
+
+
+def test_the_sanity_checks_are_off_in_the_cpu_and_paper_presets(load_tool):
+    load_tool("reproduce")
+    from _reproduce import stages
+    from _reproduce.presets import cpu, paper, smoke
+
+    for config in (cpu(), paper()):
+        assert not config.policy.sanity.representations
+        # left out of the stage settings: the stages keep their hashes of before
+        assert "sanity" not in stages.stage_settings(config, "policy")
+        assert "sanity" not in stages.stage_settings(config, "collect")
+    assert smoke().policy.sanity.representations == ("state", "rgb")
+    assert "sanity" in stages.stage_settings(smoke(), "policy")
+
+
 def test_a_rerun_skips_every_stage(tool, run):
     config, first, _ = run
     statuses, again = rerun(tool, config)
@@ -189,6 +226,8 @@ def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
            "--action.fractions": replace(base, action=replace(base.action, fractions=(1.5,))),
            "--stages": replace(base, stages=()), "--workers": replace(base, workers=-1),
            "--jobs": replace(base, jobs=0), "--ddp": replace(base, ddp=-1),
+           "--policy.sanity.demos": replace(base, policy=replace(base.policy, sanity=replace(
+               base.policy.sanity, demos=5))),
            "--executor local": replace(base, ddp=2, executor="ray")}
     for flag, config in bad.items():
         with pytest.raises(ValueError, match=flag):

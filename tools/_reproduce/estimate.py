@@ -64,6 +64,14 @@ def estimate(config: Config) -> list[tuple[str, str, float]]:
     ablation_runs = len(config.ablation.slots) * len(config.ablation.seeds)
     rollout_s = t.eval_episodes * STEPS_PER_EPISODE / ROLLOUT_STEPS_PER_S
     policy_s = runs * (ibc_step * t.train.steps + rollout_s)
+    s = p.sanity  # sanity checks: their dataset, trainings and rollouts (references too)
+    if s.representations:
+        collect_s += s.episodes * _episode_s(1, s.image_size)
+        st = s.training
+        policy_s += len(s.representations) * len(s.seeds) * (
+            IBC_STEP_S_PER_PIXEL_SAMPLE * _pixels(s.image_size) * st.train.batch_size *
+            st.train.steps) + (len(s.representations) * len(s.seeds) + len(s.references)) * \
+            st.eval_episodes * STEPS_PER_EPISODE / ROLLOUT_STEPS_PER_S
     action_runs = len(config.action.representations) * len(config.action.fractions) * \
         len(config.action.seeds)
     return [

@@ -175,6 +175,45 @@ class PolicyTraining:
     """Rollout videos kept per final evaluation (the first episodes)."""
 
 
+SanityRepresentation = Literal["state", "rgb", "rgb+gtseg"]
+
+
+@dataclass(frozen=True)
+class SanityChecks:
+    """Rows of Table IV that are not in the paper: IBC on an easier task (one block by
+    default) at sizes the preset affords, beside uniform random actions and the oracle on the
+    same held-out configurations, so a report says whether the learner learns at all when the
+    paper's rows are at chance. Off (no representations) in the cpu and paper presets."""
+
+    representations: tuple[SanityRepresentation, ...] = ()
+    """Rows (none: off): state (the GT state vector), rgb or rgb+gtseg (frames, read by
+    the network's image encoder); no frozen encoder is trained for them."""
+    env: Literal["BlockPush1-v0", "BlockPush4-v0", "BlockPush8-v0"] = "BlockPush1-v0"
+    """The task: its dataset and its held-out configurations."""
+    episodes: int = 100
+    """Episodes of its dataset (one item with the collect stage's dataset of the same env
+    when the episodes and the frame size agree)."""
+    image_size: tuple[int, int] = (32, 64)
+    """Frame size (H, W) of its dataset."""
+    demos: int = 100
+    """Demonstrations each row trains on (the dataset's first episodes)."""
+    seeds: tuple[int, ...] = (0,)
+    """Training seeds."""
+    training: PolicyTraining = field(default_factory=PolicyTraining)
+    """Training and evaluation of the frame rows; its eval_episodes also of the references."""
+    state_training: PolicyTraining = field(default_factory=PolicyTraining)
+    """Training of the state row (it reads no frame: a step costs a fraction of a frame
+    row's); its eval_episodes is training's."""
+    references: tuple[Literal["random", "oracle"], ...] = ("random", "oracle")
+    """Reference policies on the same configurations."""
+
+    def training_of(self, representation: str) -> PolicyTraining:
+        """The training of one row: every row is scored on the same configurations."""
+        if representation != "state":
+            return self.training
+        return replace(self.state_training, eval_episodes=self.training.eval_episodes)
+
+
 @dataclass(frozen=True)
 class PolicyStage:
     """Stage 4: IBC for each representation x demonstrations x training seed (Table IV)."""
@@ -191,6 +230,8 @@ class PolicyStage:
     references: tuple[Literal["random", "oracle"], ...] = ("random", "oracle")
     """Reference policies scored on the same held-out configurations: uniform random actions
     (the trivial baseline) and the scripted demonstrator."""
+    sanity: SanityChecks = field(default_factory=SanityChecks)
+    """Sanity-check rows on an easier task (off unless it names representations)."""
 
 
 @dataclass(frozen=True)
@@ -299,8 +340,11 @@ def test() -> Config:
                        latent_dim=8, moco_queue=4)
     repr_train = _repr_train(2, 2, eval_frames=4)
     probe = ProbeConfig(hidden=16, steps=20, batch_size=32, eval_every=10)
+    small = {"spatial_channels": (4, 4), "spatial_strides": (2, 1), "spatial_keypoints": 4,
+             "goal_heads": 2}
     training = PolicyTraining(
-        network=NetworkOptions(head_width=16, encoder_channels=(4, 4), state_width=16),
+        network=NetworkOptions(head_width=16, encoder_channels=(4, 4), state_width=16,
+                               **small),
         train=PolicyTrainConfig(steps=3, batch_size=8, counter_examples=8, log_every=1,
                                 checkpoint_every=3, eval_every=3),
         sampler=SamplerConfig(samples=16, iterations=2), feature_size=(8, 16),
@@ -317,10 +361,13 @@ def test() -> Config:
         localization=LocalizationStage(frame_stride=4, val_fraction=0.25, test_fraction=0.25,
                                        pixel_size=(16, 32), probe=probe, pixel_probe=probe),
         policy=PolicyStage(representations=("rgb", "slot"), demos=(4,), seeds=(0, 1),
-                           training=training),
+                           training=training,
+                           sanity=SanityChecks(representations=("state", "rgb"), episodes=4,
+                                               image_size=(16, 32), demos=4,
+                                               training=training, state_training=training)),
         action=ActionStage(fractions=(0.5, 1.0), heldout=0.25,
                            network=NetworkOptions(kind="mse", history=1, head_width=16,
-                                                  encoder_channels=(4, 4)),
+                                                  encoder_channels=(4, 4), **small),
                            train=PolicyTrainConfig(steps=3, batch_size=8, log_every=1,
                                                    checkpoint_every=3)),
         ablation=AblationStage(slots=(2, 3), demos=4, seeds=(0,)))
@@ -332,6 +379,9 @@ def smoke() -> Config:
     Rollouts dominate on a CPU (an untrained policy runs all 200 steps of an episode), so
     the policies are evaluated on 4 configurations, without periodic evaluations, and the
     autoencoder policies are left to the cpu preset (add them with --policy.representations).
+    The BlockPush8 policies do not learn at this size; Table IV's sanity checks (GT state and
+    frames through the spatial encoder on BlockPush1, 200 demonstrations, 10 held-out
+    configurations) show whether the learner does.
     """
     size = EncoderSize(image_size=(32, 64), channels=16, slot_dim=32, mlp_hidden=64,
                        decoder_grid=(4, 8), decoder_channels=16, decoder_stride=2,
@@ -339,11 +389,30 @@ def smoke() -> Config:
     repr_train = _repr_train(150, 8)
     probe = ProbeConfig(hidden=128, steps=300, batch_size=128, eval_every=50)
     training = PolicyTraining(
-        network=NetworkOptions(head_width=128, encoder_channels=(16, 32, 32)),
+        network=NetworkOptions(head_width=128, encoder_channels=(16, 32, 32),
+                               spatial_channels=(16, 32, 32)),
         train=PolicyTrainConfig(steps=300, batch_size=32, counter_examples=32,
                                 log_every=25, checkpoint_every=100, eval_every=150),
         sampler=SamplerConfig(samples=256, iterations=3), feature_size=(16, 32),
         periodic_eval_episodes=0, eval_episodes=4, videos=1)
+    # sanity checks: BlockPush1 from the GT state and from frames through the spatial
+    # encoder, long enough to learn (the BlockPush8 rows above are at chance at this size)
+    sanity = SanityChecks(
+        representations=("state", "rgb"), env="BlockPush1-v0", episodes=200,
+        image_size=(32, 64), demos=200, seeds=(0,),
+        training=PolicyTraining(
+            network=NetworkOptions(head_width=256, use_effector=True,
+                                   spatial_channels=(16, 32, 32), spatial_strides=(1, 2, 1)),
+            train=PolicyTrainConfig(steps=1500, batch_size=32, counter_examples=32,
+                                    log_every=50, checkpoint_every=500),
+            sampler=SamplerConfig(samples=256, iterations=3), periodic_eval_episodes=0,
+            eval_episodes=10, videos=1),
+        state_training=PolicyTraining(
+            network=NetworkOptions(head_width=256),
+            train=PolicyTrainConfig(steps=2000, batch_size=64, counter_examples=32,
+                                    log_every=50, checkpoint_every=1000),
+            sampler=SamplerConfig(samples=256, iterations=3), periodic_eval_episodes=0,
+            videos=1))
     return Config(
         preset="smoke",
         collect=CollectStage(localization_episodes=40, localization_image_size=(32, 64),
@@ -356,9 +425,11 @@ def smoke() -> Config:
         localization=LocalizationStage(frame_stride=3, pixel_size=(32, 64), probe=probe,
                                        pixel_probe=replace(probe, batch_size=32)),
         policy=PolicyStage(representations=("rgb", "rgb+gtseg", "slot", "rgb+slot"),
-                           demos=(10, 30), seeds=(0, 1), training=training),
+                           demos=(10, 30), seeds=(0, 1), training=training,
+                           sanity=sanity),
         action=ActionStage(network=NetworkOptions(kind="mse", history=1, head_width=128,
-                                                  encoder_channels=(16, 32, 32)),
+                                                  encoder_channels=(16, 32, 32),
+                                                  spatial_channels=(16, 32, 32)),
                            train=PolicyTrainConfig(steps=150, batch_size=32, log_every=50,
                                                    checkpoint_every=150)),
         ablation=AblationStage(slots=(3, 6), demos=30, seeds=(0,)))
@@ -480,6 +551,13 @@ def check(config: Config) -> None:
     if c.ablation.representation not in ("slot", "rgb+slot"):
         raise ValueError(f"--ablation.representation must be slot or rgb+slot, got "
                          f"{c.ablation.representation!r}")
+    s = c.policy.sanity
+    if s.representations:
+        if not s.seeds:
+            raise ValueError("--policy.sanity.seeds: give at least one value")
+        if not 0 < s.demos <= s.episodes:
+            raise ValueError(f"--policy.sanity.demos must be in 1..--policy.sanity.episodes "
+                             f"({s.episodes}), got {s.demos}")
     unknown = sorted(set(c.localization.representations) - set(_probe_names()))
     if unknown:
         raise ValueError(f"--localization.representations: unknown {unknown}; choose from "

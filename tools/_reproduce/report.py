@@ -148,6 +148,35 @@ def _policy(doc: Doc, stage: dict) -> None:
                                              "validation_success.png"), out),
               "validation success during training (metrics.jsonl)")
     _videos(doc, result["runs"])
+    if result.get("sanity"):
+        _sanity(doc, result["sanity"])
+
+
+def _sanity(doc: Doc, sanity: dict) -> None:
+    """Table IV's sanity checks, apart from the paper's rows: the learner on an easier task,
+    beside the references on the same configurations."""
+    task = sanity["env"].split("-")[0]
+    doc.heading(f"Sanity checks: {task}, not in the paper", 3)
+    doc.text(f"IBC on {task} ({sanity['env']}), with the sanity checks' own settings "
+             f"(policy.sanity in the preset), trained on that task's own dataset and scored "
+             f"on its held-out configurations beside the references there: these rows show "
+             f"whether the learner learns at this preset's size at all; they are not part of "
+             f"the paper's table. Success, every training seed's episodes pooled (Wilson 95% "
+             f"interval).")
+    rows = []
+    for row in sanity["rows"]:
+        low, high = row["pooled_ci95"]
+        rep = row["representation"]
+        name = "GT state" if rep == "state" else \
+            f"{NAMES.get(rep, rep)} ({sanity.get('image_encoder', '?')} encoder)"
+        wins = round(row["pooled_rate"] * row["episodes"])
+        rows.append([name, str(row["demonstrations"]),
+                     f"{100 * row['pooled_rate']:.1f}% ({wins} of {row['episodes']}; 95% CI "
+                     f"{100 * low:.1f}-{100 * high:.1f})", str(row["seeds"])])
+    for name, r in (sanity.get("references") or {}).items():
+        rows.append([f"*{REFERENCE_NAMES.get(name, name)}*", "—", _rate(r), "—"])
+    doc.table(["representation", "demos", "success", "training seeds"], rows)
+    _videos(doc, sanity["runs"], prefix=f"{task.lower()}-")
 
 
 def _rate(evaluation: dict) -> str:
@@ -156,7 +185,7 @@ def _rate(evaluation: dict) -> str:
             f"{evaluation['num_episodes']}; 95% CI {100 * low:.1f}-{100 * high:.1f})")
 
 
-def _videos(doc: Doc, runs: list[dict]) -> None:
+def _videos(doc: Doc, runs: list[dict], prefix: str = "") -> None:
     """A rollout GIF per representation (its largest data size, first seed); the MP4s stay
     in the policy items' eval folders."""
     shown = set()
@@ -166,7 +195,7 @@ def _videos(doc: Doc, runs: list[dict]) -> None:
             continue
         shown.add(rep)
         gif = figures.rollout_gif(doc.out / run["videos"][0], doc.out / "figures" /
-                                  f"rollout-{rep.replace('+', '-')}.gif")
+                                  f"rollout-{prefix}{rep.replace('+', '-')}.gif")
         doc.media(_rel(gif, doc.out), f"{rep}, {run['demonstrations']} demos, seed "
                   f"{run['seed']}: first held-out episode")
 

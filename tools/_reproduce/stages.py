@@ -90,24 +90,36 @@ def ddp_spec(ctx: Context) -> dict[str, int]:
     return {"ddp": n} if n > 1 else {}
 
 
+def dataset(ctx: Context, env: str, episodes: int, size: tuple[int, int]) -> Item:
+    """Oracle demonstrations of ``env`` by the collect stage's seed, noise and storage."""
+    c = ctx.config.collect
+    spec = {"tool": "collect_demos", "env": env, "episodes": episodes,
+            "image_size": list(size), "seed": c.seed, "segmentation": True,
+            "noise_std": c.noise_std, "lossless": c.lossless}
+    name = f"data-{env.split('-')[0].lower()}-{size[0]}x{size[1]}-{episodes}"
+    return Item(name, spec, functools.partial(
+        runners.collect, root=ctx.out, env=env, episodes=episodes, image_size=size,
+        seed=c.seed, noise_std=c.noise_std, lossless=c.lossless, workers=workers(ctx)))
+
+
 def datasets(ctx: Context) -> dict[str, Item]:
     """The BlockPush1/4/8 datasets (bp1, bp4, bp8) and the policy's (one item when equal)."""
     c = ctx.config.collect
-
-    def item(env: str, episodes: int, size: tuple[int, int]) -> Item:
-        spec = {"tool": "collect_demos", "env": env, "episodes": episodes,
-                "image_size": list(size), "seed": c.seed, "segmentation": True,
-                "noise_std": c.noise_std, "lossless": c.lossless}
-        name = f"data-{env.split('-')[0].lower()}-{size[0]}x{size[1]}-{episodes}"
-        return Item(name, spec, functools.partial(
-            runners.collect, root=ctx.out, env=env, episodes=episodes, image_size=size,
-            seed=c.seed, noise_std=c.noise_std, lossless=c.lossless,
-            workers=workers(ctx)))
-
-    out = {f"bp{n}": item(f"BlockPush{n}-v0", c.localization_episodes,
-                          c.localization_image_size) for n in BLOCK_COUNTS}
-    out["policy"] = item(POLICY_ENV, c.policy_episodes, c.policy_image_size)
+    out = {f"bp{n}": dataset(ctx, f"BlockPush{n}-v0", c.localization_episodes,
+                             c.localization_image_size) for n in BLOCK_COUNTS}
+    out["policy"] = dataset(ctx, POLICY_ENV, c.policy_episodes, c.policy_image_size)
     return out
+
+
+def sanity_on(config: Config) -> bool:
+    return bool(config.policy.sanity.representations)
+
+
+def sanity_dataset(ctx: Context) -> Item | None:
+    """The sanity checks' dataset (None when they are off): the same item as a collect
+    stage dataset of the same env, episodes and frame size."""
+    s = ctx.config.policy.sanity
+    return dataset(ctx, s.env, s.episodes, s.image_size) if sanity_on(ctx.config) else None
 
 
 def _model(kind: str, size: EncoderSize, slots: int | None, recipe: SlotRecipe | None = None):
@@ -166,25 +178,45 @@ def policy(ctx: Context, representation: str, demos: int, seed: int,
            slots: int | None = None) -> Item:
     """Train and evaluate one IBC policy on the policy dataset."""
     data, enc = datasets(ctx)["policy"], policy_encoder(ctx, representation, slots)
-    training = ctx.config.policy.training
-    spec = {"tool": "train_policy+eval_policy", "data": data.key, "env": POLICY_ENV,
+    return _policy_item(ctx, f"ibc-{representation.replace('+', '-')}-n{demos}-s{seed}",
+                        data, POLICY_ENV, enc, representation, demos, seed,
+                        ctx.config.policy.training)
+
+
+def sanity_policy(ctx: Context, representation: str, seed: int) -> Item:
+    """Train and evaluate one sanity-check policy on its own task and dataset."""
+    s = ctx.config.policy.sanity
+    name = (f"sanity-{s.env.split('-')[0].lower()}-{representation.replace('+', '-')}"
+            f"-n{s.demos}-s{seed}")
+    return _policy_item(ctx, name, sanity_dataset(ctx), s.env, None, representation,
+                        s.demos, seed, s.training_of(representation))
+
+
+def _policy_item(ctx: Context, name: str, data: Item, env: str, enc: Item | None,
+                 representation: str, demos: int, seed: int, training) -> Item:
+    spec = {"tool": "train_policy+eval_policy", "data": data.key, "env": env,
             "encoder": enc and enc.key, "representation": representation, "episodes": demos,
             "seed": seed, "training": settings(as_dict(training)), **ddp_spec(ctx)}
-    name = f"ibc-{representation.replace('+', '-')}-n{demos}-s{seed}"
     return Item(name, spec, functools.partial(
-        runners.policy, root=ctx.out, data=ctx.path(data, "data"), env=POLICY_ENV,
+        runners.policy, root=ctx.out, data=ctx.path(data, "data"), env=env,
         representation=representation, encoder=enc and ctx.path(enc, "run"), episodes=demos,
         training=training, seed=seed, workers=workers(ctx), device=ctx.config.device,
         ddp=ddp_processes(ctx)))
 
 
-def reference(ctx: Context, policy: str) -> Item:
-    """A reference policy (random or oracle) on the policies' held-out configurations."""
-    episodes = ctx.config.policy.training.eval_episodes
-    spec = {"tool": "eval_policy", "policy": policy, "env": POLICY_ENV, "episodes": episodes,
+def reference(ctx: Context, policy: str, env: str = POLICY_ENV,
+              episodes: int | None = None) -> Item:
+    """A reference policy (random or oracle) on the held-out configurations of ``env``
+    (by default the policies')."""
+    if episodes is None:
+        episodes = ctx.config.policy.training.eval_episodes
+    spec = {"tool": "eval_policy", "policy": policy, "env": env, "episodes": episodes,
             "seed": 0}
-    return Item(f"eval-{policy}-{episodes}", spec, functools.partial(
-        runners.reference, root=ctx.out, env=POLICY_ENV, policy=policy, episodes=episodes,
+    # the policies' env keeps the name of before (and its key): the others name theirs
+    name = f"eval-{policy}-{episodes}" if env == POLICY_ENV else \
+        f"eval-{env.split('-')[0].lower()}-{policy}-{episodes}"
+    return Item(name, spec, functools.partial(
+        runners.reference, root=ctx.out, env=env, policy=policy, episodes=episodes,
         workers=workers(ctx)))
 
 
@@ -212,6 +244,8 @@ def action(ctx: Context, representation: str, fraction: float, seed: int) -> Ite
 # ----------------------------------------------------------------------------- stages
 def collect(ctx: Context) -> dict:
     items = datasets(ctx)
+    if sanity_on(ctx.config):
+        items["sanity"] = sanity_dataset(ctx)
     return {"datasets": dict(zip(items, ctx.run(list(items.values())), strict=True))}
 
 
@@ -276,8 +310,26 @@ def policies(ctx: Context) -> dict:
     rows = [{"representation": rep, "demonstrations": n, **stats} for (rep, n), stats
             in _group(runs, lambda r: (r["representation"], r["demonstrations"]))]
     references = ctx.run([reference(ctx, name) for name in p.references])
-    return {"runs": runs, "rows": rows,
-            "references": dict(zip(p.references, references, strict=True))}
+    result = {"runs": runs, "rows": rows,
+              "references": dict(zip(p.references, references, strict=True))}
+    if sanity_on(ctx.config):
+        result["sanity"] = sanity_checks(ctx)
+    return result
+
+
+def sanity_checks(ctx: Context) -> dict:
+    """The sanity-check rows (policies on an easier task) and their references."""
+    s = ctx.config.policy.sanity
+    runs = ctx.run([sanity_policy(ctx, r, seed) for seed in s.seeds
+                    for r in s.representations])
+    rows = [{"representation": rep, "demonstrations": s.demos, **stats}
+            for rep, stats in _group(runs, lambda r: r["representation"])]
+    rows.sort(key=lambda row: s.representations.index(row["representation"]))
+    references = ctx.run([reference(ctx, name, s.env, s.training.eval_episodes)
+                          for name in s.references])
+    return {"env": s.env, "image_encoder": s.training.network.image_encoder,
+            "runs": runs, "rows": rows,
+            "references": dict(zip(s.references, references, strict=True))}
 
 
 def action_prediction_stage(ctx: Context) -> dict:
@@ -335,7 +387,8 @@ def input_items(ctx: Context, name: str) -> list[Item]:
     if name == "ablation":
         return [data["policy"], *_ablation_encoders(ctx)]
     reps = {"policy": c.policy.representations, "action": c.action.representations}[name]
-    return [data["policy"]] + [e for e in (policy_encoder(ctx, r) for r in reps) if e]
+    sanity = [sanity_dataset(ctx)] if name == "policy" and sanity_on(c) else []
+    return [data["policy"], *sanity] + [e for e in (policy_encoder(ctx, r) for r in reps) if e]
 
 
 def stage_settings(config: Config, name: str) -> Any:
@@ -343,11 +396,18 @@ def stage_settings(config: Config, name: str) -> Any:
     c = config
     kinds = sorted({ENCODER_KIND[r] for r in (*c.policy.representations,
                                               *c.action.representations) if r in ENCODER_KIND})
-    parts = {"collect": c.collect,
+    collect = as_dict(c.collect)
+    policy = as_dict(c.policy)
+    if sanity_on(c):  # its dataset is collected with the others
+        s = c.policy.sanity
+        collect["sanity"] = {"env": s.env, "episodes": s.episodes, "image_size": s.image_size}
+    else:  # off: left out, so the stages keep the hashes of before it existed
+        del policy["sanity"]
+    parts = {"collect": collect,
              "repr": {"repr": c.repr, "policy_encoders": kinds,
                       "ablation_encoders": (c.ablation.representation, c.ablation.slots)},
              "localization": c.localization,
-             "policy": c.policy,
+             "policy": policy,
              "action": {"action": c.action, "feature_size": c.policy.training.feature_size},
              "ablation": {"ablation": c.ablation, "training": c.policy.training}}[name]
     return settings(as_dict(parts))
