@@ -50,6 +50,7 @@ def _losses(out):
     return [json.loads(line)["train/loss"] for line in lines]
 
 
+@pytest.mark.slow
 def test_an_image_policy_trains_under_augmentation_and_its_loss_falls(tmp_path):
     """The frame's colour levels give the action wherever the image moves: the loss falls as
     without the shift, but along another path (the shift is applied)."""

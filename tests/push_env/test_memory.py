@@ -16,6 +16,7 @@ def _rss_mb() -> float:
     return resident_pages * 4096 / 2**20
 
 
+@pytest.mark.slow
 def test_resets_do_not_grow_memory():
     env = gym.make("BlockPush8-v0", image_size=(8, 8))
     try:

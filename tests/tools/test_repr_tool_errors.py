@@ -3,15 +3,11 @@
 
 import json
 import re
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from conftest import run_tool_here
 
 from slot_repr import SlotAttentionAutoEncoder, SlotAttentionConfig, save_checkpoint
-
-TOOLS = Path(__file__).resolve().parents[2] / "tools"
 
 
 @pytest.fixture(scope="module")
@@ -44,12 +40,11 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_bad_input_gives_one_error_line(folders, case):
+def test_bad_input_gives_one_error_line(folders, case, monkeypatch):
     tool, args, expected = CASES[case]
     before = sorted(folders.rglob("*"))
-    done = subprocess.run(
-        [sys.executable, str(TOOLS / f"{tool}.py"), *(a.format(root=folders) for a in args)],
-        capture_output=True, text=True, timeout=120, cwd=folders)
+    monkeypatch.chdir(folders)
+    done = run_tool_here(tool, *(a.format(root=folders) for a in args))
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), done.stderr

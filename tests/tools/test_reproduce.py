@@ -1,7 +1,8 @@
 """tools/reproduce.py end to end at the test preset: the report, resuming, caching, errors.
 
 One pipeline run (module fixture) is shared; the tests that change it run after the ones that
-read it, and each checks the stage statuses of its own rerun.
+read it, and each checks the stage statuses of its own rerun. Every test that reads that run
+is slow (the run takes half a minute); the quick checks of presets and flags are not.
 """
 
 import dataclasses
@@ -9,12 +10,10 @@ import importlib
 import json
 import os
 import re
-import subprocess
-import sys
 from dataclasses import replace
 
 import pytest
-from conftest import TOOLS
+from conftest import run_tool_here
 
 STAGES = ("collect", "repr", "localization", "policy", "action", "ablation")
 
@@ -42,6 +41,7 @@ def rerun(tool, config, **changes):
     return {name: s["status"] for name, s in results["stages"].items()}, results
 
 
+@pytest.mark.slow
 def test_the_report_has_every_table(run):
     config, results, lines = run
     out = config.out
@@ -77,6 +77,7 @@ def test_the_report_has_every_table(run):
         saved["stages"][s]["wall_s"] >= 0 for s in STAGES)
 
 
+@pytest.mark.slow
 def test_the_sanity_checks_are_a_part_of_table_iv_of_their_own(run):
     config, results, _ = run
     md = (config.out / "report.md").read_text()
@@ -114,6 +115,7 @@ def test_the_sanity_checks_are_off_in_the_cpu_and_paper_presets(load_tool):
     assert "sanity" in stages.stage_settings(smoke(), "policy")
 
 
+@pytest.mark.slow
 def test_a_rerun_skips_every_stage(tool, run):
     config, first, _ = run
     statuses, again = rerun(tool, config)
@@ -121,6 +123,7 @@ def test_a_rerun_skips_every_stage(tool, run):
     assert again["stages"]["policy"]["result"] == first["stages"]["policy"]["result"]
 
 
+@pytest.mark.slow
 def test_selected_stages_run_with_what_they_read(tool, run):
     statuses, _ = rerun(tool, run[0], stages=("localization",))
     assert statuses == {"collect": "cached", "repr": "cached", "localization": "cached",
@@ -128,6 +131,7 @@ def test_selected_stages_run_with_what_they_read(tool, run):
     assert "not run" in (run[0].out / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_a_changed_setting_recomputes_only_what_it_affects(tool, run):
     config = run[0]
     slot = config.repr.localization_slot
@@ -144,6 +148,7 @@ def test_a_changed_setting_recomputes_only_what_it_affects(tool, run):
         == "cached"
 
 
+@pytest.mark.slow
 def test_a_killed_stage_resumes_and_skips_finished_work(tool, run, monkeypatch):
     from _reproduce import runners
 
@@ -171,6 +176,7 @@ def test_a_killed_stage_resumes_and_skips_finished_work(tool, run, monkeypatch):
     assert all(r["num_episodes"] == 2 for r in results["stages"]["policy"]["result"]["runs"])
 
 
+@pytest.mark.slow
 def test_a_corrupt_cache_entry_is_recomputed(tool, run):
     config = run[0]
     out = config.out
@@ -190,6 +196,7 @@ def test_a_corrupt_cache_entry_is_recomputed(tool, run):
     assert results["stages"]["action"]["result"]["rows"] == before["result"]["rows"]
 
 
+@pytest.mark.slow
 def test_prune_deletes_only_the_runs_of_earlier_settings(tool, run):
     config = run[0]
     items = config.out / "items"
@@ -205,13 +212,8 @@ def test_prune_deletes_only_the_runs_of_earlier_settings(tool, run):
     assert set(statuses.values()) == {"cached"}  # nothing the configuration needs was lost
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, str(TOOLS / "reproduce.py"), *args],
-                          capture_output=True, text=True, timeout=300)
-
-
 def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
-    done = _cli("--preset", "huge", "--out", str(tmp_path / "x"))
+    done = run_tool_here("reproduce", "--preset", "huge", "--out", str(tmp_path / "x"))
     assert done.returncode == 2
     assert done.stderr == (  # one line, no traceback
         "error: --preset must be one of ['smoke', 'cpu', 'paper', 'test'], got 'huge'\n")
@@ -295,6 +297,7 @@ def test_the_job_runs_its_items_as_ray_tasks(tool, run, tmp_path, monkeypatch):
     assert "Table IV" in (tmp_path / "ray" / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_local_jobs_run_items_side_by_side_in_worker_processes(load_tool, tmp_path):
     import functools
     import os
@@ -327,6 +330,7 @@ def test_local_jobs_run_items_side_by_side_in_worker_processes(load_tool, tmp_pa
         LocalExecutor(jobs=0)
 
 
+@pytest.mark.slow
 def test_with_jobs_independent_stages_run_side_by_side(tool, run, tmp_path):
     """--jobs 2: the four stages after repr start together and share two worker processes;
     the item the slot-count ablation shares with the policy stage runs once; the tables
@@ -351,6 +355,7 @@ def test_with_jobs_independent_stages_run_side_by_side(tool, run, tmp_path):
     assert record["result"]["training_processes"] == 1
 
 
+@pytest.mark.slow
 def test_a_second_job_into_a_folder_in_use_is_refused(tool, run):
     from _reproduce import pipeline
 
@@ -362,6 +367,7 @@ def test_a_second_job_into_a_folder_in_use_is_refused(tool, run):
     assert set(statuses.values()) == {"cached"}
 
 
+@pytest.mark.slow
 def test_trainings_run_under_ddp_in_two_gloo_processes(tool, run):
     """--ddp 2 on a CPU: an encoder and a policy each train in two processes (torchrun's
     launcher, gloo); they are items of their own beside the one-process ones."""
