@@ -64,6 +64,7 @@ def test_same_command_repairs_a_damaged_episode_to_the_same_bytes(copy, clean, d
     assert collect(_config(copy)).repaired == 0  # and then it is sound
 
 
+@pytest.mark.slow
 def test_repair_and_extend_in_parallel(tmp_path, clean):
     out = tmp_path / "grow"
     collect(_config(out, num_episodes=3))

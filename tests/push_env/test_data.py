@@ -199,6 +199,7 @@ def test_frames_smaller_than_32_pixels_are_read(tmp_path):
     np.testing.assert_array_equal(frames[0], first)  # raw: exact
 
 
+@pytest.mark.slow
 def test_parallel_collection_equals_serial(tmp_path, dataset_dir):
     out = tmp_path / "parallel"
     status = collect(_config(out, num_episodes=4, segmentation=True, workers=2))
@@ -248,6 +249,7 @@ def test_failed_episodes_are_dropped_and_counted_or_kept(tmp_path):
     assert open_demos(tmp_path / "dropped").success.all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
 def test_killed_collection_resumes_to_exactly_n_episodes(tmp_path, sig, dataset_dir):
     out = tmp_path / "killed"
