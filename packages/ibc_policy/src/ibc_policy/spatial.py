@@ -31,10 +31,12 @@ def coordinate_grid(h: int, w: int, like: torch.Tensor) -> torch.Tensor:
     return torch.stack(torch.meshgrid(ys, xs, indexing="ij"))
 
 
-def add_coordinates(x: torch.Tensor) -> torch.Tensor:
-    """``[B, C, H, W] -> [B, C + 2, H, W]``: the pixel coordinates as two more channels."""
-    grid = coordinate_grid(x.shape[2], x.shape[3], x).expand(len(x), -1, -1, -1)
-    return torch.cat([x, grid], dim=1)
+def add_coordinates(x: torch.Tensor, grid: torch.Tensor | None = None) -> torch.Tensor:
+    """``[B, C, H, W] -> [B, C + 2, H, W]``: the pixel coordinates (``grid``, made when not
+    given) as two more channels."""
+    if grid is None:
+        grid = coordinate_grid(x.shape[2], x.shape[3], x)
+    return torch.cat([x, grid.expand(len(x), -1, -1, -1)], dim=1)
 
 
 def expected_position(weights: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
@@ -67,7 +69,7 @@ class SpatialReadout(nn.Module):
             maps = self.keypoints(x).flatten(2).float().softmax(-1).to(x.dtype)
             parts.append(expected_position(maps, grid).flatten(1))
         if self.heads:
-            parts += self.goal_query(add_coordinates(x), target, grid)
+            parts += self.goal_query(add_coordinates(x, grid), target, grid)
         return torch.cat(parts, dim=-1)
 
     def goal_query(self, x: torch.Tensor, target: torch.Tensor, grid: torch.Tensor
