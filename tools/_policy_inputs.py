@@ -248,5 +248,13 @@ class Evaluator:
     def __call__(self, predictor, seeds: list[int], record: int = 0, on_episode=None):
         return evaluate(predictor, self.envs, seeds, record=record, on_episode=on_episode)
 
-    def close(self) -> None:
-        self.envs.close()
+    def close(self, terminate: bool = False) -> None:
+        """Stop the workers; ``terminate`` does not wait for a call in flight, whose reply an
+        interrupt may have cut halfway (waiting for it then never ends)."""
+        self.envs.close(terminate=terminate)
+
+    def __enter__(self) -> Evaluator:
+        return self
+
+    def __exit__(self, error_type, *_) -> None:
+        self.close(terminate=error_type is not None)

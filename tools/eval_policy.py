@@ -181,14 +181,11 @@ def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tup
             bar.set_postfix(success=f"{sum(r['success'] for r in done.values()) / len(done):.1%}")
 
         if todo:
-            evaluator = Evaluator(args.env, size, keys, oracle, min(args.workers, len(todo)),
-                                  features)
-            try:
+            with Evaluator(args.env, size, keys, oracle, min(args.workers, len(todo)),
+                           features) as evaluator:
                 record = sum(i < args.videos for i in todo)
                 evaluator(predictor, [seeds[i] for i in todo], record=record,
                           on_episode=finished)
-            finally:
-                evaluator.close()
     bar.close()
     episodes = [EpisodeResult(r["index"], r["seed"], r["success"], r["length"])
                 for r in done.values()]

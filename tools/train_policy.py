@@ -215,42 +215,38 @@ def _train(args: Args, ds: DemoDataset, config: PolicyConfig, features: FrozenFe
     extra = {"dataset": dataset, **({"encoding": {**encoding, "cache_key": key}}
                                     if encoding else {})}
 
-    evaluator = None
-    evaluate = None
-    if seeds:
-        evaluator = Evaluator(ds.env_id, ds.image_size if features else config.image_size,
-                              config.keys, False, min(args.eval_workers, args.eval_episodes),
-                              features)
+    with contextlib.ExitStack() as closing:  # the workers stop at once after an error
+        evaluate = None
+        if seeds:
+            evaluator = closing.enter_context(Evaluator(
+                ds.env_id, ds.image_size if features else config.image_size, config.keys,
+                False, min(args.eval_workers, args.eval_episodes), features))
 
-        def evaluate(policy):
-            return summarise(evaluator(policy, seeds))
+            def evaluate(policy):
+                return summarise(evaluator(policy, seeds))
 
-    bar = tqdm(total=args.train.steps, desc=f"{args.representation} -> {args.out}",
-               unit="step")
-    board = _tensorboard(args.out)
-
-    def on_metrics(line: dict) -> None:
-        bar.n = line["step"]
-        shown = {k.split("/")[-1]: f"{v:.3g}" for k, v in line.items()
-                 if k in ("train/loss", "eval/success_rate")}
-        bar.set_postfix(shown, refresh=True)
+        bar = closing.enter_context(tqdm(total=args.train.steps,
+                                         desc=f"{args.representation} -> {args.out}",
+                                         unit="step"))
+        board = _tensorboard(args.out)
         if board is not None:
-            for k, v in line.items():
-                if k != "step":
-                    board.add_scalar(k, v, line["step"])
+            closing.callback(board.close)
 
-    try:
+        def on_metrics(line: dict) -> None:
+            bar.n = line["step"]
+            shown = {k.split("/")[-1]: f"{v:.3g}" for k, v in line.items()
+                     if k in ("train/loss", "eval/success_rate")}
+            bar.set_postfix(shown, refresh=True)
+            if board is not None:
+                for k, v in line.items():
+                    if k != "step":
+                        board.add_scalar(k, v, line["step"])
+
         with _flag_names(args):
             train(config, args.train, data, args.out, sampler=args.sampler, evaluate=evaluate,
                   resume=args.resume, overwrite=args.overwrite, extra=extra,
                   on_metrics=on_metrics)
         save_encoding(args.out, extra.get("encoding"))
-    finally:
-        bar.close()
-        if evaluator is not None:
-            evaluator.close()
-        if board is not None:
-            board.close()
     print(f"{args.out}: trained {args.train.steps} steps on {data.num_episodes} episodes "
           f"({len(data)} steps) of {args.data}")
 

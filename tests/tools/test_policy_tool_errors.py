@@ -199,6 +199,32 @@ def test_ctrl_c_of_an_evaluation_with_workers_is_one_line_without_worker_traceba
     assert _error(err) == "error: interrupted (rerun the same command to resume where it can)"
 
 
+@pytest.mark.slow
+def test_an_evaluator_closed_by_an_error_mid_reply_stops_its_workers_at_once():
+    """Ctrl-C during a reset can land after one worker's reply was read and before the
+    other's: waiting for the whole reply again then never ends (the hang CI saw)."""
+    import signal
+
+    from _policy_inputs import Evaluator
+
+    def hung(*_):
+        raise TimeoutError("closing the evaluator hung")
+
+    previous = signal.signal(signal.SIGALRM, hung)
+    try:
+        with pytest.raises(KeyboardInterrupt), Evaluator("BlockPush1-v0", (32, 64), (),
+                                                        True, 2) as evaluator:
+            envs = evaluator.envs
+            envs.reset_async(seed=[0, 1])
+            envs.parent_pipes[0].recv()  # one reply read, as an interrupted reset_wait leaves it
+            signal.alarm(30)
+            raise KeyboardInterrupt
+        assert not any(p.is_alive() for p in envs.processes)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
 @pytest.mark.parametrize("name", ["results.json", "run.json"])
 def test_policy_table_names_a_damaged_file(tmp_path, monkeypatch, capsys, name):
     run, evaluation = tmp_path / "run", tmp_path / "eval"
