@@ -54,7 +54,7 @@ TINY = ("--network.head-width", 16, "--network.spatial-channels", 4, 4,
 def _eval(policy, out, episodes=2, check=True):
     return _run("eval_policy", "--policy", policy, "--env", "BlockPush1-v0", "--num-episodes",
                 episodes, "--workers", 1, "--videos", 0, "--device", "cpu", "--out", out,
-                check=check)
+                check=check, here=True)
 
 
 @pytest.mark.slow
@@ -62,7 +62,7 @@ def test_a_slot_policy_trains_and_evaluates_from_its_folder_alone(demos, encoder
     out = tmp_path / "slot"
     _run("train_policy", "--data", demos, "--representation", "slot", "--encoder", encoder,
          "--out", out, "--eval-episodes", 1, "--train.eval-every", 3, "--eval-workers", 1,
-         *TINY)
+         *TINY, here=True)
     metrics = [json.loads(s) for s in (out / "metrics.jsonl").read_text().splitlines()]
     assert any("eval/success_rate" in m for m in metrics)  # rolled out with the features
     run = json.loads((out / "run.json").read_text())
@@ -78,7 +78,7 @@ def test_a_slot_policy_trains_and_evaluates_from_its_folder_alone(demos, encoder
     assert json.loads((tmp_path / "eval" / "results.json").read_text())["num_episodes"] == 2
     # a second run on the same data and encoder reads the cache (same key)
     _run("train_policy", "--data", demos, "--representation", "slot", "--encoder", encoder,
-         "--out", tmp_path / "again", "--num-episodes", 2, *TINY)
+         "--out", tmp_path / "again", "--num-episodes", 2, *TINY, here=True)
     again = json.loads((tmp_path / "again" / "run.json").read_text())["encoding"]
     assert again["cache_key"] == encoding["cache_key"]
     assert len(list((demos / "feature_cache").glob("*.npy"))) == 1

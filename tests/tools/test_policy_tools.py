@@ -47,15 +47,15 @@ def _eval(policy, out, *extra, episodes=6, workers=2):
 @pytest.fixture(scope="module")
 def state_run(tmp_path_factory):
     """A small GT-state policy that learns BlockPush1: 100 demonstrations, 1500 steps
-    (measured 8 of 10 held-out configurations, against 1 of 10 for random actions)."""
+    (measured 8 of 10 held-out configurations, against 1 of 10 for random actions), trained
+    in this process (one env for its evaluations); its frames are not read, so they are small."""
     demos = tmp_path_factory.mktemp("policy") / "bp1-100"
-    collect(CollectConfig(env="BlockPush1-v0", num_episodes=100, image_size=(32, 64), out=demos,
-                          segmentation=True))
+    collect(CollectConfig(env="BlockPush1-v0", num_episodes=100, image_size=(16, 32), out=demos))
     out = tmp_path_factory.mktemp("runs") / "state"
     _run("train_policy", "--data", demos, "--representation", "state", "--out", out,
          "--network.head-width", 128, "--train.steps", 1500, "--train.batch-size", 64,
-         "--train.counter-examples", 64, "--train.eval-every", 500, "--eval-episodes", 4,
-         "--eval-workers", 1)
+         "--train.counter-examples", 64, "--train.eval-every", 750, "--eval-episodes", 3,
+         "--eval-workers", 1, here=True)
     return out
 
 
@@ -75,7 +75,7 @@ def test_a_tiny_state_policy_beats_a_random_one(state_run, tmp_path):
     # measured 8/10 against 1/10: each episode's draws are seeded by its own seed
     assert trained["success_rate"] >= 0.5 and random["success_rate"] <= 0.2
     metrics = [json.loads(s) for s in (state_run / "metrics.jsonl").read_text().splitlines()]
-    assert [m["step"] for m in metrics if "eval/success_rate" in m] == [500, 1000, 1500]
+    assert [m["step"] for m in metrics if "eval/success_rate" in m] == [750, 1500]
     assert (state_run / "best" / "policy.json").is_file()
 
 
