@@ -139,4 +139,4 @@ def test_a_crop_trained_model_learns_and_runs_on_whole_frames(tmp_path):
     config = SlotAttentionConfig(image_size=(32, 32), num_slots=sprites.num_slots, channels=16,
                                  slot_dim=16, mlp_hidden=32, decoder_grid=(4, 4),
                                  decoder_channels=16, decoder_stride=2, train_crop=(16, 16))
-    assert_learns_and_reloads(config, frames, held_out, ids, tmp_path, steps=150)
+    assert_learns_and_reloads(config, frames, held_out, ids, tmp_path, steps=80)

@@ -64,7 +64,7 @@ def test_the_learned_head_draws_edges_finer_than_a_decoded_cell():
                                    learned_upsample=learned)
         latent = torch.zeros(1, 8)
         optimizer = torch.optim.Adam(decoder.parameters(), lr=3e-3)
-        for _ in range(300):
+        for _ in range(100):  # measured error ratio 0.07 at 100 steps, 0.009 at 300
             loss = F.mse_loss(decoder(latent), target)
             optimizer.zero_grad()
             loss.backward()

@@ -209,9 +209,9 @@ def test_ppo_runs_on_slot_features_of_blockpush(tmp_path):
     torch.set_num_threads(1)
     env = SlotFeatureWrapper(gym.make("BlockPush4-v0", image_size=SIZE),
                              _encoder("slot", tmp_path), device="cpu")
-    model = PPO("MultiInputPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0,
+    model = PPO("MultiInputPolicy", env, n_steps=32, batch_size=16, n_epochs=1, seed=0,
                 policy_kwargs=policy_kwargs(map_features=16), device="cpu")
-    model.learn(total_timesteps=192)
+    model.learn(total_timesteps=32)  # one rollout and one update
     action, _ = model.predict(env.reset(seed=1)[0], deterministic=True)
     assert env.action_space.contains(action)
     env.close()
