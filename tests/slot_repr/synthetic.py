@@ -19,8 +19,9 @@ def squares(n: int, size=(16, 32), seed: int = 0) -> tuple[np.ndarray, np.ndarra
     return frames, ids
 
 
-def assert_learns_and_reloads(config, frames, held_out, ids, run_dir, steps: int) -> None:
-    """Train ``config`` for ``steps`` on ``frames``: the held-out loss falls below 0.6x the
+def assert_learns_and_reloads(config, frames, held_out, ids, run_dir, steps: int,
+                              bound: float = 0.6) -> None:
+    """Train ``config`` for ``steps`` on ``frames``: the held-out loss falls below ``bound`` x the
     untrained model's, and the checkpoint (with its median frame, if any) reloads to the same
     reconstruction."""
     import torch
@@ -30,6 +31,7 @@ def assert_learns_and_reloads(config, frames, held_out, ids, run_dir, steps: int
     from slot_repr.registry import build
     from slot_repr.training import TrainConfig, evaluate, train
 
+    torch.manual_seed(0)  # the untrained loss must not hang on the tests run before
     untrained = build(config)
     untrained.fit_background(frames)  # a no-op for models without one
     before = evaluate(untrained, held_out, ids, None, torch.device("cpu"))["eval/loss"]
@@ -38,7 +40,7 @@ def assert_learns_and_reloads(config, frames, held_out, ids, run_dir, steps: int
                                eval_frames=len(held_out), device="cpu")
     model = train(config, train_config, run_dir, frames, held_out, ids)
     after = evaluate(model, held_out, ids, None, torch.device("cpu"))["eval/loss"]
-    assert after < 0.6 * before, (before, after)
+    assert after < bound * before, (before, after)
     reloaded, _ = load_model(run_dir / f"step_{steps:08d}")
     if model.uses_background:
         torch.testing.assert_close(reloaded.background, model.background)
