@@ -19,7 +19,7 @@ from push_env.observations import SEGMENTATION_KEY, demo_observations
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     out = tmp_path_factory.mktemp("policy") / "bp1"
-    collect(CollectConfig(env="BlockPush1-v0", num_episodes=30, image_size=(32, 64), out=out,
+    collect(CollectConfig(env="BlockPush1-v0", num_episodes=4, image_size=(32, 64), out=out,
                           segmentation=True))
     return out
 
@@ -101,8 +101,8 @@ def test_training_refuses_an_existing_run_and_bad_episode_counts(demos, state_ru
                  state_run, "--train.steps", 10, check=False)
     assert again.returncode == 2 and "already holds a training run" in again.stderr
     too_many = _run("train_policy", "--data", demos, "--out", tmp_path / "x",
-                    "--num-episodes", 31, check=False)
-    assert too_many.returncode == 2 and "--num-episodes must be in 1..30" in too_many.stderr
+                    "--num-episodes", 5, check=False)
+    assert too_many.returncode == 2 and "--num-episodes must be in 1..4" in too_many.stderr
     assert not (tmp_path / "x").exists()
 
 
