@@ -82,14 +82,14 @@ def test_a_tiny_state_policy_beats_a_random_one(state_run, tmp_path):
 @pytest.mark.slow
 def test_a_killed_evaluation_resumes_and_other_settings_are_refused(demos, tmp_path):
     out = tmp_path / "oracle"
-    first = _eval("oracle", out)
+    first = _eval("oracle", out, workers=1)
     lines = (out / "episodes.jsonl").read_text().splitlines()
     # as if killed after two episodes, the third one's line cut short
     (out / "episodes.jsonl").write_text("\n".join(lines[:2]) + "\n" + lines[2][:10])
-    again = _eval("oracle", out)
+    again = _eval("oracle", out, workers=1)
     assert again["episodes"] == first["episodes"]
     refused = _run("eval_policy", "--policy", "oracle", "--env", "BlockPush1-v0",
-                   "--num-episodes", 6, "--seed", 5, "--out", out, check=False)
+                   "--num-episodes", 6, "--seed", 5, "--out", out, check=False, here=True)
     assert refused.returncode == 2 and "other settings (seed)" in refused.stderr
     errors = [s for s in refused.stderr.splitlines() if "error" in s.lower()]
     assert len(errors) == 1 and errors[0].startswith("error: ")  # no traceback
@@ -98,10 +98,10 @@ def test_a_killed_evaluation_resumes_and_other_settings_are_refused(demos, tmp_p
 @pytest.mark.slow
 def test_training_refuses_an_existing_run_and_bad_episode_counts(demos, state_run, tmp_path):
     again = _run("train_policy", "--data", demos, "--representation", "state", "--out",
-                 state_run, "--train.steps", 10, check=False)
+                 state_run, "--train.steps", 10, check=False, here=True)
     assert again.returncode == 2 and "already holds a training run" in again.stderr
     too_many = _run("train_policy", "--data", demos, "--out", tmp_path / "x",
-                    "--num-episodes", 5, check=False)
+                    "--num-episodes", 5, check=False, here=True)
     assert too_many.returncode == 2 and "--num-episodes must be in 1..4" in too_many.stderr
     assert not (tmp_path / "x").exists()
 
