@@ -184,11 +184,14 @@ def test_ctrl_c_of_an_evaluation_with_workers_is_one_line_without_worker_traceba
 
     out = tmp_path / "eval"
     # a new session: the SIGINT goes to the tool and its workers, as a terminal's Ctrl-C does
+    # (with SIGINT's default action: a suite started in the background ignores it, and
+    # children inherit that)
     proc = subprocess.Popen([sys.executable, str(TOOLS / "eval_policy.py"), "--policy",
                              "oracle",
                              "--env", "BlockPush1-v0", "--num-episodes", "40", "--workers",
                              "2", "--videos", "0", "--out", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 300
     while not (out / "episodes.jsonl").is_file() or not (out / "episodes.jsonl").read_text():
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
