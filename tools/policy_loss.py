@@ -53,8 +53,7 @@ def score(policy, data, counter_examples: int, batch_size: int, seed: int) -> di
         for start in range(0, len(rows), batch_size):
             batch = rows[start:start + batch_size]
             _, metrics = loss_fn(policy, policy.network.encoder, data, batch, config,
-                                 SamplerConfig(),
-                                 generator, policy.device)
+                                 SamplerConfig(), generator, policy.device)
             for k, v in metrics.items():
                 totals[k] = totals.get(k, 0.0) + v * len(batch)
     return {k.split("/")[-1]: v / len(rows) for k, v in totals.items()}

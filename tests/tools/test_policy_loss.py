@@ -31,10 +31,10 @@ def test_a_trained_policy_scores_below_chance_and_an_untrained_one_near_it(demos
     config = PolicyConfig(images=(), image_size=None, state_key=STATE_KEY,
                           state_dim=state_dim(1), num_targets=1, head_width=32, state_width=32)
     data, _ = policy_data(open_demos(demos), config)
-    train(config, TrainConfig(steps=150, batch_size=32, counter_examples=16, device="cpu"),
-          data, tmp_path / "run")
-    untrained = make_policy(config)
-    fit_statistics(untrained, data, 0.05, torch.Generator().manual_seed(0))
+    training = TrainConfig(steps=150, batch_size=32, counter_examples=16, device="cpu")
+    train(config, training, data, tmp_path / "run")
+    untrained = make_policy(config)  # the action bounds a training fits, no training
+    fit_statistics(untrained, data, training.margin, torch.Generator().manual_seed(0))
     untrained.save(tmp_path / "untrained")
     scores = {}
     for name, folder in [("trained", tmp_path / "run" / "final"),
