@@ -1,12 +1,13 @@
 """Training: the loss falls, resume is exact, the run folder rules hold."""
 
 import json
+from dataclasses import replace
 
 import pytest
 import torch
 from policy_cases import image_config, image_data, state_config, state_data
 
-from ibc_policy import RunExistsError, TrainConfig, load_run_policy, train
+from ibc_policy import RunExistsError, TrainConfig, load_policy, load_run_policy, train
 
 FAST = {"batch_size": 32, "counter_examples": 32, "log_every": 10, "checkpoint_every": 10,
         "device": "cpu"}
@@ -53,6 +54,32 @@ def test_resume_equals_an_uninterrupted_run(tmp_path):
         assert torch.equal(a, b), name
     assert [m["step"] for m in _metrics(tmp_path / "split")] == [10, 20, 30, 40]
     assert _losses(tmp_path / "split") == _losses(tmp_path / "whole")
+
+
+def _same_weights(a, b):
+    return all(torch.equal(x, y) for x, y in zip(a.state_dict().values(),
+                                                 b.state_dict().values(), strict=True))
+
+
+def test_a_moving_average_run_saves_and_resumes_the_average(tmp_path):
+    data, config = state_data(), TrainConfig(steps=40, ema=0.9, **FAST)
+    whole = train(state_config(), config, data, tmp_path / "whole")
+    train(state_config(), replace(config, steps=20), data, tmp_path / "split")
+    resumed = train(state_config(), config, data, tmp_path / "split", resume=True)
+    assert _same_weights(whole, resumed)
+    assert _same_weights(whole, load_run_policy(tmp_path / "whole"))  # final/ is the average
+    # the average is not the trained weights (kept in checkpoint/ for the resume), and the
+    # trajectory is the one of a run without it: the same trained weights and losses
+    trained = load_policy(tmp_path / "whole" / "checkpoint")
+    plain = train(state_config(), replace(config, ema=0.0), data, tmp_path / "plain")
+    assert not _same_weights(whole, trained) and _same_weights(plain, trained)
+    assert _losses(tmp_path / "plain") == _losses(tmp_path / "whole")
+
+
+@pytest.mark.parametrize("ema", [-0.1, 1.0])
+def test_a_moving_average_decay_outside_0_1_is_refused(ema):
+    with pytest.raises(ValueError, match=f"ema must be in \\[0, 1\\), got {ema}"):
+        TrainConfig(ema=ema)
 
 
 def test_a_folder_with_a_run_is_refused_unless_resume_or_overwrite(tmp_path):

@@ -290,6 +290,11 @@ class TrainConfig:
     """Weight of max(0, ||dE/da||_inf - 1)^2 when langevin_negatives."""
     grad_clip: float | None = None
     """Clip the gradient norm (None: no clipping)."""
+    ema: float = 0.0
+    """Evaluate and save an exponential moving average of the weights with this decay (0:
+    off; 0.999 averages about the last thousand steps; warmed up as min(ema, (1 + t) /
+    (10 + t))). The averaged weights move less from step to step than the trained ones, which
+    a closed loop feels (Diffusion Policy and robomimic evaluate such an average)."""
     augment_shift: int = 0
     """Shift each training image by up to this many pixels (random shift, edges repeated;
     0: none). Against memorising the layouts of few demonstrations."""
@@ -314,6 +319,8 @@ class TrainConfig:
                              f"{self.eval_every}")
         if self.augment_shift < 0:
             raise ValueError(f"augment_shift must be >= 0 pixels, got {self.augment_shift}")
+        if not 0 <= self.ema < 1:
+            raise ValueError(f"ema must be in [0, 1), got {self.ema}")
         if self.grad_clip is not None and self.grad_clip <= 0:
             raise ValueError(f"grad_clip must be > 0 or None, got {self.grad_clip}")
 

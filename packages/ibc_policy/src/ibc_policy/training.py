@@ -10,6 +10,7 @@ run. Under ``torchrun`` each process trains on its own batches (DDP) and only ra
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import os
@@ -42,6 +43,8 @@ METRICS_FILE = "metrics.jsonl"
 CHECKPOINT_DIR, BEST_DIR, FINAL_DIR = "checkpoint", "best", "final"
 RUN_FILES = (RUN_FILE, METRICS_FILE, CHECKPOINT_DIR, BEST_DIR, FINAL_DIR)
 """What a training run writes into its folder (``overwrite`` removes only these)."""
+EMA_PREFIX = "ema."
+"""Checkpoint tensors of the weights' moving average (the optimizer's are '<param id>.')."""
 STATS_ROWS = 4096
 """Rows of the data the normalisation statistics are computed from."""
 
@@ -177,8 +180,11 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
         fit_statistics(policy, data, config.margin, torch.Generator().manual_seed(config.seed))
     policy.to(device)
     optimizer = torch.optim.Adam(policy.network.parameters(), lr=config.lr)
+    # what is evaluated and saved: the trained weights, or their moving average
+    average = copy.deepcopy(policy).eval() if config.ema else None
     if start_step:
-        _load_checkpoint(out / CHECKPOINT_DIR, policy, optimizer, generator, device)
+        _load_checkpoint(out / CHECKPOINT_DIR, policy, optimizer, generator, device, average)
+    scored = average if average is not None else policy
     logger.info("counter-example bounds %s", policy.normalizer.bounds())
     network: torch.nn.Module = _Encoder(policy)
     if world > 1:
@@ -197,6 +203,8 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
         if config.grad_clip is not None:
             torch.nn.utils.clip_grad_norm_(policy.network.parameters(), config.grad_clip)
         optimizer.step()
+        if average is not None:
+            _update_average(average, policy, min(config.ema, (1 + step) / (10 + step)))
         step += 1
         if main and (step % config.log_every == 0 or step == config.steps):
             now = time.perf_counter()
@@ -206,18 +214,27 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
             timer = now
             _log(out, line, on_metrics)
         if main and evaluating and (step % config.eval_every == 0 or step == config.steps):
-            result = evaluate(policy)
+            result = evaluate(scored)
             _log(out, {"step": step, **{f"eval/{k}": v for k, v in result.items()
                                         if isinstance(v, int | float)}}, on_metrics)
             # a tie goes to the later, longer-trained policy (all at 0% early on: the last)
             if best is None or result["success_rate"] >= best:
                 best = result["success_rate"]
-                policy.save(out / BEST_DIR)
+                scored.save(out / BEST_DIR)
         if main and (step % config.checkpoint_every == 0 or step == config.steps):
-            _save_checkpoint(out / CHECKPOINT_DIR, policy, optimizer, generator, step, best)
+            _save_checkpoint(out / CHECKPOINT_DIR, policy, optimizer, generator, step, best,
+                             average)
     if main:
-        policy.save(out / FINAL_DIR)
-    return policy
+        scored.save(out / FINAL_DIR)
+    return scored
+
+
+@torch.no_grad()
+def _update_average(average: BasePolicy, policy: BasePolicy, decay: float) -> None:
+    """average <- decay * average + (1 - decay) * policy; buffers (statistics) copied."""
+    torch._foreach_lerp_(list(average.parameters()), list(policy.parameters()), 1 - decay)
+    for mine, theirs in zip(average.buffers(), policy.buffers(), strict=True):
+        mine.copy_(theirs)
 
 
 def run_weights(path: str | Path) -> Path:
@@ -360,8 +377,10 @@ def _truncate_metrics(path: Path, step: int) -> None:
 
 
 def _save_checkpoint(folder: Path, policy: BasePolicy, optimizer: torch.optim.Optimizer,
-                     generator: torch.Generator, step: int, best: float | None) -> None:
-    """The policy folder plus optimizer and generator state; replaced as a whole."""
+                     generator: torch.Generator, step: int, best: float | None,
+                     average: BasePolicy | None = None) -> None:
+    """The policy folder (the trained weights) plus optimizer, generator and moving-average
+    state; replaced as a whole."""
     tmp = folder.with_name(f".{folder.name}.{os.getpid()}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     policy.save(tmp)
@@ -369,6 +388,9 @@ def _save_checkpoint(folder: Path, policy: BasePolicy, optimizer: torch.optim.Op
     tensors = {f"{pid}.{k}": torch.as_tensor(v).contiguous()
                for pid, entries in state["state"].items() for k, v in entries.items()}
     tensors["generator"] = generator.get_state()
+    if average is not None:
+        tensors.update({f"{EMA_PREFIX}{k}": v.detach().contiguous()
+                        for k, v in average.state_dict().items()})
     save_file(tensors, str(tmp / "optimizer.safetensors"))
     _write_json(tmp / "trainer.json", {"step": step, "best_success": best,
                                        "param_groups": state["param_groups"]})
@@ -376,11 +398,19 @@ def _save_checkpoint(folder: Path, policy: BasePolicy, optimizer: torch.optim.Op
 
 
 def _load_checkpoint(folder: Path, policy: BasePolicy, optimizer: torch.optim.Optimizer,
-                     generator: torch.Generator, device: torch.device) -> None:
+                     generator: torch.Generator, device: torch.device,
+                     average: BasePolicy | None = None) -> None:
     saved = load_policy(folder, device=str(device))
     policy.load_state_dict(saved.state_dict(), strict=True)
     tensors = load_file(str(folder / "optimizer.safetensors"))
     generator.set_state(tensors.pop("generator"))
+    averaged = {k[len(EMA_PREFIX):]: tensors.pop(k) for k in list(tensors)
+                if k.startswith(EMA_PREFIX)}
+    if average is not None:
+        if not averaged:
+            raise ValueError(f"{folder} holds no moving average of the weights (the run was "
+                             f"trained with ema=0); resume it with the same ema")
+        average.load_state_dict(averaged, strict=True)
     trainer = read_json_object(folder / "trainer.json")
     state: dict[int, dict[str, torch.Tensor]] = {}
     for name, value in tensors.items():
