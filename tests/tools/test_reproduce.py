@@ -84,12 +84,13 @@ def test_the_sanity_checks_are_a_part_of_table_iv_of_their_own(run):
     table_iv = md.split("## 4. IBC policies")[1].split("## 5. Action prediction")[0]
     paper_rows, part = table_iv.split("### Sanity checks: BlockPush1, not in the paper")
     assert "| RGB |" in paper_rows and "GT state" not in paper_rows
-    assert "| GT state | 4 |" in part and "| RGB (spatial encoder) | 4 |" in part
+    assert "| GT state, IBC | 4 |" in part and "| RGB (spatial encoder, IBC) | 4 |" in part
     assert "| *uniform random actions* | — | 0.0% (0 of 1;" in part
     assert "| *the scripted oracle* | — | 100.0% (1 of 1;" in part
     assert "RGB + Slot" not in part and "[36.9" not in part  # no paper numbers there
     sanity = results["stages"]["policy"]["result"]["sanity"]
     assert sanity["env"] == "BlockPush1-v0" and sanity["image_encoder"] == "spatial"
+    assert sanity["heads"] == {"frames": "ibc", "state": "ibc"}
     assert [(r["representation"], r["demonstrations"], r["seeds"]) for r in sanity["rows"]] \
         == [("state", 4, 1), ("rgb", 4, 1)]
     for run_ in sanity["runs"]:  # trained on BlockPush1 and scored there
@@ -111,7 +112,7 @@ def test_the_sanity_checks_are_off_in_the_cpu_and_paper_presets(load_tool):
         # left out of the stage settings: the stages keep their hashes of before
         assert "sanity" not in stages.stage_settings(config, "policy")
         assert "sanity" not in stages.stage_settings(config, "collect")
-    assert smoke().policy.sanity.representations == ("state", "rgb")
+    assert smoke().policy.sanity.representations == ("state", "rgb+gtseg", "rgb")
     assert "sanity" in stages.stage_settings(smoke(), "policy")
 
 

@@ -379,9 +379,10 @@ def smoke() -> Config:
     Rollouts dominate on a CPU (an untrained policy runs all 200 steps of an episode), so
     the policies are evaluated on 4 configurations, without periodic evaluations, and the
     autoencoder policies are left to the cpu preset (add them with --policy.representations).
-    The BlockPush8 policies do not learn at this size; Table IV's sanity checks (GT state and
-    frames through the spatial encoder on BlockPush1, 200 demonstrations, 10 held-out
-    configurations) show whether the learner does.
+    The BlockPush8 policies do not learn at this size; Table IV's sanity checks (IBC on the
+    GT state, and frames with and without GT masks through the spatial encoder under the MSE
+    head, on BlockPush1: 200 demonstrations, 10 held-out configurations) show whether the
+    learner does.
     """
     size = EncoderSize(image_size=(32, 64), channels=16, slot_dim=32, mlp_hidden=64,
                        decoder_grid=(4, 8), decoder_channels=16, decoder_stride=2,
@@ -391,19 +392,23 @@ def smoke() -> Config:
     training = PolicyTraining(
         network=NetworkOptions(head_width=128, encoder_channels=(16, 32, 32),
                                spatial_channels=(16, 32, 32)),
-        train=PolicyTrainConfig(steps=300, batch_size=32, counter_examples=32,
-                                log_every=25, checkpoint_every=100, eval_every=150),
+        train=PolicyTrainConfig(steps=200, batch_size=32, counter_examples=32,
+                                log_every=25, checkpoint_every=100, eval_every=100),
         sampler=SamplerConfig(samples=256, iterations=3), feature_size=(16, 32),
         periodic_eval_episodes=0, eval_episodes=4, videos=1)
     # sanity checks: BlockPush1 from the GT state and from frames through the spatial
-    # encoder, long enough to learn (the BlockPush8 rows above are at chance at this size)
+    # encoder, long enough to learn (the BlockPush8 rows above are at chance at this size);
+    # the frame rows by the recipe that learns BlockPush8 at CPU scale (results/policies-cpu:
+    # the MSE head, random shifts, a moving average of the weights). Measured alone (10
+    # configurations of evaluation seed 1): rgb+gtseg 6/10 at 1000 and 2000 steps, rgb 1-5/10
+    # at 1000-4000 (1-2/10 with IBC), random 1/10: frames alone learn slowly at 32x64.
     sanity = SanityChecks(
-        representations=("state", "rgb"), env="BlockPush1-v0", episodes=200,
+        representations=("state", "rgb+gtseg", "rgb"), env="BlockPush1-v0", episodes=200,
         image_size=(32, 64), demos=200, seeds=(0,),
         training=PolicyTraining(
-            network=NetworkOptions(head_width=256, use_effector=True,
+            network=NetworkOptions(kind="mse", head_width=256, use_effector=True,
                                    spatial_channels=(16, 32, 32), spatial_strides=(1, 2, 1)),
-            train=PolicyTrainConfig(steps=1500, batch_size=32, counter_examples=32,
+            train=PolicyTrainConfig(steps=1500, batch_size=32, augment_shift=2, ema=0.99,
                                     log_every=50, checkpoint_every=500),
             sampler=SamplerConfig(samples=256, iterations=3), periodic_eval_episodes=0,
             eval_episodes=10, videos=1),
@@ -414,7 +419,7 @@ def smoke() -> Config:
             sampler=SamplerConfig(samples=256, iterations=3), periodic_eval_episodes=0,
             videos=1))
     return Config(
-        preset="smoke",
+        preset="smoke", jobs=2,
         collect=CollectStage(localization_episodes=40, localization_image_size=(32, 64),
                              policy_episodes=40, policy_image_size=(32, 64)),
         repr=ReprStage(localization_slots=(3, 5, 5), localization_model=size,
@@ -425,7 +430,7 @@ def smoke() -> Config:
         localization=LocalizationStage(frame_stride=3, pixel_size=(32, 64), probe=probe,
                                        pixel_probe=replace(probe, batch_size=32)),
         policy=PolicyStage(representations=("rgb", "rgb+gtseg", "slot", "rgb+slot"),
-                           demos=(10, 30), seeds=(0, 1), training=training,
+                           demos=(10, 30), seeds=(0,), training=training,
                            sanity=sanity),
         action=ActionStage(network=NetworkOptions(kind="mse", history=1, head_width=128,
                                                   encoder_channels=(16, 32, 32),

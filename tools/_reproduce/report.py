@@ -14,6 +14,7 @@ from _reproduce.paper import ABLATION, ACTION, NAMES, POLICY, POLICY_NOTES
 from slot_repr.localization_results import PAPER as PAPER_PCK
 
 REFERENCE_NAMES = {"random": "uniform random actions", "oracle": "the scripted oracle"}
+HEAD_NAMES = {"ibc": "IBC", "mse": "MSE head"}
 PAPER_ROWS = ("moco", "ae", "slot")
 """The representations of the paper's Tables I-III (ours has more rows: probes it lacks)."""
 
@@ -157,7 +158,8 @@ def _sanity(doc: Doc, sanity: dict) -> None:
     beside the references on the same configurations."""
     task = sanity["env"].split("-")[0]
     doc.heading(f"Sanity checks: {task}, not in the paper", 3)
-    doc.text(f"IBC on {task} ({sanity['env']}), with the sanity checks' own settings "
+    heads = sanity.get("heads", {})
+    doc.text(f"Policies on {task} ({sanity['env']}), with the sanity checks' own settings "
              f"(policy.sanity in the preset), trained on that task's own dataset and scored "
              f"on its held-out configurations beside the references there: these rows show "
              f"whether the learner learns at this preset's size at all; they are not part of "
@@ -167,8 +169,9 @@ def _sanity(doc: Doc, sanity: dict) -> None:
     for row in sanity["rows"]:
         low, high = row["pooled_ci95"]
         rep = row["representation"]
-        name = "GT state" if rep == "state" else \
-            f"{NAMES.get(rep, rep)} ({sanity.get('image_encoder', '?')} encoder)"
+        head = HEAD_NAMES.get(heads.get("state" if rep == "state" else "frames"), "IBC")
+        name = f"GT state, {head}" if rep == "state" else \
+            f"{NAMES.get(rep, rep)} ({sanity.get('image_encoder', '?')} encoder, {head})"
         wins = round(row["pooled_rate"] * row["episodes"])
         rows.append([name, str(row["demonstrations"]),
                      f"{100 * row['pooled_rate']:.1f}% ({wins} of {row['episodes']}; 95% CI "

@@ -328,6 +328,7 @@ def sanity_checks(ctx: Context) -> dict:
     references = ctx.run([reference(ctx, name, s.env, s.training.eval_episodes)
                           for name in s.references])
     return {"env": s.env, "image_encoder": s.training.network.image_encoder,
+            "heads": {"frames": s.training.network.kind, "state": s.state_training.network.kind},
             "runs": runs, "rows": rows,
             "references": dict(zip(s.references, references, strict=True))}
 
