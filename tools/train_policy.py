@@ -85,6 +85,9 @@ class NetworkOptions:
     """spatial: goal-free keypoints (spatial soft-argmax)."""
     goal_heads: int = 4
     """spatial: heads of the goal query (the target's embedding attending over positions)."""
+    readout_scale: float | None = None
+    """spatial: a learnable scale on the keypoints' and goal heads' softmax logits, starting
+    here (None: none)."""
     state_width: int = 256
     """Width of the state vector's embedding."""
     state_layers: int = 1

@@ -71,6 +71,36 @@ def test_gradients_reach_the_goal_query():
     assert grad[1].abs().sum() == 0  # no observation asked for target 1
 
 
+def test_the_readout_scale_sharpens_every_softmax_and_learns():
+    torch.manual_seed(0)
+    plain = SpatialReadout(channels=4, keypoints=2, num_targets=3, heads=2)
+    scaled = SpatialReadout(channels=4, keypoints=2, num_targets=3, heads=2, scale=8.0)
+    with torch.no_grad():  # logits that grow with brightness, small at this scale
+        for conv in (plain.keypoints, plain.key):
+            conv.weight.fill_(0.02)
+            conv.bias.zero_()
+        plain.query.weight.fill_(0.5)
+    scaled.load_state_dict(plain.state_dict(), strict=False)  # the same convs and queries
+    x = torch.rand(2, 4, H, W) * 5
+    x[:, :, 6, 10] += 20.0  # a bright place every map can find
+    target = torch.tensor([0, 2])
+    bright = torch.tensor(_xy(6, 10))
+
+    def off(out):  # distance of every keypoint's and head's position from the bright place
+        where = torch.cat([out[:, :4].view(2, 2, 2), out[:, 4:8].view(2, 2, 2)], dim=1)
+        return (where - bright).norm(dim=-1)
+
+    assert (off(scaled(x, target)) < off(plain(x, target))).all()
+    scaled(x, target).sum().backward()
+    assert scaled.log_scale.shape == (4,) and (scaled.log_scale.grad.abs() > 0).all()
+    assert torch.allclose(scaled.log_scale.detach().exp(), torch.full((4,), 8.0))
+
+
+def test_a_readout_scale_that_is_not_positive_is_refused():
+    with pytest.raises(ValueError, match="readout_scale must be > 0.*got 0.0"):
+        _config("spatial", readout_scale=0.0)
+
+
 def _config(encoder: str, **kwargs) -> PolicyConfig:
     return PolicyConfig(kind="mse", images=(ImageInput("rgb", 3),), image_size=(16, 32),
                         num_targets=3, history=1, head_width=64, image_encoder=encoder,

@@ -26,7 +26,8 @@ ADDED_FIELDS = {"augment_shift": 0,
                 # NetworkOptions' spatial encoder: runs before it read ConvMaxpool, and the
                 # spatial fields at these values did not change what they trained
                 "image_encoder": "convmaxpool", "spatial_channels": [32, 64, 64],
-                "spatial_strides": [2, 2, 1], "spatial_keypoints": 32, "goal_heads": 4}
+                "spatial_strides": [2, 2, 1], "spatial_keypoints": 32, "goal_heads": 4,
+                "readout_scale": None}
 """Config fields added after runs were cached, and the values the runs made before they
 existed effectively had: a spec leaves a field out at that value, so those runs keep their
 keys."""

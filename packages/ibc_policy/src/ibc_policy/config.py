@@ -95,6 +95,11 @@ class PolicyConfig:
     """spatial: goal-free keypoints (a spatial soft-argmax each; 0: none)."""
     goal_heads: int = 4
     """spatial: heads of the goal query's attention over positions (0: none)."""
+    readout_scale: float | None = None
+    """spatial: a learnable scale on every keypoint's and goal head's softmax logits, starting
+    here (None: none). Unscaled logits of a fresh 1x1 conv spread a softmax over the whole
+    map (each position's gradient 1/(H*W) of the total), and frame-only policies stayed
+    there (see results/policies-cpu)."""
     state_width: int = 256
     """Width of the MLP that embeds the state vector (a state-only policy's encoder)."""
     goal_slice: tuple[int, int] | None = None
@@ -155,6 +160,9 @@ class PolicyConfig:
                 self.image_encoder == "spatial" and not self.spatial_keypoints + self.goal_heads):
             raise ValueError(f"spatial_keypoints and goal_heads must be >= 0 and not both 0, "
                              f"got {self.spatial_keypoints} / {self.goal_heads}")
+        if self.readout_scale is not None and not self.readout_scale > 0:
+            raise ValueError(f"readout_scale must be > 0 (or None: off), got "
+                             f"{self.readout_scale}")
         if self.image_encoder == "spatial" and (self.goal_film or self.keypoints):
             raise ValueError("goal_film and keypoints act on ConvMaxpool; the spatial encoder "
                              "has its own (spatial_keypoints, goal_heads)")

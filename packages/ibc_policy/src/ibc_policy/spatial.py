@@ -51,10 +51,13 @@ class SpatialReadout(nn.Module):
     what the goal heads attended to: ``[B, 2K + heads * (2 + value_dim)]``."""
 
     def __init__(self, channels: int, keypoints: int, num_targets: int, heads: int,
-                 key_dim: int = 16, value_dim: int = 16):
+                 key_dim: int = 16, value_dim: int = 16, scale: float | None = None):
         super().__init__()
         self.heads, self.key_dim, self.value_dim = heads, key_dim, value_dim
         self.keypoints = nn.Conv2d(channels, keypoints, 1) if keypoints else None
+        # a learnable log-scale per softmax (keypoints, then goal heads), or none
+        self.log_scale = None if scale is None else nn.Parameter(
+            torch.full((keypoints + heads,), math.log(scale)))
         if heads:
             self.query = nn.Embedding(num_targets, heads * key_dim)
             self.key = nn.Conv2d(channels + 2, heads * key_dim, 1)
@@ -66,7 +69,10 @@ class SpatialReadout(nn.Module):
         grid = coordinate_grid(h, w, x)
         parts = []
         if self.keypoints is not None:
-            maps = self.keypoints(x).flatten(2).float().softmax(-1).to(x.dtype)
+            maps = self.keypoints(x).flatten(2).float()
+            if self.log_scale is not None:
+                maps = maps * self.log_scale[:maps.shape[1], None].exp()
+            maps = maps.softmax(-1).to(x.dtype)
             parts.append(expected_position(maps, grid).flatten(1))
         if self.heads:
             parts += self.goal_query(add_coordinates(x, grid), target, grid)
@@ -80,8 +86,10 @@ class SpatialReadout(nn.Module):
         q = self.query(target.long()).view(b, m, 1, self.key_dim).to(x.dtype)
         k = self.key(x).flatten(2).view(b, m, self.key_dim, -1)
         v = self.value(x).flatten(2).view(b, m, self.value_dim, -1)
-        logits = (q @ k).squeeze(2) / math.sqrt(self.key_dim)  # [B, M, HW]
-        attention = logits.float().softmax(-1).to(x.dtype)
+        logits = (q @ k).squeeze(2).float() / math.sqrt(self.key_dim)  # [B, M, HW]
+        if self.log_scale is not None:
+            logits = logits * self.log_scale[-m:, None].exp()
+        attention = logits.softmax(-1).to(x.dtype)
         where = expected_position(attention, grid)
         what = torch.einsum("bmp,bmdp->bmd", attention, v)
         return [where.flatten(1), what.flatten(1)]
@@ -92,7 +100,7 @@ class SpatialEncoder(nn.Module):
     the :class:`SpatialReadout`. ``[B, C, H, W] (+ target [B]) -> [B, out_dim]``."""
 
     def __init__(self, in_channels: int, channels: tuple[int, ...], strides: tuple[int, ...],
-                 keypoints: int, num_targets: int, heads: int):
+                 keypoints: int, num_targets: int, heads: int, scale: float | None = None):
         super().__init__()
         layers: list[nn.Module] = []
         width = in_channels + 2
@@ -100,7 +108,7 @@ class SpatialEncoder(nn.Module):
             layers += [nn.Conv2d(width, c, 3, stride=s, padding=1), nn.ReLU()]
             width = c
         self.net = nn.Sequential(*layers)
-        self.readout = SpatialReadout(width, keypoints, num_targets, heads)
+        self.readout = SpatialReadout(width, keypoints, num_targets, heads, scale=scale)
         self.out_dim = self.readout.out_dim
 
     def forward(self, x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
