@@ -88,6 +88,8 @@ class NetworkOptions:
     readout_scale: float | None = None
     """spatial: a learnable scale on the keypoints' and goal heads' softmax logits, starting
     here (None: none)."""
+    readout_norm: bool = False
+    """spatial: standardise each feature channel over positions before the softmax logits."""
     state_width: int = 256
     """Width of the state vector's embedding."""
     state_layers: int = 1

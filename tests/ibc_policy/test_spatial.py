@@ -96,6 +96,19 @@ def test_the_readout_scale_sharpens_every_softmax_and_learns():
     assert torch.allclose(scaled.log_scale.detach().exp(), torch.full((4,), 8.0))
 
 
+def test_the_readout_norm_finds_a_faint_small_object():
+    readouts = {norm: SpatialReadout(channels=1, keypoints=1, num_targets=1, heads=0,
+                                     norm=norm) for norm in (False, True)}
+    for readout in readouts.values():
+        with torch.no_grad():
+            readout.keypoints.weight.fill_(1.0)
+            readout.keypoints.bias.zero_()
+    x = 0.3 * _blob_map([(9, 4)], 1) + 0.05  # a faint one-pixel object on a flat background
+    off = {norm: (r(x, torch.zeros(1))[0] - torch.tensor(_xy(9, 4))).norm()
+           for norm, r in readouts.items()}
+    assert off[True] < 0.05 and off[False] > 0.3
+
+
 def test_a_readout_scale_that_is_not_positive_is_refused():
     with pytest.raises(ValueError, match="readout_scale must be > 0.*got 0.0"):
         _config("spatial", readout_scale=0.0)

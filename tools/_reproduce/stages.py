@@ -27,7 +27,7 @@ ADDED_FIELDS = {"augment_shift": 0,
                 # spatial fields at these values did not change what they trained
                 "image_encoder": "convmaxpool", "spatial_channels": [32, 64, 64],
                 "spatial_strides": [2, 2, 1], "spatial_keypoints": 32, "goal_heads": 4,
-                "readout_scale": None}
+                "readout_scale": None, "readout_norm": False}
 """Config fields added after runs were cached, and the values the runs made before they
 existed effectively had: a spec leaves a field out at that value, so those runs keep their
 keys."""

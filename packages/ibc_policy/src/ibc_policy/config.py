@@ -100,6 +100,10 @@ class PolicyConfig:
     here (None: none). Unscaled logits of a fresh 1x1 conv spread a softmax over the whole
     map (each position's gradient 1/(H*W) of the total), and frame-only policies stayed
     there (see results/policies-cpu)."""
+    readout_norm: bool = False
+    """spatial: standardise each feature channel over the map's positions before the
+    keypoints' and goal keys' 1x1 convs, so a channel that fires weakly on a small object
+    still stands out of its map (as a GT mask channel does)."""
     state_width: int = 256
     """Width of the MLP that embeds the state vector (a state-only policy's encoder)."""
     goal_slice: tuple[int, int] | None = None

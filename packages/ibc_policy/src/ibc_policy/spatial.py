@@ -51,8 +51,10 @@ class SpatialReadout(nn.Module):
     what the goal heads attended to: ``[B, 2K + heads * (2 + value_dim)]``."""
 
     def __init__(self, channels: int, keypoints: int, num_targets: int, heads: int,
-                 key_dim: int = 16, value_dim: int = 16, scale: float | None = None):
+                 key_dim: int = 16, value_dim: int = 16, scale: float | None = None,
+                 norm: bool = False):
         super().__init__()
+        self.norm = nn.InstanceNorm2d(channels) if norm else None
         self.heads, self.key_dim, self.value_dim = heads, key_dim, value_dim
         self.keypoints = nn.Conv2d(channels, keypoints, 1) if keypoints else None
         # a learnable log-scale per softmax (keypoints, then goal heads), or none
@@ -67,24 +69,26 @@ class SpatialReadout(nn.Module):
     def forward(self, x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         h, w = x.shape[2:]
         grid = coordinate_grid(h, w, x)
+        scored = x if self.norm is None else self.norm(x)  # what the softmax logits read
         parts = []
         if self.keypoints is not None:
-            maps = self.keypoints(x).flatten(2).float()
+            maps = self.keypoints(scored).flatten(2).float()
             if self.log_scale is not None:
                 maps = maps * self.log_scale[:maps.shape[1], None].exp()
             maps = maps.softmax(-1).to(x.dtype)
             parts.append(expected_position(maps, grid).flatten(1))
         if self.heads:
-            parts += self.goal_query(add_coordinates(x, grid), target, grid)
+            parts += self.goal_query(add_coordinates(x, grid), target, grid,
+                                     add_coordinates(scored, grid))
         return torch.cat(parts, dim=-1)
 
-    def goal_query(self, x: torch.Tensor, target: torch.Tensor, grid: torch.Tensor
-                   ) -> list[torch.Tensor]:
+    def goal_query(self, x: torch.Tensor, target: torch.Tensor, grid: torch.Tensor,
+                   scored: torch.Tensor | None = None) -> list[torch.Tensor]:
         """The goal heads' expected positions ``[B, 2 * heads]`` and attended values
-        ``[B, heads * value_dim]``."""
+        ``[B, heads * value_dim]``; the keys read ``scored`` (default: ``x``)."""
         b, m = len(x), self.heads
         q = self.query(target.long()).view(b, m, 1, self.key_dim).to(x.dtype)
-        k = self.key(x).flatten(2).view(b, m, self.key_dim, -1)
+        k = self.key(x if scored is None else scored).flatten(2).view(b, m, self.key_dim, -1)
         v = self.value(x).flatten(2).view(b, m, self.value_dim, -1)
         logits = (q @ k).squeeze(2).float() / math.sqrt(self.key_dim)  # [B, M, HW]
         if self.log_scale is not None:
@@ -100,7 +104,8 @@ class SpatialEncoder(nn.Module):
     the :class:`SpatialReadout`. ``[B, C, H, W] (+ target [B]) -> [B, out_dim]``."""
 
     def __init__(self, in_channels: int, channels: tuple[int, ...], strides: tuple[int, ...],
-                 keypoints: int, num_targets: int, heads: int, scale: float | None = None):
+                 keypoints: int, num_targets: int, heads: int, scale: float | None = None,
+                 norm: bool = False):
         super().__init__()
         layers: list[nn.Module] = []
         width = in_channels + 2
@@ -108,7 +113,8 @@ class SpatialEncoder(nn.Module):
             layers += [nn.Conv2d(width, c, 3, stride=s, padding=1), nn.ReLU()]
             width = c
         self.net = nn.Sequential(*layers)
-        self.readout = SpatialReadout(width, keypoints, num_targets, heads, scale=scale)
+        self.readout = SpatialReadout(width, keypoints, num_targets, heads, scale=scale,
+                                      norm=norm)
         self.out_dim = self.readout.out_dim
 
     def forward(self, x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
