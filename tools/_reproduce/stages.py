@@ -22,7 +22,7 @@ ENCODER_KIND = {"slot": "slot", "rgb+slot": "slot", "ae": "ae", "rgb+ae": "ae", 
 """The encoder each frozen-feature representation reads."""
 
 
-ADDED_FIELDS = {"augment_shift": 0,
+ADDED_FIELDS = {"augment_shift": 0, "ema": 0.0,
                 # NetworkOptions' spatial encoder: runs before it read ConvMaxpool, and the
                 # spatial fields at these values did not change what they trained
                 "image_encoder": "convmaxpool", "spatial_channels": [32, 64, 64],
