@@ -67,36 +67,41 @@ class SpatialReadout(nn.Module):
         self.out_dim = 2 * keypoints + heads * (2 + value_dim)
 
     def forward(self, x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        h, w = x.shape[2:]
-        grid = coordinate_grid(h, w, x)
-        scored = x if self.norm is None else self.norm(x)  # what the softmax logits read
+        grid = coordinate_grid(*x.shape[2:], x)
+        maps, attention, values = self.softmaxes(x, target, grid)
         parts = []
-        if self.keypoints is not None:
-            maps = self.keypoints(scored).flatten(2).float()
-            if self.log_scale is not None:
-                maps = maps * self.log_scale[:maps.shape[1], None].exp()
-            maps = maps.softmax(-1).to(x.dtype)
+        if maps is not None:
             parts.append(expected_position(maps, grid).flatten(1))
-        if self.heads:
-            parts += self.goal_query(add_coordinates(x, grid), target, grid,
-                                     add_coordinates(scored, grid))
+        if attention is not None:
+            what = torch.einsum("bmp,bmdp->bmd", attention, values)
+            parts += [expected_position(attention, grid).flatten(1), what.flatten(1)]
         return torch.cat(parts, dim=-1)
 
-    def goal_query(self, x: torch.Tensor, target: torch.Tensor, grid: torch.Tensor,
-                   scored: torch.Tensor | None = None) -> list[torch.Tensor]:
-        """The goal heads' expected positions ``[B, 2 * heads]`` and attended values
-        ``[B, heads * value_dim]``; the keys read ``scored`` (default: ``x``)."""
-        b, m = len(x), self.heads
-        q = self.query(target.long()).view(b, m, 1, self.key_dim).to(x.dtype)
-        k = self.key(x if scored is None else scored).flatten(2).view(b, m, self.key_dim, -1)
-        v = self.value(x).flatten(2).view(b, m, self.value_dim, -1)
-        logits = (q @ k).squeeze(2).float() / math.sqrt(self.key_dim)  # [B, M, HW]
-        if self.log_scale is not None:
-            logits = logits * self.log_scale[-m:, None].exp()
-        attention = logits.softmax(-1).to(x.dtype)
-        where = expected_position(attention, grid)
-        what = torch.einsum("bmp,bmdp->bmd", attention, v)
-        return [where.flatten(1), what.flatten(1)]
+    def softmaxes(self, x: torch.Tensor, target: torch.Tensor, grid: torch.Tensor | None = None
+                  ) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor | None]:
+        """The distributions over positions the readout reads: the keypoints' ``[B, K, H*W]``,
+        the goal heads' ``[B, heads, H*W]`` and the heads' values ``[B, heads, value_dim,
+        H*W]`` (None where there are none)."""
+        if grid is None:
+            grid = coordinate_grid(*x.shape[2:], x)
+        scored = x if self.norm is None else self.norm(x)  # what the softmax logits read
+        maps = attention = values = None
+        if self.keypoints is not None:
+            logits = self.keypoints(scored).flatten(2).float()
+            if self.log_scale is not None:
+                logits = logits * self.log_scale[:logits.shape[1], None].exp()
+            maps = logits.softmax(-1).to(x.dtype)
+        if self.heads:
+            b, m = len(x), self.heads
+            q = self.query(target.long()).view(b, m, 1, self.key_dim).to(x.dtype)
+            k = self.key(add_coordinates(scored, grid)).flatten(2).view(b, m, self.key_dim, -1)
+            values = self.value(add_coordinates(x, grid)).flatten(2).view(
+                b, m, self.value_dim, -1)
+            logits = (q @ k).squeeze(2).float() / math.sqrt(self.key_dim)  # [B, M, HW]
+            if self.log_scale is not None:
+                logits = logits * self.log_scale[-m:, None].exp()
+            attention = logits.softmax(-1).to(x.dtype)
+        return maps, attention, values
 
 
 class SpatialEncoder(nn.Module):
