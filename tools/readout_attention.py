@@ -36,6 +36,7 @@ class Args:
     steps: int = 3
     """Steps scored per episode (from its first)."""
     seed: int = 1000
+    """Reset seed of the first episode (not those of the held-out evaluations)."""
 
 
 def _recording(readout: SpatialReadout, record: list) -> None:
