@@ -40,12 +40,13 @@ class Args:
 
 
 def _recording(readout: SpatialReadout, record: list) -> None:
-    """Keep what the readout's softmaxes return at every forward."""
+    """Keep the feature map's (h, w) and what the readout's softmaxes return at every
+    forward."""
     softmaxes = readout.softmaxes
 
-    def recorded(*args, **kwargs):
-        out = softmaxes(*args, **kwargs)
-        record.append(out)
+    def recorded(x, *args, **kwargs):
+        out = softmaxes(x, *args, **kwargs)
+        record.append((tuple(x.shape[2:]), out))
         return out
     readout.softmaxes = recorded
 
@@ -81,15 +82,13 @@ def main(args: Args) -> None:
         for step in range(args.steps):
             record.clear()
             action, history = policy.predict(obs, history, np.array([step == 0]))
-            maps, attention, _ = record[-1]
-            h, w = int(config.image_size[0]), int(config.image_size[1])
+            size, (maps, attention, _) = record[-1]
             positions = attention.shape[-1]
             seg = torch.from_numpy(info["segmentation"]).float()[None, None]
-            fh, fw = _feature_size(h, w, positions)
             goal = int(obs["target"]) + 1  # segmentation ids: 0 background, 1..n blocks
-            goal_cells = F.adaptive_avg_pool2d((seg == goal).float(), (fh, fw)).flatten() > 0
+            goal_cells = F.adaptive_avg_pool2d((seg == goal).float(), size).flatten() > 0
             other_cells = F.adaptive_avg_pool2d(((seg >= 1) & (seg <= blocks) & (seg != goal))
-                                                .float(), (fh, fw)).flatten() > 0
+                                                .float(), size).flatten() > 0
             att = attention[0].float()
             on_goal.append(att[:, goal_cells].sum(-1).numpy())
             on_others.append(att[:, other_cells].sum(-1).numpy())
@@ -111,15 +110,6 @@ def main(args: Args) -> None:
         "other_blocks_area": round(float(np.mean(others_area)), 4),
         "keypoint_peak_over_uniform": peak[:keypoints].round(1).tolist(),
         "goal_head_peak_over_uniform": peak[keypoints:].round(1).tolist()}))
-
-
-def _feature_size(h: int, w: int, positions: int) -> tuple[int, int]:
-    """The feature map's (h, w) from its position count and the frame's aspect ratio."""
-    fh = round((positions * h / w) ** 0.5)
-    if fh < 1 or positions % fh:
-        raise ValueError(f"cannot tell the feature map's size from {positions} positions "
-                         f"of a {h}x{w} frame")
-    return fh, positions // fh
 
 
 if __name__ == "__main__":
