@@ -121,6 +121,24 @@ def _config(encoder: str, **kwargs) -> PolicyConfig:
                         spatial_strides=(1, 2), spatial_keypoints=4, goal_heads=2, **kwargs)
 
 
+def test_goal_film_on_the_spatial_stack_starts_plain_and_makes_a_target_dependent_map():
+    from ibc_policy.spatial import SpatialEncoder
+    torch.manual_seed(0)
+    args = (3, (4, 8), (1, 2), 2, 2, 1)
+    plain, film = SpatialEncoder(*args), SpatialEncoder(*args, film=True)
+    film.load_state_dict(plain.state_dict(), strict=False)  # all but the FiLM tables
+    assert len(film.films) == 2
+    x, target = torch.rand(2, 3, 8, 16), torch.tensor([0, 1])
+    torch.testing.assert_close(film(x, target), plain(x, target))  # identity at the start
+    with torch.no_grad():
+        film.films[-1].weight[1, 8] = 5.0  # target 1 shifts channel 0 of the last conv up
+    same, goals = torch.cat([x[:1], x[:1]]), torch.tensor([0, 1])
+    out = film(same, goals)
+    assert not torch.allclose(out[0], out[1])  # one frame, two goals: two readings
+    torch.testing.assert_close(out[0], plain(x[:1], goals[:1])[0])
+    PolicyConfig.from_dict(_config("spatial", goal_film=True).to_dict())  # a valid setting
+
+
 def test_the_encoder_is_deterministic_under_a_seed():
     images, target = torch.rand(2, 3, 16, 32), torch.tensor([0, 1])
     embeddings = []

@@ -116,9 +116,10 @@ class PolicyConfig:
     as a last channel of each frame, gathered by target, so the encoder need not learn to
     pick one of 8 masks by a one-hot. None: off."""
     goal_film: bool = False
-    """Condition every image-encoder stage on the target (FiLM: a per-channel scale and shift
-    looked up by the goal block's index, starting at identity), so the encoder can look for
-    the goal block rather than encode every block for the head to choose from."""
+    """Condition every image-encoder stage (ConvMaxpool's or the spatial encoder's convs) on
+    the target (FiLM: a per-channel scale and shift looked up by the goal block's index,
+    starting at identity), so the encoder can look for the goal block rather than encode
+    every block for the head to choose from."""
     keypoints: bool = False
     """Also read each image-encoder channel's expected position (a spatial softmax over its
     last map) beside its global average: where things are, which the average pool keeps
@@ -167,9 +168,9 @@ class PolicyConfig:
         if self.readout_scale is not None and not self.readout_scale > 0:
             raise ValueError(f"readout_scale must be > 0 (or None: off), got "
                              f"{self.readout_scale}")
-        if self.image_encoder == "spatial" and (self.goal_film or self.keypoints):
-            raise ValueError("goal_film and keypoints act on ConvMaxpool; the spatial encoder "
-                             "has its own (spatial_keypoints, goal_heads)")
+        if self.image_encoder == "spatial" and self.keypoints:
+            raise ValueError("keypoints acts on ConvMaxpool; the spatial encoder has its own "
+                             "(spatial_keypoints, goal_heads)")
         if self.state_key is not None and self.state_dim <= 0:
             raise ValueError(f"state_dim must be > 0 with state_key={self.state_key!r}")
         if (self.goal_film or self.keypoints) and not self.images:

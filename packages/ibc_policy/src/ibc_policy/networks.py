@@ -78,7 +78,7 @@ def image_encoder(config: PolicyConfig) -> nn.Module:
     if config.image_encoder == "spatial":
         return SpatialEncoder(channels, config.spatial_channels, config.spatial_strides,
                               config.spatial_keypoints, config.num_targets, config.goal_heads,
-                              config.readout_scale, config.readout_norm)
+                              config.readout_scale, config.readout_norm, config.goal_film)
     return ConvMaxpool(channels, config.encoder_channels,
                        config.num_targets if config.goal_film else 0, config.keypoints)
 

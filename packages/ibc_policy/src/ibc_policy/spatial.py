@@ -106,18 +106,27 @@ class SpatialReadout(nn.Module):
 
 class SpatialEncoder(nn.Module):
     """CoordConv stack (conv 3x3 + ReLU per entry of ``channels``, each at its stride), then
-    the :class:`SpatialReadout`. ``[B, C, H, W] (+ target [B]) -> [B, out_dim]``."""
+    the :class:`SpatialReadout`. ``[B, C, H, W] (+ target [B]) -> [B, out_dim]``.
+
+    With ``film`` every conv is FiLM-conditioned on the target, ``conv(x) * (1 + gamma) +
+    beta`` before its ReLU (gamma, beta looked up per target, starting at 0: the plain
+    stack), so a channel can come to mean "is the goal block" as a GT goal mask does, and the
+    goal-free keypoints can follow it."""
 
     def __init__(self, in_channels: int, channels: tuple[int, ...], strides: tuple[int, ...],
                  keypoints: int, num_targets: int, heads: int, scale: float | None = None,
-                 norm: bool = False):
+                 norm: bool = False, film: bool = False):
         super().__init__()
         layers: list[nn.Module] = []
+        self.films = nn.ModuleList()
         width = in_channels + 2
         for c, s in zip(channels, strides, strict=True):
             layers += [nn.Conv2d(width, c, 3, stride=s, padding=1), nn.ReLU()]
+            if film:
+                self.films.append(nn.Embedding(num_targets, 2 * c))
+                nn.init.zeros_(self.films[-1].weight)
             width = c
-        self.net = nn.Sequential(*layers)
+        self.net = nn.Sequential(*layers)  # the parameter names saved policies carry
         self.readout = SpatialReadout(width, keypoints, num_targets, heads, scale=scale,
                                       norm=norm)
         self.out_dim = self.readout.out_dim
@@ -125,4 +134,11 @@ class SpatialEncoder(nn.Module):
     def forward(self, x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         # NCHW: training steps ran 1.5x faster than channels-last on this CPU (whose strided
         # convolutions' backward copied the maps back and forth)
-        return self.readout(self.net(add_coordinates(x)), target)
+        x = add_coordinates(x)
+        if not self.films:
+            return self.readout(self.net(x), target)
+        for i, film in enumerate(self.films):
+            conv, relu = self.net[2 * i:2 * i + 2]
+            gamma, beta = film(target.long()).to(x.dtype)[..., None, None].chunk(2, dim=1)
+            x = relu(conv(x) * (1 + gamma) + beta)
+        return self.readout(x, target)
