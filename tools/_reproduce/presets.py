@@ -399,15 +399,17 @@ def smoke() -> Config:
     # sanity checks: BlockPush1 from the GT state and from frames through the spatial
     # encoder, long enough to learn (the BlockPush8 rows above are at chance at this size);
     # the frame rows by the recipe that learns BlockPush8 at CPU scale (results/policies-cpu:
-    # the MSE head, random shifts, a moving average of the weights). Measured alone (10
-    # configurations of evaluation seed 1): rgb+gtseg 6/10 at 1000 and 2000 steps, rgb 1-5/10
-    # at 1000-4000 (1-2/10 with IBC), random 1/10: frames alone learn slowly at 32x64.
+    # the MSE head, one frame, the readout norm, random shifts, a moving average of the
+    # weights). With two frames (measured alone, 10 configurations of evaluation seed 1):
+    # rgb+gtseg 6/10 at 1000 and 2000 steps, rgb 1-5/10 at 1000-4000, random 1/10; a second
+    # frame hands the policy its last action to copy (the copycat shortcut).
     sanity = SanityChecks(
         representations=("state", "rgb+gtseg", "rgb"), env="BlockPush1-v0", episodes=200,
         image_size=(32, 64), demos=200, seeds=(0,),
         training=PolicyTraining(
-            network=NetworkOptions(kind="mse", head_width=256, use_effector=True,
-                                   spatial_channels=(16, 32, 32), spatial_strides=(1, 2, 1)),
+            network=NetworkOptions(kind="mse", head_width=256, use_effector=True, history=1,
+                                   readout_norm=True, spatial_channels=(16, 32, 32),
+                                   spatial_strides=(1, 2, 1)),
             train=PolicyTrainConfig(steps=1500, batch_size=32, augment_shift=2, ema=0.99,
                                     log_every=50, checkpoint_every=500),
             sampler=SamplerConfig(samples=256, iterations=3), periodic_eval_episodes=0,
