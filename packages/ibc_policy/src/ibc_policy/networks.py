@@ -11,6 +11,7 @@ import torch
 from torch import nn
 
 from ibc_policy.config import PolicyConfig
+from ibc_policy.film import FiLM
 from ibc_policy.spatial import SpatialEncoder
 
 MAX_PARAMETERS = 2 ** 30
@@ -38,9 +39,7 @@ class ConvMaxpool(nn.Module):
         for c in channels:
             layers += [nn.Conv2d(in_channels, c, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2)]
             if conditions:
-                film = nn.Embedding(conditions, 2 * c)
-                nn.init.zeros_(film.weight)
-                self.films.append(film)
+                self.films.append(FiLM(conditions, c))
             in_channels = c
         self.net = nn.Sequential(*layers)  # the parameter names saved policies carry
         self.keypoints = keypoints
@@ -54,9 +53,7 @@ class ConvMaxpool(nn.Module):
             conv, relu, pool = self.net[3 * i:3 * i + 3]
             x = conv(x)
             if self.films:
-                gamma, beta = self.films[i](condition.long()).to(x.dtype)[..., None, None] \
-                    .chunk(2, dim=1)
-                x = x * (1 + gamma) + beta
+                x = self.films[i].modulate(x, condition)
             x = relu(pool(x))  # = pool(relu(x)) (ReLU is monotonic), on a 4x smaller map
         mean = x.mean(dim=(2, 3))
         return torch.cat([mean, spatial_softmax(x)], dim=-1) if self.keypoints else mean

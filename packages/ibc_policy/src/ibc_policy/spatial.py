@@ -22,6 +22,8 @@ import math
 import torch
 from torch import nn
 
+from ibc_policy.film import FiLM
+
 
 def coordinate_grid(h: int, w: int, like: torch.Tensor) -> torch.Tensor:
     """``[2, H, W]``: each pixel's (y, x), rows top to bottom and columns left to right, in
@@ -123,8 +125,7 @@ class SpatialEncoder(nn.Module):
         for c, s in zip(channels, strides, strict=True):
             layers += [nn.Conv2d(width, c, 3, stride=s, padding=1), nn.ReLU()]
             if film:
-                self.films.append(nn.Embedding(num_targets, 2 * c))
-                nn.init.zeros_(self.films[-1].weight)
+                self.films.append(FiLM(num_targets, c))
             width = c
         self.net = nn.Sequential(*layers)  # the parameter names saved policies carry
         self.readout = SpatialReadout(width, keypoints, num_targets, heads, scale=scale,
@@ -139,6 +140,5 @@ class SpatialEncoder(nn.Module):
             return self.readout(self.net(x), target)
         for i, film in enumerate(self.films):
             conv, relu = self.net[2 * i:2 * i + 2]
-            gamma, beta = film(target.long()).to(x.dtype)[..., None, None].chunk(2, dim=1)
-            x = relu(conv(x) * (1 + gamma) + beta)
+            x = relu(film.modulate(conv(x), target))
         return self.readout(x, target)
