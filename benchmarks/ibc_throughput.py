@@ -2,16 +2,22 @@
 
     uv run benchmarks/ibc_throughput.py              # CPU and paper sizes, on this machine
     uv run benchmarks/ibc_throughput.py --sizes cpu --methods dfo   # both encoders, quickly
+    uv run benchmarks/ibc_throughput.py --sizes cpu --recipes ibc mse-h1   # + the MSE recipe
 
 Sizes: "cpu" = 64x128 RGB, head width 256, batch 64 with 64 counter-examples (the CPU
 recipe of results/ibc-cpu); "paper" = IBC's pixel setting: 180x240 RGB, head width 1024,
-batch 128 with 256 counter-examples. Both: 2-frame history, 8 targets, and each image
-encoder in turn, measured in one run: ConvMaxpool 32/64/128/256 (IBC's and the paper's) and
+batch 128 with 256 counter-examples. Both: 8 targets, and each image encoder in turn,
+measured in one run: ConvMaxpool 32/64/128/256 (IBC's and the paper's) and
 the position-reading spatial encoder (CoordConv 32/64/64 at strides 2/2/1, 32 keypoints, a
 4-head goal query: ibc_policy.spatial). Latency is one predict for 1 observation and for a
 batch of 8 (a VectorEnv's), with DFO (2048 samples, 3 scoring rounds: 3 x 2048 scored
 candidates, the floor's count), in float32 and under bfloat16 autocast, and Langevin (100
 steps).
+
+Recipes: "ibc" = the energy head on a 2-frame history (IBC's and the paper's setting);
+"mse-h1" = the recipe behind results/policies-cpu's BlockPush8 rows: the MSE head on one
+frame, the effector position, the readout norm, batch 32 (no counter-examples, no sampler:
+an action is one forward pass).
 
 The floor of an action is the head's matrix multiplies for 6,144 candidates (2048 x 3) as
 bare float32 GEMMs of the same shapes, in the head's row chunks, into preallocated outputs
@@ -51,6 +57,8 @@ class Args:
     """Which samplers to time (Langevin at the paper size takes minutes)."""
     encoders: tuple[str, ...] = ("convmaxpool", "spatial")
     """Which image encoders to measure (convmaxpool, spatial)."""
+    recipes: tuple[str, ...] = ("ibc",)
+    """Which training recipes (ibc: energy head, 2 frames; mse-h1: MSE head, 1 frame)."""
 
 
 def _median_time(fn, repeats: int, sync) -> float:
@@ -61,6 +69,7 @@ def _median_time(fn, repeats: int, sync) -> float:
 def _data(size, n=256) -> PolicyData:
     rng = np.random.default_rng(0)
     return PolicyData({"rgb": rng.integers(0, 256, (n, *size, 3), dtype=np.uint8),
+                       "effector_translation": rng.uniform(-0.3, 0.3, (n, 2)).astype(np.float32),
                        "target": rng.integers(0, 8, n)},
                       rng.uniform(-0.1, 0.1, (n, 2)).astype(np.float32), np.arange(n) // 16)
 
@@ -114,21 +123,29 @@ SAMPLERS = {"dfo": ("dfo 2048x3", SamplerConfig()),
 
 
 ENCODERS = ("convmaxpool", "spatial")
+# the PolicyConfig and batch each recipe changes from the size's (IBC) setting
+RECIPES = {"ibc": ({}, None),
+           "mse-h1": ({"kind": "mse", "history": 1, "use_effector": True,
+                       "readout_norm": True}, 32)}
 
 
 def measure(name: str, repeats: int, device: torch.device, sync,
-            methods: tuple[str, ...] = tuple(SAMPLERS), encoder: str = "convmaxpool") -> None:
+            methods: tuple[str, ...] = tuple(SAMPLERS), encoder: str = "convmaxpool",
+            recipe: str = "ibc") -> None:
     s = SIZES[name]
+    changes, recipe_batch = RECIPES[recipe]
     config = PolicyConfig(images=(ImageInput("rgb", 3, "hwc"),), image_size=s["image_size"],
-                          num_targets=8, head_width=s["head_width"], image_encoder=encoder)
+                          num_targets=8, head_width=s["head_width"], image_encoder=encoder,
+                          **changes)
     policy = make_policy(config).to(device)
     data = _data(s["image_size"])
     fit_statistics(policy, data, 0.05, torch.Generator().manual_seed(0))
-    train = TrainConfig(batch_size=s["batch"], counter_examples=s["negatives"],
+    batch_size = recipe_batch or s["batch"]
+    train = TrainConfig(batch_size=batch_size, counter_examples=s["negatives"],
                         device=str(device))
     optimizer = torch.optim.Adam(policy.network.parameters(), lr=1e-3)
     generator = torch.Generator().manual_seed(0)
-    rows = np.arange(s["batch"]) % len(data)
+    rows = np.arange(batch_size) % len(data)
 
     def step():
         loss, _ = loss_fn(policy, policy.network.encoder, data, rows, train, policy.sampler,
@@ -138,9 +155,18 @@ def measure(name: str, repeats: int, device: torch.device, sync,
         optimizer.step()
 
     step_s = _median_time(step, repeats, sync)
-    print(f"\n[{name}, {encoder}] {s['image_size'][0]}x{s['image_size'][1]} rgb, head width "
-          f"{s['head_width']}, batch {s['batch']} x {s['negatives']} counter-examples: "
-          f"{1 / step_s:.2f} train steps/s ({step_s * 1e3:.0f} ms/step)")
+    scored = (f"{s['negatives']} counter-examples" if config.kind == "ibc"
+              else "the MSE head")
+    print(f"\n[{name}, {encoder}, {recipe}] {s['image_size'][0]}x{s['image_size'][1]} rgb, "
+          f"{config.history} frame(s), head width {s['head_width']}, batch {batch_size} x "
+          f"{scored}: {1 / step_s:.2f} train steps/s ({step_s * 1e3:.0f} ms/step)")
+    obs_of = {b: {k: v[:b] for k, v in data.observations.items()} for b in (1, 8)}
+    if config.kind == "mse":  # one forward pass an action: no sampler, no floor
+        for batch in (1, 8):
+            latency = _median_time(lambda o=obs_of[batch]: policy.predict(o), repeats, sync)
+            print(f"  forward       batch {batch}: {latency * 1e3:8.1f} ms per call, "
+                  f"{latency / batch * 1e3:8.1f} ms per action")
+        return
     floor = floor_gemms(s["head_width"], config.head_blocks, 6144, device)
     floor_bf16 = floor_gemms(s["head_width"], config.head_blocks, 6144, device, torch.bfloat16)
     print(f"  floor: head GEMMs for 6,144 candidates "
@@ -150,9 +176,8 @@ def measure(name: str, repeats: int, device: torch.device, sync,
     for method, sampler in (SAMPLERS[m] for m in methods):
         policy.sampler = sampler
         for batch in (1, 8):
-            obs = {"rgb": data.observations["rgb"][:batch],
-                   "target": data.observations["target"][:batch]}
-            latency, ratio = _paired(lambda o=obs: policy.predict(o), floor, repeats, sync)
+            latency, ratio = _paired(lambda o=obs_of[batch]: policy.predict(o), floor,
+                                     repeats, sync)
             print(f"  {method:13s} batch {batch}: {latency * 1e3:8.1f} ms per call, "
                   f"{latency / batch * 1e3:8.1f} ms per action, "
                   f"{ratio / batch:6.2f}x the floor")
@@ -163,14 +188,15 @@ def main(args: Args) -> None:
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     print(f"device {device}, torch threads {torch.get_num_threads()}")
     unknown = (set(args.sizes) - set(SIZES) | set(args.methods) - set(SAMPLERS)
-               | set(args.encoders) - set(ENCODERS))
+               | set(args.encoders) - set(ENCODERS) | set(args.recipes) - set(RECIPES))
     if unknown:
-        raise SystemExit(f"error: unknown size, method or encoder {sorted(unknown)}; sizes "
-                         f"{sorted(SIZES)}, methods {sorted(SAMPLERS)}, encoders "
-                         f"{list(ENCODERS)}")
+        raise SystemExit(f"error: unknown size, method, encoder or recipe {sorted(unknown)}; "
+                         f"sizes {sorted(SIZES)}, methods {sorted(SAMPLERS)}, encoders "
+                         f"{list(ENCODERS)}, recipes {list(RECIPES)}")
     for name in args.sizes:
-        for encoder in args.encoders:
-            measure(name, args.repeats, device, sync, args.methods, encoder)
+        for recipe in args.recipes:
+            for encoder in args.encoders:
+                measure(name, args.repeats, device, sync, args.methods, encoder, recipe)
 
 
 if __name__ == "__main__":

@@ -3,8 +3,8 @@
     uv run tools/set_inference.py --run runs/slot-bp4-crop32 --out results/slot-cpu/bp4 \
         --inference tiled
 
-Inference settings (inference, posterior_sigma, tile_segments, tile_merge_iou) change how
-masks and probe inputs are read, not the weights: the new checkpoint in OUT has the same
+Inference settings (inference, posterior_sigma, tile_segments, tile_merge_iou, read_bf16)
+change how masks and probe inputs are read, not the weights: the new checkpoint in OUT has the same
 weights and training record, the new settings, and the checkpoint it came from
 ("inference_from").
 Every tool that loads an encoder (tools/slot_binding.py, tools/eval_localization.py, the
@@ -37,9 +37,10 @@ class Args:
     """Slot Attention run folder (its latest checkpoint) or checkpoint folder."""
     out: Path
     """Folder of the new checkpoint (a run folder: step_N/ and latest.json)."""
-    inference: Literal["whole", "tiled"] = "tiled"
+    inference: Literal["whole", "tiled", "fast"] = "tiled"
     """whole: one pass over a frame; tiled: crops of the training size at half strides,
-    merged (needs a model trained with train_crop)."""
+    merged (needs a model trained with train_crop); fast: the tiled reading in one pass, the
+    tiles' attention maps as masks (for a model trained with crop_context)."""
     posterior_sigma: float = 0.0
     """0: the decoder's masks; > 0: the mixture's posterior given the observed colours,
     with a Gaussian likelihood of this std (slot_repr.SlotAttentionConfig.posterior_sigma)."""
@@ -47,6 +48,8 @@ class Args:
     """Segments a tiled frame is padded to."""
     tile_merge_iou: float = 0.5
     """Overlap IoU above which two tiles' slots are one segment."""
+    read_bf16: bool = False
+    """fast: run phi, the projections and the attention under bfloat16 autocast."""
 
 
 def _source_of(checkpoint: Path) -> str | None:
@@ -66,7 +69,8 @@ def main(args: Args) -> Path:
     config = dataclasses.replace(model.config, inference=args.inference,
                                  posterior_sigma=args.posterior_sigma,
                                  tile_segments=args.tile_segments,
-                                 tile_merge_iou=args.tile_merge_iou)
+                                 tile_merge_iou=args.tile_merge_iou,
+                                 read_bf16=args.read_bf16)
     others = [p.name for p in args.out.glob("step_*")
               if p.is_dir() and _source_of(p) != str(source)]
     if args.out.resolve() == source.parent.resolve() or others:
@@ -80,7 +84,8 @@ def main(args: Args) -> Path:
     print(f"{path}: {source}'s weights, inference {config.inference}, posterior sigma "
           f"{config.posterior_sigma}"
           + (f" (segments {config.tile_segments}, merge IoU {config.tile_merge_iou})"
-             if config.inference == "tiled" else ""))
+             if config.inference != "whole" else "")
+          + (", bfloat16" if config.read_bf16 else ""))
     return path
 
 

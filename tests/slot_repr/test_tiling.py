@@ -100,7 +100,7 @@ def test_binding_reads_a_tiled_model_beside_as_many_fixed_regions_as_its_segment
 
 
 def test_tiled_inference_needs_crops_and_sane_settings():
-    with pytest.raises(ValueError, match="tiled needs train_crop"):
+    with pytest.raises(ValueError, match="tiled and fast need train_crop"):
         _config(train_crop=None)
     with pytest.raises(ValueError, match="inference must be"):
         _config(inference="strips")

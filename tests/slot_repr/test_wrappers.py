@@ -215,3 +215,45 @@ def test_ppo_runs_on_slot_features_of_blockpush(tmp_path):
     action, _ = model.predict(env.reset(seed=1)[0], deterministic=True)
     assert env.action_space.contains(action)
     env.close()
+
+
+def _tiled_encoder(tmp_path, inference="fast"):
+    torch.manual_seed(0)
+    model = SlotAttentionAutoEncoder(SlotAttentionConfig(
+        image_size=SIZE, num_slots=3, channels=8, slot_dim=8, mlp_hidden=8, decoder_grid=(4, 8),
+        decoder_channels=8, train_crop=(8, 8), crop_context=True, inference=inference,
+        tile_segments=40))
+    save_checkpoint(tmp_path / inference, model, step=0)
+    return load_encoder(tmp_path / inference)
+
+
+def test_the_object_reading_is_added_in_its_space_with_padding_marked_invalid(tmp_path):
+    env = SlotFeatureWrapper(FakeEnv(), _tiled_encoder(tmp_path), device="cpu", objects=True)
+    check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    space = env.observation_space
+    assert space["slots"].shape == (40, 8) and space["slot_centroids"].shape == (40, 2)
+    assert space["slot_areas"].shape == (40,) and space["slot_valid"].shape == (40,)
+    assert all(space[key].contains(obs[key]) for key in space.spaces)
+    valid = obs["slot_valid"].astype(bool)
+    # a random 16x32 frame read in 8x8 tiles has some segments, fewer than the 40 entries
+    assert 1 <= valid.sum() < 40 and valid[:valid.sum()].all()  # segments first, by area
+    assert np.isclose(obs["slot_areas"].sum(), 1.0)  # the segments tile the frame
+    assert (obs["slot_areas"][~valid] == 0).all() and (obs["slots"][~valid] == 0).all()
+    assert (np.diff(obs["slot_areas"]) <= 1e-7).all()
+    assert "slot_features" in obs and obs["slot_features"].shape == (8, 24, 48)
+
+
+def test_the_object_reading_of_a_whole_frame_model_has_one_entry_a_slot(tmp_path):
+    env = SlotFeatureWrapper(FakeEnv(), _encoder("slot", tmp_path), device="cpu", objects=True)
+    obs, _ = env.reset(seed=0)
+    assert obs["slots"].shape == (3, 8) and obs["slot_valid"].all()
+    assert np.isclose(obs["slot_areas"].sum(), 1.0, atol=1e-5)  # soft masks sum to 1
+    envs = wrappers.vector.SlotFeatureWrapper(gym.vector.SyncVectorEnv([FakeEnv] * 2),
+                                              _encoder("slot", tmp_path), device="cpu",
+                                              objects=True)
+    batch, _ = envs.reset(seed=0)
+    assert batch["slot_centroids"].shape == (2, 3, 2)
+    assert envs.single_observation_space["slot_centroids"].contains(batch["slot_centroids"][0])
+    with pytest.raises(ValueError, match="objects=True reads a Slot Attention"):
+        AutoencoderFeatureWrapper(FakeEnv(), _encoder("ae", tmp_path), objects=True)

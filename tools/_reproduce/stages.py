@@ -27,7 +27,9 @@ ADDED_FIELDS = {"augment_shift": 0, "ema": 0.0,
                 # spatial fields at these values did not change what they trained
                 "image_encoder": "convmaxpool", "spatial_channels": [32, 64, 64],
                 "spatial_strides": [2, 2, 1], "spatial_keypoints": 32, "goal_heads": 4,
-                "readout_scale": None, "readout_norm": False}
+                "readout_scale": None, "readout_norm": False,
+                # slot_repr: the whole-frame reading and fine-tunes
+                "crop_context": False, "read_bf16": False, "init_from": None}
 """Config fields added after runs were cached, and the values the runs made before they
 existed effectively had: a spec leaves a field out at that value, so those runs keep their
 keys."""
@@ -159,7 +161,7 @@ def encoder(ctx: Context, role: str, kind: str, slots: int | None = None) -> Ite
     model = _model(kind, size, slots if kind == "slot" else None, recipe)
     data = datasets(ctx)[role]
     spec = {"tool": "train_repr", "data": data.key, "model": kind, "heldout": r.heldout,
-            "model_config": as_dict(model), "train": settings(as_dict(train)),
+            "model_config": settings(as_dict(model)), "train": settings(as_dict(train)),
             **ddp_spec(ctx)}
     # named by the data, not the role: the 8-block and the policy dataset may be one item
     name = f"{kind}" + (f"-k{slots}" if kind == "slot" else "") + data.name.removeprefix("data")

@@ -129,7 +129,8 @@ def binding(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray, ids,
     the last ``attention`` map (whole-frame inference only) and of ``fixed_regions``
     (:func:`region_masks`, as many as the frame has masks: K, or a tiled frame's segment
     count; the trivial partition to read the others beside), and ``recon_mse``, the
-    reconstruction's squared error on the id's pixels (inputs in [-1, 1]). With ``ari_ids``
+    reconstruction's squared error on the id's pixels (inputs in [-1, 1]; NaN where the
+    reading draws none: inference fast). With ``ari_ids``
     also ``fg_ari`` and ``fixed_regions_fg_ari`` (0-d: means of :func:`fg_ari` over the
     frames with >= 2 of those ids in view, scoring only their pixels; NaN if none).
     """
@@ -159,6 +160,8 @@ def binding(model: nn.Module, frames: np.ndarray, segmentation: np.ndarray, ids,
         if ari_ids is not None:
             for key, guess in (("fg_ari", masks), ("fixed_regions_fg_ari", regions)):
                 aris[key].append(fg_ari(truth, guess, object_ids=ari_ids, scored_ids=ari_ids))
+        if "recon" not in out:  # a reading without the decoder draws nothing
+            continue
         error = (out["recon"].float() - x).pow(2).mean(dim=1).cpu().numpy()  # [B, H, W]
         for j, object_id in enumerate(ids):
             error_sum[j] += error[truth == object_id].sum()

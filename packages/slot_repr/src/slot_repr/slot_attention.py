@@ -53,10 +53,21 @@ class SlotAttention(nn.Module):
             slots ``[B, K, D]`` and the last iteration's attention ``[B, K, N]`` (softmax over
             slots, so it sums to 1 over K at every input position).
         """
-        b, k, d = slots_init.shape
+        return self.iterate(*self.project(inputs, key_inputs), slots_init)
+
+    def project(self, inputs: torch.Tensor, key_inputs: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``keys`` and ``values`` ``[..., N, D]`` of ``inputs`` ``[..., N, C]``: position by
+        position, so those of a whole frame's inputs, gathered, are those of its crops."""
         inputs = self.norm_inputs(inputs)
-        values = self.to_v(inputs)
         keys = self.to_k(inputs if key_inputs is None else self.norm_inputs(key_inputs))
+        return keys, self.to_v(inputs)
+
+    def iterate(self, keys: torch.Tensor, values: torch.Tensor, slots_init: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The attention iterations on :meth:`project`'s ``keys`` and ``values``
+        ``[B, N, D]``: ``slots [B, K, D]`` and the last iteration's ``attn [B, K, N]``."""
+        b, k, d = slots_init.shape
         slots = slots_init
         attn = None
         for i in range(self.iters):

@@ -22,7 +22,7 @@ from slot_repr.modules import (
     to_model_input,
 )
 from slot_repr.slot_attention import LearnedSlots, SampledSlots, SlotAttention
-from slot_repr.tiling import read_tiled
+from slot_repr.tiling import read_fast, read_tiled
 
 
 @dataclass(frozen=True)
@@ -91,12 +91,24 @@ class SlotAttentionConfig(EncoderSettings):
     """Share of the crops placed uniformly at random instead of near the foreground, so that
     every part of the frame (e.g. the floor beside the board) is seen in training; parts
     never seen make out-of-distribution slots on whole frames."""
-    inference: Literal["whole", "tiled"] = "whole"
+    crop_context: bool = False
+    """With train_crop: phi sees each training crop's surroundings, running on the crop
+    widened by its receptive radius on every side (kept inside the frame) of which the crop's
+    part is kept; a crop's features are then the whole frame's at its pixels, so inference
+    fast, which runs phi once on the whole frame, reads what training saw."""
+    inference: Literal["whole", "tiled", "fast"] = "whole"
     """How masks and probe inputs of whole frames are read (training is unaffected). whole:
     one pass over the frame (the paper's). tiled: needs train_crop; the model runs on crops
     of its training size at half-crop strides and the slots of overlapping crops that agree
     are merged into segments (slot_repr.tiling): a crop-trained model binds the blocks
-    there and not on a whole frame at once (results/slot-cpu)."""
+    there and not on a whole frame at once (results/slot-cpu). fast: the tiled reading with
+    phi and the per-position projections run once on the whole frame, all tiles' Slot
+    Attention in one batch, and each tile's last attention map (sharpened by the mixture
+    posterior of the colours, posterior_sigma) as its masks: no decoder
+    (slot_repr.tiling.read_fast); meant for models trained with crop_context."""
+    read_bf16: bool = False
+    """With inference fast: phi and the projections under bfloat16 autocast (about twice as
+    fast on CPUs with AVX-512 BF16 or AMX, and on GPUs)."""
     posterior_sigma: float = 0.0
     """How masks are read (training is unaffected): 0, the decoder's masks (the paper's);
     > 0, the mixture's posterior, each pixel's responsibility of slot k given the colour
@@ -129,10 +141,13 @@ class SlotAttentionConfig(EncoderSettings):
             raise ValueError(f"frame_slots must be >= 1 and needs train_crop and slot_init "
                              f"sampled, got {self.frame_slots} with train_crop "
                              f"{self.train_crop} and {self.slot_init!r}")
-        if self.inference not in ("whole", "tiled") or (self.inference == "tiled"
-                                                          and self.train_crop is None):
-            raise ValueError(f"inference must be whole or tiled (tiled needs train_crop), got "
-                             f"{self.inference!r} with train_crop {self.train_crop}")
+        if self.inference not in ("whole", "tiled", "fast") or (
+                self.inference != "whole" and self.train_crop is None):
+            raise ValueError(f"inference must be whole, tiled or fast (tiled and fast need "
+                             f"train_crop), got {self.inference!r} with train_crop "
+                             f"{self.train_crop}")
+        if self.crop_context and self.train_crop is None:
+            raise ValueError("crop_context needs train_crop")
         if self.posterior_sigma < 0:
             raise ValueError(f"posterior_sigma must be >= 0, got {self.posterior_sigma}")
         if self.tile_segments < 1 or not 0.0 <= self.tile_merge_iou < 1.0:
@@ -207,35 +222,55 @@ class SlotAttentionAutoEncoder(nn.Module):
             image = image - self._background_like(image, offset)
         return self.encoder(image)
 
+    @property
+    def receptive_radius(self) -> int:
+        """Pixels on each side of a pixel that phi's value there depends on."""
+        return self.config.encoder_layers * (self.config.encoder_kernel // 2)
+
+    def context_features(self, frames: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
+        """phi of the ``train_crop`` crops at ``offset`` of whole ``frames``, as the whole
+        frame's phi has them: phi runs on each crop widened by :attr:`receptive_radius` on
+        every side, shifted to stay inside the frame (where it meets the frame's edge, the
+        padding is the whole frame's too), and the crop's part is kept."""
+        crop = torch.tensor(self.config.train_crop, device=offset.device)
+        frame = torch.tensor(frames.shape[-2:], device=offset.device)
+        size = torch.minimum(crop + 2 * self.receptive_radius, frame)
+        corner = torch.minimum((offset - self.receptive_radius).clamp(min=0), frame - size)
+        windows = crop_frames(frames, corner, tuple(size.tolist()))
+        return crop_frames(self.features(windows, corner), offset - corner,
+                           self.config.train_crop)
+
     def _background_like(self, image: torch.Tensor, offset: torch.Tensor | None) -> torch.Tensor:
         """The median frame for each of ``image``'s frames (or crops at ``offset``)."""
         background = self.background.expand(len(image), -1, -1, -1).to(image.dtype)
         return background if offset is None else crop_frames(background, offset,
                                                              tuple(image.shape[-2:]))
 
-    def forward(self, image: torch.Tensor, offset: torch.Tensor | None = None
-                ) -> dict[str, torch.Tensor]:
+    def forward(self, image: torch.Tensor, offset: torch.Tensor | None = None,
+                features: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Returns ``recon [B, 3, H, W]``, ``masks [B, K, H, W]``, ``slot_rgb
         [B, K, 3, H, W]``, ``slots [B, K, D]`` and ``attn [B, K, H*W]``; with
         ``background_layer`` masks and slot_rgb have K + 1 entries, the median frame's last.
 
         ``image`` is whole frames, or with ``offset`` ``[B, 2]`` (top-left pixel of each
-        crop in its frame) crops of ``config.train_crop``."""
+        crop in its frame) crops of ``config.train_crop``; ``features``: their phi map when
+        computed already (:meth:`context_features`)."""
         b, _, h, w = image.shape
         c = self.config
         expected = c.image_size if offset is None else c.train_crop
         if (h, w) != expected:
             raise ValueError(f"expected images of {expected}, got {(h, w)}")
-        slots, attn = self.bind(image, offset)
+        slots, attn = self.bind(image, offset, features)
         return {**self.decode(slots, offset, (h, w)), "slots": slots, "attn": attn}
 
-    def bind(self, image: torch.Tensor, offset: torch.Tensor | None = None
-             ) -> tuple[torch.Tensor, torch.Tensor]:
+    def bind(self, image: torch.Tensor, offset: torch.Tensor | None = None,
+             features: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Slot Attention on a frame (or crop at ``offset``): ``slots [B, K, D]`` and the
         last iteration's ``attn [B, K, H*W]``."""
         b, _, h, w = image.shape
         c = self.config
-        features = self.features(image, offset)
+        if features is None:
+            features = self.features(image, offset)
         window = None if offset is None else crop_window(offset, (h, w), c.image_size)
         x = self.encoder_pos(features, window).flatten(2).transpose(1, 2)  # [B, N, C]
         keys = None if c.position_keys else self.encoder_mlp(features.flatten(2).transpose(1, 2))
@@ -270,10 +305,15 @@ class SlotAttentionAutoEncoder(nn.Module):
 
     def read(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
         """What a whole frame holds, as ``config.inference`` reads it: ``masks [B, S, H, W]``
-        (S = K, K + 1 with the background layer, its mask last; tiled: ``tile_segments``
-        one-hot segments), ``slots [B, S', D]`` (one per object mask) and ``recon``."""
-        if self.config.inference == "tiled":
-            return read_tiled(self, image, self.config.tile_segments, self.config.tile_merge_iou)
+        (S = K, K + 1 with the background layer, its mask last; tiled and fast:
+        ``tile_segments`` one-hot segments), ``slots [B, S', D]`` (one per object mask) and
+        ``recon`` (not fast, which runs no decoder)."""
+        c = self.config
+        if c.inference == "tiled":
+            return read_tiled(self, image, c.tile_segments, c.tile_merge_iou)
+        if c.inference == "fast":
+            return read_fast(self, image, c.tile_segments, c.tile_merge_iou,
+                             c.posterior_sigma, c.read_bf16)
         out = self(image)
         return {**out, "masks": self.posterior(out, image)}
 
@@ -311,11 +351,13 @@ class SlotAttentionAutoEncoder(nn.Module):
         training mode with ``train_crop`` of random crops drawn with ``generator``."""
         c = self.config
         background = self.background.expand_as(image) if self.uses_background else None
-        offset = None
+        offset = features = None
         if self.training and c.train_crop is not None:
             offset = self.crop_offsets(image, generator)
+            if c.crop_context:
+                features = self.context_features(image, offset)
             image, background = (crop_frames(x, offset, c.train_crop) for x in (image, background))
-        out = self(image, offset)
+        out = self(image, offset, features)
         if c.foreground_weight <= 0:
             return F.mse_loss(out["recon"], image), out
         weight = 1.0 + c.foreground_weight * self._foreground(image, background)

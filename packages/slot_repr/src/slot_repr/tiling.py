@@ -68,26 +68,51 @@ def tile_layout(size: tuple[int, int], crop: tuple[int, int]) -> TileLayout:
                       tuple(overlaps))
 
 
-def _root(parent: np.ndarray, i: int) -> int:
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = int(parent[i])
-    return i
+@functools.lru_cache(maxsize=8)
+def _overlap_pixels(size: tuple[int, int], crop: tuple[int, int]
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every overlap of :func:`tile_layout`, every pixel of it as a flat index into
+    ``labels [T, h, w]`` in tile i and in tile j, and the overlap's number."""
+    layout = tile_layout(size, crop)
+    area = crop[0] * crop[1]
+    grid = np.arange(area).reshape(crop)
+    first, second, pair = [], [], []
+    for n, (i, j, region_i, region_j) in enumerate(layout.overlaps):
+        first.append(i * area + grid[region_i].ravel())
+        second.append(j * area + grid[region_j].ravel())
+        pair.append(np.full(first[-1].size, n))
+    return np.concatenate(first), np.concatenate(second), np.concatenate(pair)
+
+
+def _components(edges: np.ndarray, nodes: int) -> np.ndarray:
+    """The smallest node of each node's connected component, ``edges [E, 2]``."""
+    root = np.arange(nodes)
+    while True:  # min-label propagation: as many rounds as the longest chain of merges
+        low = np.minimum(root[edges[:, 0]], root[edges[:, 1]])
+        new = root.copy()
+        np.minimum.at(new, edges[:, 0], low)
+        np.minimum.at(new, edges[:, 1], low)
+        new = new[new]  # jump to the root's root
+        if np.array_equal(new, root):
+            return root
+        root = new
 
 
 def merge_tiles(labels: np.ndarray, layout: TileLayout, num_slots: int, merge_iou: float
                 ) -> np.ndarray:
     """``[H, W]`` segment ids (0 = the largest segment) of one frame from its tiles' argmax
-    slots ``labels [T, h, w]``."""
-    k = num_slots
-    parent = np.arange(len(labels) * k)
-    for i, j, region_i, region_j in layout.overlaps:
-        a, b = labels[i][region_i].ravel(), labels[j][region_j].ravel()
-        inter = np.bincount(a * k + b, minlength=k * k).reshape(k, k)
-        union = inter.sum(axis=1, keepdims=True) + inter.sum(axis=0, keepdims=True) - inter
-        for s, r in zip(*np.nonzero(inter > merge_iou * np.maximum(union, 1)), strict=True):
-            parent[_root(parent, i * k + s)] = _root(parent, j * k + r)
-    roots = np.array([_root(parent, u) for u in range(len(parent))])
+    slots ``labels [T, h, w]``; segments of equal area are ordered by their first tile
+    slot."""
+    k, (h, w) = num_slots, labels.shape[1:]
+    first, second, pair = _overlap_pixels(layout.owner.shape, (h, w))
+    flat = labels.reshape(-1)
+    inter = np.bincount((pair * k + flat[first]) * k + flat[second],
+                        minlength=len(layout.overlaps) * k * k).reshape(-1, k, k)
+    union = inter.sum(axis=2, keepdims=True) + inter.sum(axis=1, keepdims=True) - inter
+    n, s, r = np.nonzero(inter > merge_iou * np.maximum(union, 1))
+    tiles = np.array([(i, j) for i, j, _, _ in layout.overlaps]).reshape(-1, 2)
+    edges = np.stack([tiles[n, 0] * k + s, tiles[n, 1] * k + r], axis=1)
+    roots = _components(edges, len(labels) * k)
     owner = layout.owner
     pixel = owner * k + labels[owner, layout.local[0], layout.local[1]]  # the owner's slot
     segment, area = np.unique(roots[pixel], return_inverse=True, return_counts=True)[1:]
@@ -99,46 +124,137 @@ def merge_tiles(labels: np.ndarray, layout: TileLayout, num_slots: int, merge_io
 @torch.no_grad()
 def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float
                ) -> dict[str, torch.Tensor]:
-    """Whole frames ``[B, 3, H, W]`` read tile by tile by a crop-trained ``model``.
+    """Whole frames ``[B, 3, H, W]`` read tile by tile by a crop-trained ``model``: each tile
+    through the whole model (phi on the crop, Slot Attention, the decoder), its masks as
+    ``posterior_sigma`` reads them.
 
-    Returns ``masks [B, S, H, W]`` (one-hot segments, S = ``max_segments``; beyond it the
-    smallest segments are one: the last), ``slots [B, S, D]`` (each segment's mean of its
-    tiles' slot vectors, weighted by the pixels each gave it; zeros for padding),
-    ``recon [B, 3, H, W]`` (each pixel from its owner tile's reconstruction) and
-    ``count [B]`` (segments before capping).
+    Returns :func:`segments`' ``masks``, ``slots`` and ``count``, and ``recon [B, 3, H, W]``
+    (each pixel from its owner tile's reconstruction).
     """
     c = model.config
     (h, w), crop, k = c.image_size, c.train_crop, c.num_slots
     layout = tile_layout((h, w), tuple(crop))
     corners = torch.from_numpy(layout.corners).long().to(image.device)
     frames_per_pass = max(1, CROPS_PER_PASS // len(corners))
-    masks = torch.zeros(len(image), max_segments, h, w, device=image.device)
-    slots = torch.zeros(len(image), max_segments, c.slot_dim, device=image.device)
-    recon = torch.empty_like(image)
-    counts = torch.zeros(len(image), dtype=torch.long)
-    owner, ly, lx = (torch.from_numpy(a).to(image.device)
-                     for a in (layout.owner, *layout.local))
+    owner, ly, lx = _pixel_maps(layout, image.device)
+    parts = []
     for start in range(0, len(image), frames_per_pass):
         chunk = image[start:start + frames_per_pass]
         offset = corners.repeat(len(chunk), 1)
         crops = crop_frames(chunk.repeat_interleave(len(corners), dim=0), offset, crop)
         out = model(crops, offset)
-        tiles = model.posterior(out, crops, offset)[:, :k].argmax(dim=1).view(
-            len(chunk), len(corners), *crop)
+        labels = model.posterior(out, crops, offset)[:, :k].argmax(dim=1)
         tile_recon = out["recon"].view(len(chunk), len(corners), 3, *crop)
-        tile_slots = out["slots"].float().view(len(chunk), len(corners) * k, -1)
-        for b in range(len(chunk)):
-            frame = start + b
-            recon[frame] = tile_recon[b, owner, :, ly, lx].permute(2, 0, 1)
-            segment = torch.from_numpy(merge_tiles(tiles[b].cpu().numpy(), layout, k,
-                                                   merge_iou)).to(image.device)
-            counts[frame] = int(segment.max()) + 1
-            segment = segment.clamp(max=max_segments - 1)
-            masks[frame] = (segment[None] == torch.arange(max_segments, device=image.device)
-                            [:, None, None]).float()
-            pixel = owner * k + tiles[b][owner, ly, lx]  # the tile slot each pixel shows
-            weight = torch.zeros(max_segments, len(corners) * k, device=image.device)
-            weight.index_put_((segment.flatten(), pixel.flatten()),
-                              torch.ones(h * w, device=image.device), accumulate=True)
-            slots[frame] = weight @ tile_slots[b] / weight.sum(dim=1, keepdim=True).clamp(min=1)
-    return {"masks": masks, "slots": slots, "recon": recon, "count": counts}
+        parts.append({**segments(labels, out["slots"], layout, k, max_segments, merge_iou),
+                      "recon": tile_recon[:, owner, :, ly, lx].permute(2, 3, 0, 1)})
+    return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
+
+
+@torch.no_grad()
+def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
+              posterior_sigma: float = 0.0, bf16: bool = False) -> dict[str, torch.Tensor]:
+    """The tiled reading of :func:`read_tiled` at a fraction of its cost: phi and the
+    position-wise projections (position embedding, MLP, keys, values) run once on the whole
+    frame and are gathered per tile, every tile's Slot Attention runs in one batch, and a
+    tile's masks are its last attention map, so no decoder runs. A model trained with
+    ``crop_context`` saw these features in training; for others the features near a tile's
+    edge see the frame beyond it where training saw phi's zero padding.
+
+    ``posterior_sigma`` > 0 sharpens the attention as the decoder's masks are sharpened
+    (SlotAttentionAutoEncoder.posterior), with each slot's colour its attention-weighted mean
+    colour in place of the decoder's drawing. ``bf16``: phi, the projections and the
+    attention under bfloat16 autocast (on CPUs with AVX-512 BF16 or AMX, and GPUs, 2-4x
+    faster). Returns :func:`segments`' ``masks``, ``slots`` and ``count``.
+    """
+    c = model.config
+    (h, w), crop, k = c.image_size, c.train_crop, c.num_slots
+    layout = tile_layout((h, w), tuple(crop))
+    index = torch.from_numpy(tile_positions(layout, w, crop)).to(image.device)
+    frames_per_pass = max(1, CROPS_PER_PASS // len(layout.corners))
+    parts = []
+    for start in range(0, len(image), frames_per_pass):
+        chunk = image[start:start + frames_per_pass]
+        with torch.autocast(image.device.type, dtype=torch.bfloat16, enabled=bf16):
+            features = model.features(chunk)
+            x = model.encoder_mlp(model.encoder_pos(features).flatten(2).transpose(1, 2))
+            key_inputs = None if c.position_keys else model.encoder_mlp(
+                features.flatten(2).transpose(1, 2))
+            keys, values = (per_tile(v, index)
+                            for v in model.slot_attention.project(x, key_inputs))
+            slots, attn = model.slot_attention.iterate(keys, values,
+                                                       model.slots_init(len(keys)))
+        attn = attn.float()
+        if posterior_sigma > 0:
+            colours = chunk - model.background if c.subtract_background else chunk
+            attn = colour_posterior(attn, per_tile(colours.flatten(2).transpose(1, 2), index),
+                                    posterior_sigma)
+        labels = attn.max(dim=1).indices.view(-1, *crop)  # 8x argmax's speed over K here
+        parts.append(segments(labels, slots, layout, k, max_segments, merge_iou))
+    return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
+
+
+def per_tile(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``[B, H * W, C]`` per position of whole frames -> ``[B * T, P, C]``, the P positions
+    ``index [T, P]`` (:func:`tile_positions`) of each of a frame's T tiles, side by side."""
+    b, n, channels = values.shape
+    rows = (index[None] + n * torch.arange(b, device=index.device)[:, None, None]).flatten()
+    return torch.index_select(values.reshape(b * n, channels), 0, rows).view(
+        b * len(index), index.shape[1], channels)
+
+
+def colour_posterior(attn: torch.Tensor, colours: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Log-responsibilities ``[N, K, P]`` of K slots for P pixels: the attention ``attn
+    [N, K, P]`` as the prior and a Gaussian (std ``sigma``) of each pixel's colour
+    ``colours [N, P, 3]`` around the slot's attention-weighted mean colour."""
+    weights = attn / attn.sum(dim=-1, keepdim=True).clamp_min(1e-8)
+    mean = weights @ colours  # [N, K, 3]
+    error = (colours[:, None] - mean[:, :, None]).pow(2).sum(dim=-1)
+    return attn.clamp_min(1e-6).log() - error / (2 * sigma ** 2)
+
+
+def tile_positions(layout: TileLayout, width: int, crop: tuple[int, int]) -> np.ndarray:
+    """``[T, h * w]`` the flat frame index (row * width + column) of every pixel of every
+    tile, in the tile's row-major order."""
+    ys, xs = np.mgrid[0:crop[0], 0:crop[1]]
+    rows = layout.corners[:, 0, None, None] + ys
+    columns = layout.corners[:, 1, None, None] + xs
+    return (rows * width + columns).reshape(len(layout.corners), -1)
+
+
+def _pixel_maps(layout: TileLayout, device) -> tuple[torch.Tensor, ...]:
+    """The layout's owner tile and in-tile (y, x) of every frame pixel, as tensors."""
+    return tuple(torch.from_numpy(a).to(device) for a in (layout.owner, *layout.local))
+
+
+def segments(labels: torch.Tensor, tile_slots: torch.Tensor, layout: TileLayout,
+             num_slots: int, max_segments: int, merge_iou: float) -> dict[str, torch.Tensor]:
+    """Frames' segments from their tiles' argmax slots ``labels [B * T, h, w]`` and slot
+    vectors ``tile_slots [B * T, K, D]`` (T tiles a frame, in the layout's order).
+
+    Returns ``masks [B, S, H, W]`` (one-hot segments ordered by area, S = ``max_segments``;
+    beyond it the smallest segments are one: the last), ``slots [B, S, D]`` (each segment's
+    mean of its tiles' slot vectors, weighted by the pixels each gave it; zeros for padding)
+    and ``count [B]`` (segments before capping).
+    """
+    t, k = len(layout.corners), num_slots
+    device = labels.device
+    labels = labels.view(-1, t, *labels.shape[-2:])
+    tile_slots = tile_slots.float().view(len(labels), t * k, -1)
+    owner, ly, lx = _pixel_maps(layout, device)
+    h, w = owner.shape
+    masks = torch.zeros(len(labels), max_segments, h, w, device=device)
+    slots = torch.zeros(len(labels), max_segments, tile_slots.shape[-1], device=device)
+    counts = torch.zeros(len(labels), dtype=torch.long)
+    ids = torch.arange(max_segments, device=device)[:, None, None]
+    for b in range(len(labels)):
+        segment = torch.from_numpy(merge_tiles(labels[b].cpu().numpy(), layout, k,
+                                               merge_iou)).to(device)
+        counts[b] = int(segment.max()) + 1
+        segment = segment.clamp(max=max_segments - 1)
+        masks[b] = (segment[None] == ids).float()
+        pixel = owner * k + labels[b][owner, ly, lx]  # the tile slot each pixel shows
+        weight = torch.zeros(max_segments, t * k, device=device)
+        weight.index_put_((segment.flatten(), pixel.flatten()),
+                          torch.ones(h * w, device=device), accumulate=True)
+        slots[b] = weight @ tile_slots[b] / weight.sum(dim=1, keepdim=True).clamp(min=1)
+    return {"masks": masks, "slots": slots, "count": counts}

@@ -74,6 +74,10 @@ class TrainConfig:
     """Where to train: auto (CUDA when present), cpu, cuda, cuda:1, ..."""
     amp: bool | None = None
     """bfloat16 autocast; None: on CUDA only."""
+    init_from: str | None = None
+    """Start from the weights of this checkpoint (or run folder) of a model of the same sizes,
+    with a fresh optimiser and schedule: a fine-tune, e.g. with another training option
+    such as crop_context. None: a new initialisation."""
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "checkpoint_every", "eval_every", "eval_frames"):
@@ -108,6 +112,18 @@ def _changed_settings(saved: dict[str, Any], config: TrainConfig,
     old_data, new_data = saved.get("data") or {}, _jsonable(data or {})
     return changed + [f"data.{k}" for k in sorted(old_data.keys() & new_data.keys())
                       if k not in _DATA_FREE and old_data[k] != new_data[k]]
+
+
+def _load_weights(model: nn.Module, path: str) -> None:
+    """Copy the weights (and buffers: the median frame, the slot noise's step count) of the
+    checkpoint at ``path`` into ``model``; ValueError naming it when the two differ."""
+    source, saved = load_model(path)
+    if saved["model"] != config_name(model.config) or source.state_dict().keys() != \
+            model.state_dict().keys() or any(
+            v.shape != model.state_dict()[k].shape for k, v in source.state_dict().items()):
+        raise ValueError(f"--train.init-from {path} holds a {saved['model']} model of other "
+                         f"sizes than the one to train: give a checkpoint of the same model")
+    model.load_state_dict(source.state_dict())
 
 
 def learning_rate_factor(step: int, config: TrainConfig) -> float:
@@ -197,6 +213,8 @@ def train(model_config: EncoderSettings, config: TrainConfig, out: str | Path,
         model = build(model_config)
         if hasattr(model, "fit_background"):  # data statistics the loss needs, saved with it
             model.fit_background(train_frames)
+        if config.init_from is not None:
+            _load_weights(model, config.init_from)
     if world.main:
         plan.apply()  # after every check above, so a refused run removes nothing
     model.to(device)

@@ -17,6 +17,9 @@ size (phi(I) at the model's resolution: far smaller than a 180x320x64 float32 ma
 With ``concat_rgb=True`` the feature wrappers put ``[rgb / 255, features]`` (``3 + C``
 channels, the frame area-resized to ``(h, w)`` when it differs) under the key instead.
 ``dtype=np.float16`` gives float16 values (what :mod:`slot_repr.feature_cache` stores).
+``SlotFeatureWrapper(env, encoder, objects=True)`` also adds the model's object reading
+(:mod:`slot_repr.objects`): ``slots [S, D]``, ``slot_centroids [S, 2]``, ``slot_areas [S]``
+and ``slot_valid [S]`` (1 for a segment, 0 for padding).
 
 The encoding itself is :class:`FrozenFeatures`, usable without an env:
 ``FrozenFeatures("slot_features", encoder, frame_size)(frames)`` is what the wrapper adds for
@@ -45,6 +48,7 @@ from torch import nn
 from slot_repr.autoencoder import ConvAutoencoder
 from slot_repr.encoding import FrozenEncoding
 from slot_repr.moco import MoCo
+from slot_repr.objects import FrozenObjects
 from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder
 
 FeatureSize = tuple[int, int] | Literal["native"] | None
@@ -191,8 +195,15 @@ class _EncoderWrapper:
 
     def _setup(self, single: gym.Space, encoder: nn.Module | FrozenFeatures, concat_rgb: bool,
                feature_size: FeatureSize, device: str, batch_size: int,
-               dtype: Any = np.float32) -> spaces.Dict:
+               dtype: Any = np.float32, objects: bool = False) -> spaces.Dict:
         rgb = _rgb_space(single)
+        self.objects = None
+        if objects:
+            if not isinstance(encoder, SlotAttentionAutoEncoder):
+                raise ValueError(f"objects=True reads a Slot Attention model's segments; "
+                                 f"{type(self).__name__} was given a "
+                                 f"{type(encoder).__name__}")
+            self.objects = FrozenObjects(encoder, rgb.shape[-3:-1], device, batch_size)
         if isinstance(encoder, FrozenFeatures):
             self.features = encoder
             own = getattr(type(self), "output", None)
@@ -206,17 +217,21 @@ class _EncoderWrapper:
             self.features = FrozenFeatures(self.output, encoder, rgb.shape[-3:-1],
                                            feature_size, concat_rgb, device, batch_size, dtype)
         self.output = self.features.output
-        return spaces.Dict({**single.spaces, self.output.key: self.features.space})
+        added = self.objects.spaces if self.objects is not None else {}
+        return spaces.Dict({**single.spaces, self.output.key: self.features.space, **added})
 
-    def _encode(self, rgb: np.ndarray) -> np.ndarray:
-        """uint8 frames ``[N, H, W, 3]`` to the added value ``[N, C, h, w]``."""
-        return self.features(rgb)
+    def _encode(self, rgb: np.ndarray) -> dict[str, np.ndarray]:
+        """uint8 frames ``[N, H, W, 3]`` to the added values: ``[N, C, h, w]`` under the
+        output's key, and the object reading's with ``objects``."""
+        added = {self.output.key: self.features(rgb)}
+        return {**added, **self.objects(rgb)} if self.objects is not None else added
 
 
 class _SingleEncoderWrapper(_EncoderWrapper, gym.ObservationWrapper):
     def __init__(self, env: gym.Env, encoder: nn.Module | FrozenFeatures,
                  concat_rgb: bool = False, feature_size: FeatureSize = None,
-                 device: str = "auto", batch_size: int = 64, dtype: Any = np.float32):
+                 device: str = "auto", batch_size: int = 64, dtype: Any = np.float32,
+                 objects: bool = False):
         """Args:
             env: an env with a Dict observation holding ``rgb`` (for a VectorEnv, the class
                 of the same name in :mod:`slot_repr.wrappers.vector`).
@@ -228,6 +243,7 @@ class _SingleEncoderWrapper(_EncoderWrapper, gym.ObservationWrapper):
             device: where the encoder runs ("auto": CUDA when present).
             batch_size: frames per encoder call.
             dtype: float32 (default) or float16 values.
+            objects: also add a Slot Attention model's object reading (slot_repr.objects).
         """
         if isinstance(env, gym.vector.VectorEnv):
             name = type(self).__name__
@@ -235,11 +251,11 @@ class _SingleEncoderWrapper(_EncoderWrapper, gym.ObservationWrapper):
                             f"slot_repr.wrappers.vector.{name}")
         gym.ObservationWrapper.__init__(self, env)
         self.observation_space = self._setup(env.observation_space, encoder, concat_rgb,
-                                             feature_size, device, batch_size, dtype)
+                                             feature_size, device, batch_size, dtype, objects)
 
     def observation(self, observation):
-        return {**observation,
-                self.output.key: self._encode(np.asarray(observation["rgb"])[None])[0]}
+        added = self._encode(np.asarray(observation["rgb"])[None])
+        return {**observation, **{key: value[0] for key, value in added.items()}}
 
 
 class FeatureWrapper(_SingleEncoderWrapper):

@@ -26,7 +26,8 @@ from slot_repr.wrappers import FeatureSize, FrozenFeatures, _EncoderWrapper
 class _VectorEncoderWrapper(_EncoderWrapper, gym.vector.VectorObservationWrapper):
     def __init__(self, env: gym.vector.VectorEnv, encoder: nn.Module | FrozenFeatures,
                  concat_rgb: bool = False, feature_size: FeatureSize = None,
-                 device: str = "auto", batch_size: int = 64, dtype: Any = np.float32):
+                 device: str = "auto", batch_size: int = 64, dtype: Any = np.float32,
+                 objects: bool = False):
         """Args: as the single-env twin's; ``env`` is a VectorEnv."""
         if not isinstance(env, gym.vector.VectorEnv):
             name = type(self).__name__
@@ -35,13 +36,12 @@ class _VectorEncoderWrapper(_EncoderWrapper, gym.vector.VectorObservationWrapper
         gym.vector.VectorObservationWrapper.__init__(self, env)
         self.single_observation_space = self._setup(
             env.single_observation_space, encoder, concat_rgb, feature_size, device, batch_size,
-            dtype)
+            dtype, objects)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space,
                                                               env.num_envs)
 
     def observations(self, observations):
-        return {**observations,
-                self.output.key: self._encode(np.asarray(observations["rgb"]))}
+        return {**observations, **self._encode(np.asarray(observations["rgb"]))}
 
 
 class FeatureWrapper(_VectorEncoderWrapper):

@@ -1,0 +1,165 @@
+"""Reading whole frames with a crop-trained Slot Attention model: speed and binding per mode.
+
+    uv run benchmarks/slot_read_throughput.py                 # BlockPush8, frames it collects
+    uv run benchmarks/slot_read_throughput.py --env BlockPush4-v0 \
+        --tiled-run results/slot-cpu/bp4 --fast-run results/slot-cpu/bp4-fast --out FILE
+
+Modes, each on the same held-out frames in one run:
+- tiled: --tiled-run read tile by tile through the whole model and the decoder's mixture
+  posterior (slot_repr.tiling.read_tiled, the committed reading);
+- fast: --fast-run (the same model fine-tuned with crop_context) read in one pass, phi
+  once on the frame and every tile's attention in one batch (slot_repr.tiling.read_fast);
+- fast-bf16: the same under bfloat16 autocast;
+- fast-untuned: --tiled-run read the fast way, to show what crop_context is for.
+
+Speed is the median latency of one frame at a time (a policy's control loop) on
+--threads threads; binding is scored on --frames frames against their GT
+segmentation (slot_repr.metrics.binding): FG-ARI over the blocks, rod and effector, and each
+block's best-segment IoU, beside as many fixed regions as each frame has segments. Without
+--data the frames are collected here: --episodes oracle episodes of --env at the
+model's frame size from collection seed 10000 (the encoders were trained on seed 0's).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import tyro
+
+from push_env.collect import CollectConfig, collect
+from push_env.data import open_demos
+from push_env.registration import EnvId
+from slot_repr.checkpoint import load_encoder
+from slot_repr.metrics import binding
+from slot_repr.modules import to_model_input
+
+MODES = {"tiled": ("tiled", {"inference": "tiled"}),
+         "fast": ("fast", {"inference": "fast"}),
+         "fast-bf16": ("fast", {"inference": "fast", "read_bf16": True}),
+         "fast-untuned": ("tiled", {"inference": "fast"})}
+"""mode: (which run it reads, the reading settings it sets on that run's own)."""
+NOT_BLOCKS = ("background", "arm", "rod", "effector")
+
+
+@dataclass
+class Args:
+    tiled_run: Path = Path("results/slot-cpu/bp8")
+    """The crop-trained model read in tiles (a run folder or checkpoint)."""
+    fast_run: Path = Path("results/slot-cpu/bp8-fast")
+    """The model read in one pass (its crop_context fine-tune)."""
+    modes: tuple[str, ...] = tuple(MODES)
+    """Reading modes to measure (tiled, fast, fast-bf16, fast-untuned)."""
+    data: Path | None = None
+    """Dataset with GT segmentation at the models' frame size (default: collect one here)."""
+    env: EnvId = "BlockPush8-v0"
+    """Task collected without --data."""
+    episodes: int = 6
+    """Episodes collected without --data."""
+    frames: int = 64
+    """Evenly spaced frames scored for binding."""
+    timed: int = 12
+    """Frames read one at a time for the latency."""
+    threads: int = 1
+    """torch threads."""
+    out: Path | None = None
+    """JSON file for the figures."""
+
+
+def _frames(args: Args, size: tuple[int, int], workdir: Path) -> tuple[np.ndarray, ...]:
+    path = args.data
+    if path is None:
+        path = workdir / "frames"
+        collect(CollectConfig(env=args.env, num_episodes=args.episodes, out=path,
+                              image_size=size, seed=10_000, segmentation=True))
+    ds = open_demos(path)
+    if not ds.has_segmentation or tuple(ds.image_size) != tuple(size):
+        raise SystemExit(f"error: {path} must hold GT segmentation at {size} (collect with "
+                         f"--segmentation --image-size {size[0]} {size[1]}), got "
+                         f"{tuple(ds.image_size)}")
+    frames, ids = ds.frames(), ds.segmentations()
+    pick = np.linspace(0, len(frames) - 1, min(args.frames, len(frames))).astype(int)
+    layout = ds.segmentation_ids
+    return frames[pick], ids[pick], layout
+
+
+def _latency(model, frames: np.ndarray, timed: int) -> float:
+    """Median seconds of one frame's read."""
+    x = [to_model_input(torch.from_numpy(frames[i:i + 1]))
+         for i in np.linspace(0, len(frames) - 1, timed).astype(int)]
+    model.read(x[0])  # warm-up
+    times = []
+    for frame in x:
+        start = time.perf_counter()
+        model.read(frame)
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def measure(model, frames: np.ndarray, ids: np.ndarray, layout: dict[str, int],
+            timed: int) -> dict[str, float]:
+    names = list(layout)
+    scored = [n for n in names if n not in ("background", "arm")]
+    blocks = [i for i, n in enumerate(names) if n not in NOT_BLOCKS]
+    seconds = _latency(model, frames, timed)
+    scores = binding(model, frames, ids, list(layout.values()),
+                     ari_ids=[layout[n] for n in scored])
+    return {"ms_per_frame": seconds * 1e3, "frames_per_s": 1 / seconds,
+            "fg_ari": float(scores["fg_ari"]),
+            "block_iou_min": float(np.nanmin(scores["masks"][blocks])),
+            "block_iou_mean": float(np.nanmean(scores["masks"][blocks])),
+            "fixed_regions_fg_ari": float(scores["fixed_regions_fg_ari"]),
+            "fixed_regions_block_iou_mean": float(np.nanmean(scores["fixed_regions"][blocks])),
+            "block_iou": {names[i]: float(scores["masks"][i]) for i in blocks}}
+
+
+def main(args: Args) -> dict:
+    unknown = sorted(set(args.modes) - set(MODES))
+    if unknown or not args.modes:
+        raise SystemExit(f"error: --modes: unknown {unknown or 'none given'}; choose from "
+                         f"{list(MODES)}")
+    torch.set_num_threads(args.threads)
+    runs = {"tiled": args.tiled_run, "fast": args.fast_run}
+    for role in {MODES[m][0] for m in args.modes}:
+        if not runs[role].exists():
+            raise SystemExit(f"error: --{role}-run {runs[role]} does not exist")
+    models = {role: load_encoder(runs[role]).eval() for role in {MODES[m][0] for m in args.modes}}
+    size = next(iter(models.values())).config.image_size
+    report = {"threads": args.threads, "runs": {k: str(v) for k, v in runs.items()}, "modes": {}}
+    with tempfile.TemporaryDirectory() as workdir:
+        frames, ids, layout = _frames(args, size, Path(workdir))
+    report["frames"], report["timed"] = len(frames), args.timed
+    print(f"{len(frames)} frames of {size[0]}x{size[1]} ({args.data or args.env}), "
+          f"{args.timed} timed one at a time on {args.threads} thread(s)")
+    for mode in args.modes:
+        role, settings = MODES[mode]
+        base = models[role]
+        model = type(base)(dataclasses.replace(base.config, **settings))
+        model.load_state_dict(base.state_dict())
+        figures = measure(model.eval(), frames, ids, layout, args.timed)
+        report["modes"][mode] = {"run": str(runs[role]), **settings, **figures}
+        print(f"{mode:13s} {figures['ms_per_frame']:8.1f} ms/frame ({figures['frames_per_s']:6.2f}"
+              f" frames/s)  FG-ARI {figures['fg_ari']:.3f} (fixed regions "
+              f"{figures['fixed_regions_fg_ari']:.3f})  block IoU min "
+              f"{figures['block_iou_min']:.2f} mean {figures['block_iou_mean']:.2f} (fixed "
+              f"{figures['fixed_regions_block_iou_mean']:.2f})", flush=True)
+    if "tiled" in report["modes"]:
+        tiled = report["modes"]["tiled"]["ms_per_frame"]
+        for mode, figures in report["modes"].items():
+            figures["speedup_over_tiled"] = tiled / figures["ms_per_frame"]
+        print("speed-up over tiled: " + ", ".join(
+            f"{m} {f['speedup_over_tiled']:.1f}x" for m, f in report["modes"].items()))
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(report, indent=1) + "\n")
+    return report
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args, description=__doc__))

@@ -1,0 +1,81 @@
+"""The object reading of a Slot Attention model: a fixed-size set of segments, each with its
+slot vector, centroid and area, and which entries are real.
+
+``FrozenObjects(encoder, frame_size)(frames)`` gives, for uint8 frames ``[N, H, W, 3]``:
+
+| key | shape | |
+|---|---|---|
+| ``slots`` | ``[N, S, D]`` float32 | each segment's slot vector (zeros for padding) |
+| ``slot_centroids`` | ``[N, S, 2]`` float32 | its centre of mass (y, x) in [0, 1] of the frame |
+| ``slot_areas`` | ``[N, S]`` float32 | its share of the frame's pixels |
+| ``slot_valid`` | ``[N, S]`` uint8 | 1 for a segment, 0 for padding |
+
+S is the model's ``tile_segments`` when it reads in tiles (inference tiled or fast: segments
+ordered by area, padded) and K otherwise (one entry per slot, soft masks). The wrappers add
+these keys next to phi(I) (``SlotFeatureWrapper(env, encoder, objects=True)``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from slot_repr.encoding import FrozenEncoding
+from slot_repr.localization import mask_moments
+from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder
+
+OBJECT_KEYS = ("slots", "slot_centroids", "slot_areas", "slot_valid")
+
+
+def num_objects(model: SlotAttentionAutoEncoder) -> int:
+    """S: the entries of a frame's object reading."""
+    c = model.config
+    return c.tile_segments if c.inference in ("tiled", "fast") else c.num_slots
+
+
+def object_reading(model: SlotAttentionAutoEncoder, x: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The object reading of frames ``x [B, 3, H, W]`` in [-1, 1] (at the model's size)."""
+    out = model.read(x)
+    slots = out["slots"].float()
+    moments = mask_moments(out["masks"][:, :slots.shape[1]])  # not the background layer's
+    areas = moments[..., 0]
+    return {"slots": slots, "slot_centroids": moments[..., 1:3], "slot_areas": areas,
+            "slot_valid": (areas > 0).to(torch.uint8)}
+
+
+class FrozenObjects:
+    """The object reading as a function of uint8 frames, usable without an env.
+
+    Args:
+        encoder: a frozen Slot Attention model (:func:`slot_repr.load_encoder`).
+        frame_size: ``(H, W)`` of the frames it is given (area-resized to the model's).
+        device: where the encoder runs ("auto": CUDA when present).
+        batch_size: frames per encoder call.
+    """
+
+    def __init__(self, encoder: SlotAttentionAutoEncoder, frame_size: tuple[int, int],
+                 device: str = "auto", batch_size: int = 16):
+        self._encoding = FrozenEncoding(encoder, SlotAttentionAutoEncoder, device, batch_size)
+        self.frame_size = (int(frame_size[0]), int(frame_size[1]))
+        s, d = num_objects(encoder), encoder.config.slot_dim
+        self.spaces = {
+            "slots": spaces.Box(-np.inf, np.inf, (s, d), np.float32),
+            "slot_centroids": spaces.Box(0.0, 1.0, (s, 2), np.float32),
+            "slot_areas": spaces.Box(0.0, 1.0, (s,), np.float32),
+            "slot_valid": spaces.Box(0, 1, (s,), np.uint8)}
+
+    def settings(self) -> dict[str, Any]:
+        """What decides the values besides the encoder's weights (JSON-able)."""
+        return {"output": "objects", "frame_size": list(self.frame_size)}
+
+    def __call__(self, rgb: np.ndarray) -> dict[str, np.ndarray]:
+        """uint8 frames ``[N, H, W, 3]`` to the four arrays of the module's table."""
+        rgb = np.asarray(rgb)
+        if rgb.dtype != np.uint8 or rgb.ndim != 4 or rgb.shape[1:] != (*self.frame_size, 3):
+            raise ValueError(f"frames must be uint8 [N, {self.frame_size[0]}, "
+                             f"{self.frame_size[1]}, 3], got {rgb.dtype} {list(rgb.shape)}")
+        out = self._encoding(rgb, lambda model, x, _: object_reading(model, x))
+        return {key: out[key].astype(self.spaces[key].dtype, copy=False) for key in OBJECT_KEYS}
