@@ -3,9 +3,9 @@
     uv run tools/set_inference.py --run runs/slot-bp4-crop32 --out results/slot-cpu/bp4 \
         --inference tiled
 
-Inference settings (inference, posterior_sigma, tile_segments, tile_merge_iou, read_bf16)
-change how masks and probe inputs are read, not the weights: the new checkpoint in OUT has the same
-weights and training record, the new settings, and the checkpoint it came from
+Inference settings (inference, posterior_sigma, tile_segments, tile_merge_iou, tile_stride,
+read_bf16) change how masks and probe inputs are read, not the weights: the new checkpoint in
+OUT has the same weights and training record, the new settings, and the checkpoint it came from
 ("inference_from").
 Every tool that loads an encoder (tools/slot_binding.py, tools/eval_localization.py, the
 wrappers) then reads it that way. OUT gets a checkpoint folder of the same step and a
@@ -48,6 +48,8 @@ class Args:
     """Segments a tiled frame is padded to."""
     tile_merge_iou: float = 0.5
     """Overlap IoU above which two tiles' slots are one segment."""
+    tile_stride: int | None = None
+    """Pixels between neighbouring tiles (None: half the crop)."""
     read_bf16: bool = False
     """fast: run phi, the projections and the attention under bfloat16 autocast."""
 
@@ -70,7 +72,7 @@ def main(args: Args) -> Path:
                                  posterior_sigma=args.posterior_sigma,
                                  tile_segments=args.tile_segments,
                                  tile_merge_iou=args.tile_merge_iou,
-                                 read_bf16=args.read_bf16)
+                                 tile_stride=args.tile_stride, read_bf16=args.read_bf16)
     others = [p.name for p in args.out.glob("step_*")
               if p.is_dir() and _source_of(p) != str(source)]
     if args.out.resolve() == source.parent.resolve() or others:

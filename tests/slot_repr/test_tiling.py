@@ -38,12 +38,21 @@ def test_tiles_cover_the_frame_at_half_strides_and_each_pixel_has_the_nearest_ce
     assert sum(inner_tile in (i, j) for i, j, _, _ in layout.overlaps) == 8
 
 
-def test_merging_tiles_recovers_a_partition_whatever_the_slot_order_of_each_tile():
+def test_a_tile_stride_spaces_the_tiles_and_keeps_the_last_flush():
+    assert sorted({y for y, _ in tile_corners((16, 32), (8, 8), 6)}) == [0, 6, 8]
+    assert sorted({x for _, x in tile_corners((16, 32), (8, 8), 6)}) == [0, 6, 12, 18, 24]
+    assert len(tile_layout((16, 32), (8, 8), 6).corners) < len(tile_layout((16, 32), (8, 8)).corners)
+    with pytest.raises(ValueError, match="tile_stride must be in 1..7"):
+        _config(tile_stride=8)
+
+
+@pytest.mark.parametrize("stride", [None, 6])
+def test_merging_tiles_recovers_a_partition_whatever_the_slot_order_of_each_tile(stride):
     truth = np.zeros((16, 32), dtype=np.int64)
     truth[2:7, 3:20] = 1  # spans several tiles
     truth[9:14, 22:30] = 2
     truth[10:16, 0:6] = 3
-    layout = tile_layout(truth.shape, (8, 8))
+    layout = tile_layout(truth.shape, (8, 8), stride)
     rng = np.random.default_rng(0)
     labels = np.stack([rng.permutation(4)[truth[y:y + 8, x:x + 8]]  # each tile its own order
                        for y, x in layout.corners])

@@ -29,7 +29,8 @@ ADDED_FIELDS = {"augment_shift": 0, "ema": 0.0,
                 "spatial_strides": [2, 2, 1], "spatial_keypoints": 32, "goal_heads": 4,
                 "readout_scale": None, "readout_norm": False,
                 # slot_repr: the whole-frame reading and fine-tunes
-                "crop_context": False, "read_bf16": False, "init_from": None}
+                "crop_context": False, "read_bf16": False, "init_from": None,
+                "tile_stride": None}
 """Config fields added after runs were cached, and the values the runs made before they
 existed effectively had: a spec leaves a field out at that value, so those runs keep their
 keys."""

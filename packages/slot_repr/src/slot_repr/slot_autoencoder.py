@@ -123,6 +123,9 @@ class SlotAttentionConfig(EncoderSettings):
     tile_merge_iou: float = 0.5
     """With inference tiled: two slots of overlapping tiles are one segment when their
     argmax regions on the overlap have an IoU above this."""
+    tile_stride: int | None = None
+    """With inference tiled or fast: pixels between neighbouring tiles (None: half the crop;
+    larger: fewer tiles, narrower overlaps to merge on)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -146,6 +149,10 @@ class SlotAttentionConfig(EncoderSettings):
             raise ValueError(f"inference must be whole, tiled or fast (tiled and fast need "
                              f"train_crop), got {self.inference!r} with train_crop "
                              f"{self.train_crop}")
+        if self.tile_stride is not None and self.train_crop is not None and not (
+                1 <= self.tile_stride < min(self.train_crop)):
+            raise ValueError(f"tile_stride must be in 1..{min(self.train_crop) - 1} (tiles "
+                             f"must overlap to be merged), got {self.tile_stride}")
         if self.crop_context and self.train_crop is None:
             raise ValueError("crop_context needs train_crop")
         if self.posterior_sigma < 0:

@@ -2,7 +2,7 @@
 
 A model trained on crops (``train_crop``) binds objects that fill a few % of a crop, not
 those of a whole frame seen at once (results/slot-cpu). So a whole frame is read as tiles of
-the crop size at half-crop strides, each at its place in the frame (positions are the
+the crop size at half-crop strides (or ``tile_stride``), each at its place in the frame (positions are the
 frame's, as in training). Every pixel takes the argmax slot (of the masks as
 ``posterior_sigma`` reads them) of the tile whose centre is nearest; two slots of
 overlapping tiles are one segment when their argmax regions agree on the overlap (IoU above
@@ -37,19 +37,25 @@ class TileLayout:
     overlaps: tuple[tuple[int, int, tuple[slice, slice], tuple[slice, slice]], ...]
     """Every pair of overlapping tiles (i < j) with their common region, in each's own
     coordinates."""
+    overlap_pixels: tuple[np.ndarray, np.ndarray, np.ndarray]
+    """Every pixel of every overlap as a flat index into ``labels [T, h, w]`` in tile i and
+    in tile j, and the overlap's number (what merging counts)."""
 
 
-def tile_corners(size: tuple[int, int], crop: tuple[int, int]) -> np.ndarray:
-    """Top-left corners at half-crop strides, the last row and column flush with the edge."""
-    axes = [sorted(set(range(0, full - c + 1, max(1, c // 2))) | {full - c})
+def tile_corners(size: tuple[int, int], crop: tuple[int, int], stride: int | None = None
+                 ) -> np.ndarray:
+    """Top-left corners every ``stride`` pixels (None: half the crop), the last row and column
+    flush with the edge."""
+    axes = [sorted(set(range(0, full - c + 1, max(1, stride or c // 2))) | {full - c})
             for full, c in zip(size, crop, strict=True)]
     return np.array([(t, s) for t in axes[0] for s in axes[1]])
 
 
 @functools.lru_cache(maxsize=8)  # read_tiled runs once a batch; the layout is the model's
-def tile_layout(size: tuple[int, int], crop: tuple[int, int]) -> TileLayout:
+def tile_layout(size: tuple[int, int], crop: tuple[int, int], stride: int | None = None
+                ) -> TileLayout:
     (h, w), (ch, cw) = size, crop
-    corners = tile_corners(size, crop)
+    corners = tile_corners(size, crop, stride)
     ys, xs = np.mgrid[0:h, 0:w]
     top, left = corners[:, 0, None, None], corners[:, 1, None, None]
     inside = (ys >= top) & (ys < top + ch) & (xs >= left) & (xs < left + cw)
@@ -64,24 +70,13 @@ def tile_layout(size: tuple[int, int], crop: tuple[int, int]) -> TileLayout:
             if y0 < y1 and x0 < x1:
                 overlaps.append((i, j, (slice(y0 - yi, y1 - yi), slice(x0 - xi, x1 - xi)),
                                  (slice(y0 - yj, y1 - yj), slice(x0 - xj, x1 - xj))))
+    grid = np.arange(ch * cw).reshape(ch, cw)
+    first = [i * ch * cw + grid[region_i].ravel() for i, _, region_i, _ in overlaps]
+    second = [j * ch * cw + grid[region_j].ravel() for _, j, _, region_j in overlaps]
+    pair = [np.full(f.size, n) for n, f in enumerate(first)]
     return TileLayout(corners, owner, (ys - corners[owner, 0], xs - corners[owner, 1]),
-                      tuple(overlaps))
-
-
-@functools.lru_cache(maxsize=8)
-def _overlap_pixels(size: tuple[int, int], crop: tuple[int, int]
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For every overlap of :func:`tile_layout`, every pixel of it as a flat index into
-    ``labels [T, h, w]`` in tile i and in tile j, and the overlap's number."""
-    layout = tile_layout(size, crop)
-    area = crop[0] * crop[1]
-    grid = np.arange(area).reshape(crop)
-    first, second, pair = [], [], []
-    for n, (i, j, region_i, region_j) in enumerate(layout.overlaps):
-        first.append(i * area + grid[region_i].ravel())
-        second.append(j * area + grid[region_j].ravel())
-        pair.append(np.full(first[-1].size, n))
-    return np.concatenate(first), np.concatenate(second), np.concatenate(pair)
+                      tuple(overlaps), tuple(np.concatenate(a) if a else np.zeros(0, int)
+                                             for a in (first, second, pair)))
 
 
 def _components(edges: np.ndarray, nodes: int) -> np.ndarray:
@@ -103,8 +98,8 @@ def merge_tiles(labels: np.ndarray, layout: TileLayout, num_slots: int, merge_io
     """``[H, W]`` segment ids (0 = the largest segment) of one frame from its tiles' argmax
     slots ``labels [T, h, w]``; segments of equal area are ordered by their first tile
     slot."""
-    k, (h, w) = num_slots, labels.shape[1:]
-    first, second, pair = _overlap_pixels(layout.owner.shape, (h, w))
+    k = num_slots
+    first, second, pair = layout.overlap_pixels
     flat = labels.reshape(-1)
     inter = np.bincount((pair * k + flat[first]) * k + flat[second],
                         minlength=len(layout.overlaps) * k * k).reshape(-1, k, k)
@@ -133,7 +128,7 @@ def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float
     """
     c = model.config
     (h, w), crop, k = c.image_size, c.train_crop, c.num_slots
-    layout = tile_layout((h, w), tuple(crop))
+    layout = tile_layout((h, w), tuple(crop), c.tile_stride)
     corners = torch.from_numpy(layout.corners).long().to(image.device)
     frames_per_pass = max(1, CROPS_PER_PASS // len(corners))
     owner, ly, lx = _pixel_maps(layout, image.device)
@@ -168,7 +163,7 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     """
     c = model.config
     (h, w), crop, k = c.image_size, c.train_crop, c.num_slots
-    layout = tile_layout((h, w), tuple(crop))
+    layout = tile_layout((h, w), tuple(crop), c.tile_stride)
     index = torch.from_numpy(tile_positions(layout, w, crop)).to(image.device)
     frames_per_pass = max(1, CROPS_PER_PASS // len(layout.corners))
     parts = []
