@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 import torch
 
+from synthetic import squares
+
 from slot_repr.checkpoint import load_model
 from slot_repr.metrics import binding
 from slot_repr.modules import crop_frames, to_model_input
@@ -112,3 +114,40 @@ def test_a_fine_tune_starts_from_the_checkpoints_weights_and_refuses_other_sizes
     with pytest.raises(ValueError, match="other sizes"):
         train(_config(slot_dim=8), TrainConfig(steps=1, init_from=str(tmp_path / "first"),
                                                **settings), tmp_path / "bad", frames, frames[:4])
+
+
+def test_distilling_a_teachers_masks_makes_the_attention_give_them(tmp_path):
+    """A crop_context student of a tiled teacher's weights: the KL divergence of its attention
+    from the teacher's masks on the training crops falls with the distillation term."""
+    frames = squares(32)[0]
+    settings = dict(batch_size=8, warmup_steps=1, eval_every=120, checkpoint_every=120,
+                    image_every=0, eval_frames=4, device="cpu")
+    # the colour posterior makes even a barely trained teacher's masks confident
+    train(_config(crop_context=False, inference="tiled", posterior_sigma=0.05),
+          TrainConfig(steps=2, **settings), tmp_path / "teacher", frames, frames[:4])
+    student = train(_config(), TrainConfig(steps=120, lr=5e-3, init_from=str(tmp_path / "teacher"),
+                                           distill_from=str(tmp_path / "teacher"), **settings),
+                    tmp_path / "student", frames, frames[:4])
+    import json
+    records = [json.loads(line) for line in (tmp_path / "student" / "metrics.jsonl").open()]
+    assert "train/distill" in records[-1]
+    teacher = load_model(tmp_path / "teacher")[0].eval()
+
+    def divergence(model):
+        model.train()
+        torch.manual_seed(1)
+        with torch.no_grad():
+            loss, out = model.loss(to_model_input(torch.from_numpy(frames)),
+                                   torch.Generator().manual_seed(0))
+            masks = teacher.posterior(teacher(out["input"], out["offset"]), out["input"],
+                                      out["offset"])
+        masks = masks.flatten(2)
+        return float((masks * (masks.clamp_min(1e-8).log()
+                               - out["attn"].clamp_min(1e-8).log())).sum(1).mean())
+
+    untrained = build(_config())
+    untrained.load_state_dict(teacher.state_dict())
+    assert divergence(student) < 0.9 * divergence(untrained)  # measured: 0.89 -> 0.75
+    with pytest.raises(ValueError, match="same number of slots"):
+        train(_config(num_slots=4), TrainConfig(steps=1, distill_from=str(tmp_path / "teacher"),
+                                                **settings), tmp_path / "bad", frames, frames[:4])

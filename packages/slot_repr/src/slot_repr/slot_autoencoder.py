@@ -355,7 +355,8 @@ class SlotAttentionAutoEncoder(nn.Module):
     def loss(self, image: torch.Tensor, generator: torch.Generator | None = None
              ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Reconstruction MSE (foreground-weighted when configured) of whole frames, or in
-        training mode with ``train_crop`` of random crops drawn with ``generator``."""
+        training mode with ``train_crop`` of random crops drawn with ``generator``; the
+        outputs carry what was reconstructed (``input``, and ``offset`` for crops)."""
         c = self.config
         background = self.background.expand_as(image) if self.uses_background else None
         offset = features = None
@@ -364,7 +365,7 @@ class SlotAttentionAutoEncoder(nn.Module):
             if c.crop_context:
                 features = self.context_features(image, offset)
             image, background = (crop_frames(x, offset, c.train_crop) for x in (image, background))
-        out = self(image, offset, features)
+        out = {**self(image, offset, features), "input": image, "offset": offset}
         if c.foreground_weight <= 0:
             return F.mse_loss(out["recon"], image), out
         weight = 1.0 + c.foreground_weight * self._foreground(image, background)

@@ -78,6 +78,14 @@ class TrainConfig:
     """Start from the weights of this checkpoint (or run folder) of a model of the same sizes,
     with a fresh optimiser and schedule: a fine-tune, e.g. with another training option
     such as crop_context. None: a new initialisation."""
+    distill_from: str | None = None
+    """A Slot Attention checkpoint (or run folder) whose masks, as its posterior_sigma reads
+    them on each training crop, the model's last attention map learns to give as well
+    (cross-entropy over the slots, added to the reconstruction loss): a fast reader that
+    keeps a decoder-read teacher's binding. Slots correspond by index, so start from the
+    teacher's weights (init_from). None: no teacher."""
+    distill_weight: float = 1.0
+    """Weight of that cross-entropy."""
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "checkpoint_every", "eval_every", "eval_frames"):
@@ -126,6 +134,20 @@ def _load_weights(model: nn.Module, path: str) -> None:
     model.load_state_dict(source.state_dict())
 
 
+def _teacher(config: TrainConfig, model: nn.Module, device: torch.device) -> nn.Module | None:
+    """The frozen model of ``config.distill_from`` (None: none); ValueError when it cannot
+    teach ``model``."""
+    if config.distill_from is None:
+        return None
+    teacher, saved = load_model(config.distill_from)
+    if not isinstance(teacher, ObjectCentricEncoder) or not isinstance(
+            model, ObjectCentricEncoder) or teacher.config.num_slots != model.config.num_slots:
+        raise ValueError(f"--train.distill-from {config.distill_from} holds a {saved['model']} "
+                         f"model: the teacher and the model must both be Slot Attention "
+                         f"models with the same number of slots")
+    return teacher.to(device).eval().requires_grad_(False)
+
+
 def learning_rate_factor(step: int, config: TrainConfig) -> float:
     """Linear warm-up, then exponential decay from step 0 (the official schedule)."""
     warm = min(1.0, (step + 1) / config.warmup_steps) if config.warmup_steps else 1.0
@@ -133,14 +155,25 @@ def learning_rate_factor(step: int, config: TrainConfig) -> float:
 
 
 class _Objective(nn.Module):
-    """forward() = the model's loss, so DistributedDataParallel sees a forward call."""
+    """forward() = the model's loss, so DistributedDataParallel sees a forward call; with a
+    ``teacher`` plus ``weight`` x the cross-entropy of the model's attention to its masks."""
 
-    def __init__(self, model: nn.Module):
+    def __init__(self, model: nn.Module, teacher: nn.Module | None = None, weight: float = 1.0):
         super().__init__()
-        self.model = model
+        self.model, self.weight = model, weight
+        self.teacher = [teacher]  # a list: not a submodule, so never trained nor saved
 
     def forward(self, batch: torch.Tensor, generator: torch.Generator):
-        return self.model.loss(batch, generator)
+        loss, out = self.model.loss(batch, generator)
+        teacher = self.teacher[0]
+        if teacher is None:
+            return loss, out
+        with torch.no_grad():
+            masks = teacher.posterior(teacher(out["input"], out["offset"]), out["input"],
+                                      out["offset"])[:, :self.model.config.num_slots]
+        attention = out["attn"].float().clamp_min(1e-8).log()
+        distill = -(masks.flatten(2).float() * attention).sum(dim=1).mean()
+        return loss + self.weight * distill, {**out, "distill": distill}
 
 
 @dataclass
@@ -218,7 +251,8 @@ def train(model_config: EncoderSettings, config: TrainConfig, out: str | Path,
     if world.main:
         plan.apply()  # after every check above, so a refused run removes nothing
     model.to(device)
-    objective: nn.Module = _Objective(model)
+    objective: nn.Module = _Objective(model, _teacher(config, model, device),
+                                      config.distill_weight)
     if world.world > 1:
         objective = nn.parallel.DistributedDataParallel(
             objective, device_ids=[device.index] if device.type == "cuda" else None)
@@ -242,7 +276,7 @@ def train(model_config: EncoderSettings, config: TrainConfig, out: str | Path,
         idx = torch.randint(len(train_frames), (config.batch_size,), generator=sampler)
         batch = to_model_input(torch.from_numpy(train_frames[idx.numpy()])).to(device)
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
-            loss, _ = objective(batch, augment)
+            loss, parts = objective(batch, augment)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if config.grad_clip is not None:
@@ -255,6 +289,7 @@ def train(model_config: EncoderSettings, config: TrainConfig, out: str | Path,
         if world.main and (done % config.eval_every == 0 or done == config.steps):
             speed = (done - clock_step) / (time.perf_counter() - clock)
             record = {"train/loss": float(loss.detach()),
+                      **({"train/distill": float(parts["distill"])} if "distill" in parts else {}),
                       "train/lr": optimizer.param_groups[0]["lr"], "perf/steps_per_s": speed,
                       **evaluate(model, eval_frames[eval_idx],
                                  None if eval_segmentation is None else eval_segmentation[eval_idx],
