@@ -59,6 +59,11 @@ class Args:
     """Evaluation seed: episode i is reset with evaluation_seed(seed, i)."""
     workers: int = 2
     """Env worker processes (1 runs the env in this process)."""
+    threads: int = 1
+    """torch threads of the policy in this process. One action for a few observations is
+    too small to spread, and on a machine another job keeps busy more threads wait on each
+    other: an rgb policy took 83 s an episode on the default 2 threads beside two trainings,
+    3.2 s on one."""
     out: Path = Path("out/eval")
     """Output folder."""
     videos: int = 3
@@ -75,7 +80,8 @@ class Args:
 
 COMPARED = ("policy_sha256", "env", "num_episodes", "seed", "sampler")
 """The settings that decide the results: the policy by what it is, not by the path typed (a
-moved folder or a trailing slash is the same evaluation); workers, device and videos do not."""
+moved folder or a trailing slash is the same evaluation); workers, threads, device and videos do
+not."""
 
 
 def _settings(args: Args) -> dict:
@@ -140,9 +146,13 @@ def _training_seeds(args: Args):
 
 
 def main(args: Args) -> dict:
-    if args.num_episodes < 1 or args.workers < 1 or args.videos < 0:
-        raise ValueError(f"need --num-episodes >= 1, --workers >= 1, --videos >= 0; got "
-                         f"{args.num_episodes}, {args.workers}, {args.videos}")
+    if args.num_episodes < 1 or args.workers < 1 or args.videos < 0 or args.threads < 1:
+        raise ValueError(f"need --num-episodes >= 1, --workers >= 1, --videos >= 0, "
+                         f"--threads >= 1; got {args.num_episodes}, {args.workers}, "
+                         f"{args.videos}, {args.threads}")
+    import torch  # here: --help and bad arguments answer before torch loads
+
+    torch.set_num_threads(args.threads)
     sampler = None
     if args.sampler != "saved":
         from ibc_policy import SamplerConfig
