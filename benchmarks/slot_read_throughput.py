@@ -7,10 +7,11 @@
 Modes, each on the same held-out frames in one run:
 - tiled: --tiled-run read tile by tile through the whole model and the decoder's mixture
   posterior (slot_repr.tiling.read_tiled, the committed reading);
-- fast: --fast-run (the same model fine-tuned with crop_context) read in one pass, phi
-  once on the frame and every tile's attention in one batch (slot_repr.tiling.read_fast);
-- fast-bf16: the same under bfloat16 autocast;
-- fast-untuned: --tiled-run read the fast way, to show what crop_context is for.
+- tiled-bf16: the same under bfloat16 autocast; tiled-bf16-stride24: with tiles 24 pixels
+  apart instead of 16 (32 tiles instead of 55 on 96x192 frames);
+- fast-bf16: the same model read without the decoder, every tile in one batch and its
+  attention map (sharpened by the colour posterior) as its masks (slot_repr.tiling.read_fast);
+- shared-phi-bf16: --fast-run, a crop_context model (phi once on the whole frame), read so.
 
 Speed is the median latency of one frame at a time (a policy's control loop) on
 --threads threads; binding is scored on --frames frames against their GT
@@ -40,10 +41,13 @@ from slot_repr.checkpoint import load_encoder
 from slot_repr.metrics import binding
 from slot_repr.modules import to_model_input
 
+FAST = {"inference": "fast", "posterior_sigma": 0.4}  # 0.4: the best of 0.1 / 0.2 / 0.4
 MODES = {"tiled": ("tiled", {"inference": "tiled"}),
-         "fast": ("fast", {"inference": "fast"}),
-         "fast-bf16": ("fast", {"inference": "fast", "read_bf16": True}),
-         "fast-untuned": ("tiled", {"inference": "fast"})}
+         "tiled-bf16": ("tiled", {"inference": "tiled", "read_bf16": True}),
+         "tiled-bf16-stride24": ("tiled", {"inference": "tiled", "read_bf16": True,
+                                           "tile_stride": 24}),
+         "fast-bf16": ("tiled", {**FAST, "read_bf16": True}),
+         "shared-phi-bf16": ("fast", {"inference": "fast", "read_bf16": True})}
 """mode: (which run it reads, the reading settings it sets on that run's own)."""
 NOT_BLOCKS = ("background", "arm", "rod", "effector")
 
@@ -53,9 +57,10 @@ class Args:
     tiled_run: Path = Path("results/slot-cpu/bp8")
     """The crop-trained model read in tiles (a run folder or checkpoint)."""
     fast_run: Path = Path("results/slot-cpu/bp8-fast")
-    """The model read in one pass (its crop_context fine-tune)."""
+    """A crop_context model, read with phi run once on the frame (shared-phi-bf16)."""
     modes: tuple[str, ...] = tuple(MODES)
-    """Reading modes to measure (tiled, fast, fast-bf16, fast-untuned)."""
+    """Reading modes to measure (tiled, tiled-bf16, tiled-bf16-stride24, fast-bf16,
+    shared-phi-bf16)."""
     data: Path | None = None
     """Dataset with GT segmentation at the models' frame size (default: collect one here)."""
     env: EnvId = "BlockPush8-v0"

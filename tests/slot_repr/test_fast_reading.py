@@ -49,11 +49,13 @@ def test_context_features_are_the_whole_frames_features_at_the_crop():
     assert model.receptive_radius == 2
 
 
-def test_the_fast_reading_is_the_per_tile_reading_on_context_features():
-    """Gathering the whole frame's projections per tile and batching the tiles changes no
-    number: each tile's slots and attention are those of bind on its own crop."""
+@pytest.mark.parametrize("crop_context", [True, False])
+def test_the_fast_reading_is_the_per_tile_reading_of_the_features_trained_on(crop_context):
+    """Batching the tiles (and, with crop_context, gathering the whole frame's projections
+    per tile) changes no number: each tile's slots and attention are those of bind on its
+    own crop, with the features the model was trained on."""
     torch.manual_seed(0)
-    model = build(_config(posterior_sigma=0.3)).eval()
+    model = build(_config(posterior_sigma=0.3, crop_context=crop_context)).eval()
     image = _frames(2)
     out = model.read(image)
     c = model.config
@@ -62,7 +64,8 @@ def test_the_fast_reading_is_the_per_tile_reading_on_context_features():
     frames = image.repeat_interleave(len(layout.corners), dim=0)
     crops = crop_frames(frames, corners, c.train_crop)
     with torch.no_grad():
-        slots, attn = model.bind(crops, corners, model.context_features(frames, corners))
+        features = model.context_features(frames, corners) if crop_context else None
+        slots, attn = model.bind(crops, corners, features)
     attn = colour_posterior(attn, crops.flatten(2).transpose(1, 2), 0.3)
     expected = segments(attn.argmax(dim=1).view(-1, *c.train_crop), slots, layout,
                         c.num_slots, c.tile_segments, c.tile_merge_iou)
@@ -91,6 +94,10 @@ def test_a_fast_read_gives_padded_one_hot_segments_and_no_reconstruction():
     bf16 = build(dataclasses.replace(model.config, read_bf16=True))
     bf16.load_state_dict(model.state_dict())
     assert bf16.eval().read(_frames(3))["masks"].shape == masks.shape
+    tiled = build(dataclasses.replace(model.config, inference="tiled", read_bf16=True)).eval()
+    tiled.load_state_dict(model.state_dict())
+    read = tiled.read(_frames(3))
+    assert read["masks"].shape == masks.shape and read["recon"].dtype == torch.float32
 
 
 def test_fast_reading_and_crop_context_need_crops():

@@ -95,20 +95,20 @@ class SlotAttentionConfig(EncoderSettings):
     """With train_crop: phi sees each training crop's surroundings, running on the crop
     widened by its receptive radius on every side (kept inside the frame) of which the crop's
     part is kept; a crop's features are then the whole frame's at its pixels, so inference
-    fast, which runs phi once on the whole frame, reads what training saw."""
+    fast runs phi once on the whole frame and reads what training saw."""
     inference: Literal["whole", "tiled", "fast"] = "whole"
     """How masks and probe inputs of whole frames are read (training is unaffected). whole:
     one pass over the frame (the paper's). tiled: needs train_crop; the model runs on crops
     of its training size at half-crop strides and the slots of overlapping crops that agree
     are merged into segments (slot_repr.tiling): a crop-trained model binds the blocks
     there and not on a whole frame at once (results/slot-cpu). fast: the tiled reading with
-    phi and the per-position projections run once on the whole frame, all tiles' Slot
-    Attention in one batch, and each tile's last attention map (sharpened by the mixture
-    posterior of the colours, posterior_sigma) as its masks: no decoder
-    (slot_repr.tiling.read_fast); meant for models trained with crop_context."""
+    all tiles' Slot Attention in one batch and each tile's last attention map (sharpened by
+    the mixture posterior of the colours, posterior_sigma) as its masks: no decoder; with
+    crop_context phi also runs once on the whole frame (slot_repr.tiling.read_fast)."""
     read_bf16: bool = False
-    """With inference fast: phi and the projections under bfloat16 autocast (about twice as
-    fast on CPUs with AVX-512 BF16 or AMX, and on GPUs)."""
+    """With inference tiled or fast: the model under bfloat16 autocast (about twice as fast
+    on CPUs with AVX-512 BF16 or AMX, and on GPUs; on BlockPush8 the tiled reading's binding
+    was unchanged, results/slot-cpu)."""
     posterior_sigma: float = 0.0
     """How masks are read (training is unaffected): 0, the decoder's masks (the paper's);
     > 0, the mixture's posterior, each pixel's responsibility of slot k given the colour
@@ -317,7 +317,7 @@ class SlotAttentionAutoEncoder(nn.Module):
         ``recon`` (not fast, which runs no decoder)."""
         c = self.config
         if c.inference == "tiled":
-            return read_tiled(self, image, c.tile_segments, c.tile_merge_iou)
+            return read_tiled(self, image, c.tile_segments, c.tile_merge_iou, c.read_bf16)
         if c.inference == "fast":
             return read_fast(self, image, c.tile_segments, c.tile_merge_iou,
                              c.posterior_sigma, c.read_bf16)

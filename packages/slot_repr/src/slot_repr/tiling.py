@@ -117,11 +117,11 @@ def merge_tiles(labels: np.ndarray, layout: TileLayout, num_slots: int, merge_io
 
 
 @torch.no_grad()
-def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float
-               ) -> dict[str, torch.Tensor]:
+def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float,
+               bf16: bool = False) -> dict[str, torch.Tensor]:
     """Whole frames ``[B, 3, H, W]`` read tile by tile by a crop-trained ``model``: each tile
     through the whole model (phi on the crop, Slot Attention, the decoder), its masks as
-    ``posterior_sigma`` reads them.
+    ``posterior_sigma`` reads them; ``bf16``: the model under bfloat16 autocast.
 
     Returns :func:`segments`' ``masks``, ``slots`` and ``count``, and ``recon [B, 3, H, W]``
     (each pixel from its owner tile's reconstruction).
@@ -137,9 +137,10 @@ def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float
         chunk = image[start:start + frames_per_pass]
         offset = corners.repeat(len(chunk), 1)
         crops = crop_frames(chunk.repeat_interleave(len(corners), dim=0), offset, crop)
-        out = model(crops, offset)
+        with torch.autocast(image.device.type, dtype=torch.bfloat16, enabled=bf16):
+            out = model(crops, offset)
         labels = model.posterior(out, crops, offset)[:, :k].argmax(dim=1)
-        tile_recon = out["recon"].view(len(chunk), len(corners), 3, *crop)
+        tile_recon = out["recon"].float().view(len(chunk), len(corners), 3, *crop)
         parts.append({**segments(labels, out["slots"], layout, k, max_segments, merge_iou),
                       "recon": tile_recon[:, owner, :, ly, lx].permute(2, 3, 0, 1)})
     return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
@@ -148,12 +149,13 @@ def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float
 @torch.no_grad()
 def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
               posterior_sigma: float = 0.0, bf16: bool = False) -> dict[str, torch.Tensor]:
-    """The tiled reading of :func:`read_tiled` at a fraction of its cost: phi and the
-    position-wise projections (position embedding, MLP, keys, values) run once on the whole
-    frame and are gathered per tile, every tile's Slot Attention runs in one batch, and a
-    tile's masks are its last attention map, so no decoder runs. A model trained with
-    ``crop_context`` saw these features in training; for others the features near a tile's
-    edge see the frame beyond it where training saw phi's zero padding.
+    """The tiled reading of :func:`read_tiled` without the decoder: every tile's Slot
+    Attention runs in one batch and a tile's masks are its last attention map. phi runs as
+    the model was trained: for a ``crop_context`` model once on the whole frame, its
+    position-wise projections (position embedding, MLP, keys, values) gathered per tile;
+    otherwise on each tile's crop, zero-padded at the crop's edges as in training (running
+    it once on the frame changes the features near a tile's edge, and such a model's
+    binding is lost: results/slot-cpu).
 
     ``posterior_sigma`` > 0 sharpens the attention as the decoder's masks are sharpened
     (SlotAttentionAutoEncoder.posterior), with each slot's colour its attention-weighted mean
@@ -165,19 +167,18 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     (h, w), crop, k = c.image_size, c.train_crop, c.num_slots
     layout = tile_layout((h, w), tuple(crop), c.tile_stride)
     index = torch.from_numpy(tile_positions(layout, w, crop)).to(image.device)
+    corners = torch.from_numpy(layout.corners).long().to(image.device)
     frames_per_pass = max(1, CROPS_PER_PASS // len(layout.corners))
     parts = []
     for start in range(0, len(image), frames_per_pass):
         chunk = image[start:start + frames_per_pass]
         with torch.autocast(image.device.type, dtype=torch.bfloat16, enabled=bf16):
-            features = model.features(chunk)
-            x = model.encoder_mlp(model.encoder_pos(features).flatten(2).transpose(1, 2))
-            key_inputs = None if c.position_keys else model.encoder_mlp(
-                features.flatten(2).transpose(1, 2))
-            keys, values = (per_tile(v, index)
-                            for v in model.slot_attention.project(x, key_inputs))
-            slots, attn = model.slot_attention.iterate(keys, values,
-                                                       model.slots_init(len(keys)))
+            if c.crop_context:
+                slots, attn = _bind_shared(model, chunk, index)
+            else:
+                offset = corners.repeat(len(chunk), 1)
+                slots, attn = model.bind(crop_frames(
+                    chunk.repeat_interleave(len(corners), dim=0), offset, crop), offset)
         attn = attn.float()
         if posterior_sigma > 0:
             colours = chunk - model.background if c.subtract_background else chunk
@@ -186,6 +187,18 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
         labels = attn.max(dim=1).indices.view(-1, *crop)  # 8x argmax's speed over K here
         parts.append(segments(labels, slots, layout, k, max_segments, merge_iou))
     return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
+
+
+def _bind_shared(model, frames: torch.Tensor, index: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Slot Attention on every tile ``index [T, P]`` of ``frames`` with phi and the
+    position-wise projections computed once per frame: ``slots [B * T, K, D]``, ``attn``."""
+    features = model.features(frames)
+    x = model.encoder_mlp(model.encoder_pos(features).flatten(2).transpose(1, 2))
+    key_inputs = None if model.config.position_keys else model.encoder_mlp(
+        features.flatten(2).transpose(1, 2))
+    keys, values = (per_tile(v, index) for v in model.slot_attention.project(x, key_inputs))
+    return model.slot_attention.iterate(keys, values, model.slots_init(len(keys)))
 
 
 def per_tile(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
