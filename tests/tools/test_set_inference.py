@@ -45,7 +45,7 @@ def test_writes_a_tiled_checkpoint_with_the_same_weights_and_its_source(load_too
 def test_refuses_models_without_crops_other_kinds_and_the_source_folder(load_tool, tmp_path):
     tool = load_tool("set_inference")
     _run(tmp_path, SlotAttentionConfig(**CROP_MODEL), "whole")
-    with pytest.raises(ValueError, match="tiled needs train_crop"):
+    with pytest.raises(ValueError, match="tiled and fast need train_crop"):
         tool.main(tool.Args(run=tmp_path / "whole", out=tmp_path / "out"))
     _run(tmp_path, AutoencoderConfig(image_size=(16, 32), channels=8, decoder_grid=(4, 8),
                                      decoder_channels=8), "ae")
