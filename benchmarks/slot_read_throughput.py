@@ -156,7 +156,7 @@ def main(args: Args) -> dict:
               f"{figures['fixed_regions_block_iou_mean']:.2f})", flush=True)
     if "tiled" in report["modes"]:
         tiled = report["modes"]["tiled"]["ms_per_frame"]
-        for mode, figures in report["modes"].items():
+        for figures in report["modes"].values():
             figures["speedup_over_tiled"] = tiled / figures["ms_per_frame"]
         print("speed-up over tiled: " + ", ".join(
             f"{m} {f['speedup_over_tiled']:.1f}x" for m, f in report["modes"].items()))

@@ -7,7 +7,6 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-
 from synthetic import squares
 
 from slot_repr.checkpoint import load_model

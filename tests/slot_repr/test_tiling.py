@@ -41,7 +41,8 @@ def test_tiles_cover_the_frame_at_half_strides_and_each_pixel_has_the_nearest_ce
 def test_a_tile_stride_spaces_the_tiles_and_keeps_the_last_flush():
     assert sorted({y for y, _ in tile_corners((16, 32), (8, 8), 6)}) == [0, 6, 8]
     assert sorted({x for _, x in tile_corners((16, 32), (8, 8), 6)}) == [0, 6, 12, 18, 24]
-    assert len(tile_layout((16, 32), (8, 8), 6).corners) < len(tile_layout((16, 32), (8, 8)).corners)
+    assert len(tile_layout((16, 32), (8, 8), 6).corners) < len(tile_layout((16, 32),
+                                                                           (8, 8)).corners)
     with pytest.raises(ValueError, match="tile_stride must be in 1..7"):
         _config(tile_stride=8)
 

@@ -2,8 +2,8 @@
 
 A model trained on crops (``train_crop``) binds objects that fill a few % of a crop, not
 those of a whole frame seen at once (results/slot-cpu). So a whole frame is read as tiles of
-the crop size at half-crop strides (or ``tile_stride``), each at its place in the frame (positions are the
-frame's, as in training). Every pixel takes the argmax slot (of the masks as
+the crop size at half-crop strides (or ``tile_stride``), each at its place in the frame
+(positions are the frame's, as in training). Every pixel takes the argmax slot (of the masks as
 ``posterior_sigma`` reads them) of the tile whose centre is nearest; two slots of
 overlapping tiles are one segment when their argmax regions agree on the overlap (IoU above
 ``merge_iou``), transitively. A frame so gets a number of segments of its own; they are
