@@ -61,6 +61,16 @@ class FrozenEncoding:
         return torch.cat([o.cpu() for o in outputs]).numpy()
 
 
+def frames_of(rgb, frame_size: tuple[int, int]) -> np.ndarray:
+    """``rgb`` as a uint8 ``[N, H, W, 3]`` array of ``frame_size``; ValueError naming what
+    it is otherwise."""
+    rgb = np.asarray(rgb)
+    if rgb.dtype != np.uint8 or rgb.ndim != 4 or rgb.shape[1:] != (*frame_size, 3):
+        raise ValueError(f"frames must be uint8 [N, {frame_size[0]}, {frame_size[1]}, 3], "
+                         f"got {rgb.dtype} {list(rgb.shape)}")
+    return rgb
+
+
 def resize_frames(frames: np.ndarray, size: tuple[int, int], nearest: bool = False
                   ) -> np.ndarray:
     """uint8 frames ``[N, H, W, 3]`` (or id maps ``[N, H, W]`` with ``nearest``) to ``size``.

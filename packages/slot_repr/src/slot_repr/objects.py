@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from slot_repr.encoding import FrozenEncoding
+from slot_repr.encoding import FrozenEncoding, frames_of
 from slot_repr.localization import mask_moments
 from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder
 
@@ -73,9 +73,6 @@ class FrozenObjects:
 
     def __call__(self, rgb: np.ndarray) -> dict[str, np.ndarray]:
         """uint8 frames ``[N, H, W, 3]`` to the four arrays of the module's table."""
-        rgb = np.asarray(rgb)
-        if rgb.dtype != np.uint8 or rgb.ndim != 4 or rgb.shape[1:] != (*self.frame_size, 3):
-            raise ValueError(f"frames must be uint8 [N, {self.frame_size[0]}, "
-                             f"{self.frame_size[1]}, 3], got {rgb.dtype} {list(rgb.shape)}")
+        rgb = frames_of(rgb, self.frame_size)
         out = self._encoding(rgb, lambda model, x, _: object_reading(model, x))
         return {key: out[key].astype(self.spaces[key].dtype, copy=False) for key in OBJECT_KEYS}

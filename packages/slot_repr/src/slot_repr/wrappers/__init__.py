@@ -46,7 +46,7 @@ from gymnasium import spaces
 from torch import nn
 
 from slot_repr.autoencoder import ConvAutoencoder
-from slot_repr.encoding import FrozenEncoding
+from slot_repr.encoding import FrozenEncoding, frames_of
 from slot_repr.moco import MoCo
 from slot_repr.objects import FrozenObjects
 from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder
@@ -172,10 +172,7 @@ class FrozenFeatures:
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         """uint8 frames ``[N, H, W, 3]`` to ``[N, C, h, w]`` of ``dtype``."""
-        rgb = np.asarray(rgb)
-        if rgb.dtype != np.uint8 or rgb.ndim != 4 or rgb.shape[1:] != (*self.frame_size, 3):
-            raise ValueError(f"frames must be uint8 [N, {self.frame_size[0]}, "
-                             f"{self.frame_size[1]}, 3], got {rgb.dtype} {list(rgb.shape)}")
+        rgb = frames_of(rgb, self.frame_size)
         out = self._encoding(rgb, self._read)
         if self.concat_rgb:
             # read-only frames (a memory-mapped dataset) are copied, not handed to torch as is
