@@ -99,6 +99,10 @@ class NetworkOptions:
     """Width of the state vector's embedding."""
     state_layers: int = 1
     """Hidden layers of the state vector's embedding (cheap: once per observation)."""
+    trunk_layers: int = 0
+    """Hidden layers of an MLP on the whole observation embedding before the head (0: none)."""
+    trunk_width: int = 512
+    """Width of those layers."""
     goal_object: bool = False
     """Also feed the goal block's own input, gathered by the target: state, its entries (xy,
     sin and cos of yaw) beside the state vector; rgb+gtseg, its GT mask as one more channel."""

@@ -281,3 +281,31 @@ def test_keypoints_read_where_each_channel_fires():
     policy = make_policy(image_config(keypoints=True), SamplerConfig(samples=16))
     action, _ = policy.predict({"rgb": np.zeros((16, 16, 3), np.uint8), "target": 1})
     assert action.shape == (2,)
+
+
+def test_a_trunk_maps_the_whole_embedding_and_none_is_the_concatenation():
+    from ibc_policy.networks import ObservationEncoder
+    plain = ObservationEncoder(state_config(num_targets=2))
+    assert len(plain.trunk) == 0 and plain.out_dim == plain.config.state_width + 2
+    deep = ObservationEncoder(state_config(num_targets=2, trunk_layers=2, trunk_width=24))
+    assert deep.out_dim == 24 and sum(isinstance(m, torch.nn.Linear) for m in deep.trunk) == 2
+    out = deep(None, torch.zeros(3, deep.config.state_dim * deep.config.history), None,
+               torch.tensor([0, 1, 1]))
+    assert out.shape == (3, 24) and (out >= 0).all()  # ends in a ReLU
+    with pytest.raises(ValueError, match="trunk_layers must be >= 0, got -1"):
+        state_config(trunk_layers=-1)
+
+
+def test_a_trunk_policy_saves_and_loads_and_learns(tmp_path):
+    data = state_data()
+    config = state_config(kind="mse", trunk_layers=2, trunk_width=32)
+    policy = train(config, TrainConfig(steps=60, batch_size=32, log_every=20, device="cpu"),
+                   data, tmp_path / "run")
+    again = load_policy(tmp_path / "run" / "final")
+    assert again.config.trunk_layers == 2
+    obs = _obs(data, np.arange(16))
+    policy.seed(0), again.seed(0)
+    np.testing.assert_allclose(again.predict(obs)[0], policy.predict(obs)[0], atol=1e-6)
+    lines = [json.loads(s) for s in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    losses = [m["train/loss"] for m in lines if "train/loss" in m]
+    assert losses[-1] < losses[0], losses

@@ -151,6 +151,14 @@ class PolicyConfig:
     state_layers: int = 1
     """Hidden layers of that MLP (it runs once per observation, not per candidate action, so
     depth here is cheap where depth in the head is not)."""
+    trunk_layers: int = 0
+    """Hidden layers of an MLP on the whole observation embedding (every input, the target's
+    one-hot and the effector concatenated) before the head; 0: the head reads the
+    concatenation. Inputs that meet only there (a token policy's goal position and the
+    effector's) otherwise get one linear layer of the head to relate them, where the state
+    policy's 3-layer state MLP relates the GT positions before its head."""
+    trunk_width: int = 512
+    """Width of those layers."""
     head_width: int = 1024
     """Dense ResNet head width (IBC's best: 1024)."""
     head_blocks: int = 1
@@ -167,13 +175,15 @@ class PolicyConfig:
         _check_choice("kind", self.kind, ("ibc", "mse"))
         _check_choice("action_norm", self.action_norm, ("zscore", "minmax"))
         _check_positive(self, "num_targets", "history", "action_dim", "head_width",
-                        "state_width", "state_layers")
+                        "state_width", "state_layers", "trunk_width")
+        if self.trunk_layers < 0:
+            raise ValueError(f"trunk_layers must be >= 0, got {self.trunk_layers}")
         if not self.aux_mse_weight >= 0 or (self.aux_mse_weight and self.kind != "ibc"):
             raise ValueError(f"aux_mse_weight must be >= 0, and only for kind ibc, got "
                              f"{self.aux_mse_weight} with kind {self.kind!r}")
         if self.head_blocks < 0:
             raise ValueError(f"head_blocks must be >= 0, got {self.head_blocks}")
-        for name in ("history", "head_blocks", "state_layers"):
+        for name in ("history", "head_blocks", "state_layers", "trunk_layers"):
             if getattr(self, name) > MAX_DEPTH:
                 raise ValueError(f"{name} must be at most {MAX_DEPTH}, got "
                                  f"{getattr(self, name)}")

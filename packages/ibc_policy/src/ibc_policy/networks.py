@@ -105,10 +105,16 @@ class ObservationEncoder(nn.Module):
                 layers += [nn.Linear(width, config.state_width), nn.ReLU()]
                 width = config.state_width
             self.state = nn.Sequential(*layers)
-        self.out_dim = ((self.image.out_dim if self.image is not None else 0)
-                        + (t * self.tokens.frame_dim if self.tokens is not None else 0)
-                        + (config.state_width if self.state is not None else 0)
-                        + config.num_targets + (2 * t if config.use_effector else 0))
+        width = ((self.image.out_dim if self.image is not None else 0)
+                 + (t * self.tokens.frame_dim if self.tokens is not None else 0)
+                 + (config.state_width if self.state is not None else 0)
+                 + config.num_targets + (2 * t if config.use_effector else 0))
+        trunk: list[nn.Module] = []
+        for _ in range(config.trunk_layers):
+            trunk += [nn.Linear(width, config.trunk_width), nn.ReLU()]
+            width = config.trunk_width
+        self.trunk = nn.Sequential(*trunk)  # empty: the identity
+        self.out_dim = width
 
     def forward(self, images: torch.Tensor | None, state: torch.Tensor | None,
                 effector: torch.Tensor | None, target: torch.Tensor,
@@ -126,7 +132,7 @@ class ObservationEncoder(nn.Module):
             parts[0].dtype if parts else torch.float32))
         if self.config.use_effector:
             parts.append(effector)
-        return torch.cat(parts, dim=-1)
+        return self.trunk(torch.cat(parts, dim=-1))
 
     def _goal_object(self, state: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """The goal object's entries of each frame's state, ``[B, T * width]``."""
