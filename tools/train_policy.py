@@ -115,6 +115,8 @@ class NetworkOptions:
     """Observations per decision."""
     use_effector: bool = False
     """Also read the effector xy."""
+    use_setpoint: bool = False
+    """Also read the effector's set-point xy (effector_target_translation; with use_effector)."""
     action_norm: Literal["zscore", "minmax"] = "zscore"
     """Action normalisation."""
 

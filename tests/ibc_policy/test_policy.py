@@ -309,3 +309,20 @@ def test_a_trunk_policy_saves_and_loads_and_learns(tmp_path):
     lines = [json.loads(s) for s in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     losses = [m["train/loss"] for m in lines if "train/loss" in m]
     assert losses[-1] < losses[0], losses
+
+
+def test_the_setpoint_is_read_beside_the_effector_frame_by_frame():
+    config = state_config(use_effector=True, use_setpoint=True)
+    assert config.keys[-2:] == ("effector_translation", "effector_target_translation")
+    b, t = 2, config.history
+    effector = torch.arange(b * t * 2, dtype=torch.float32).reshape(b, t, 2)
+    history = {"state": torch.zeros(b, t, config.state_dim), "target": torch.zeros(b, t),
+               "effector_translation": effector, "effector_target_translation": -effector}
+    x = stack_inputs(history, config)
+    assert x.effector.shape == (b, t * 4)
+    assert x.effector[0].tolist() == [0, 1, -0, -1, 2, 3, -2, -3]
+    from ibc_policy.networks import ObservationEncoder
+    plain = ObservationEncoder(state_config(use_effector=True))
+    assert ObservationEncoder(config).out_dim == plain.out_dim + 2 * t
+    with pytest.raises(ValueError, match="use_setpoint reads the set-point beside the effector"):
+        state_config(use_setpoint=True)

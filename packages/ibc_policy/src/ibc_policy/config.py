@@ -96,6 +96,11 @@ class PolicyConfig:
     """Length of the state_key vector."""
     use_effector: bool = False
     """Also read effector_translation (xy)."""
+    use_setpoint: bool = False
+    """Also read effector_target_translation (xy), the set-point the actions move, beside the
+    effector (needs use_effector). The oracle's action is the step from the set-point to the
+    effector's next waypoint, so without it the policy must infer the controller's lag from
+    the effector's history (the GT state vector holds it)."""
     num_targets: int = 1
     """Values of target (the goal block's index), one-hot encoded."""
     history: int = 2
@@ -192,6 +197,9 @@ class PolicyConfig:
                              f"{self.image_size}")
         if not self.images and self.state_key is None and self.tokens is None:
             raise ValueError("a policy needs images, tokens or a state_key to read")
+        if self.use_setpoint and not self.use_effector:
+            raise ValueError("use_setpoint reads the set-point beside the effector: set "
+                             "use_effector too")
         if self.tokens is not None and not (self.goal_heads > 0 and self.token_width > 0):
             raise ValueError(f"tokens need goal_heads > 0 and token_width > 0, got "
                              f"{self.goal_heads} / {self.token_width}")
@@ -267,7 +275,14 @@ class PolicyConfig:
             keys.append(self.state_key)
         if self.use_effector:
             keys.append("effector_translation")
+        if self.use_setpoint:
+            keys.append("effector_target_translation")
         return tuple(keys)
+
+    @property
+    def effector_width(self) -> int:
+        """Values of the effector input per observation (xy, and the set-point's xy)."""
+        return (2 + 2 * self.use_setpoint) * self.use_effector
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -105,9 +105,12 @@ def stack_inputs(history: dict[str, torch.Tensor], config: PolicyConfig) -> Inpu
         _check(config.state_key, value, (config.state_dim,))
         state = value.float().reshape(b, -1)
     if config.use_effector:
-        value = history["effector_translation"]
-        _check("effector_translation", value, (2,))
-        effector = value.float().reshape(b, -1)
+        parts = []
+        for key in ("effector_translation", "effector_target_translation")[
+                :config.effector_width // 2]:
+            _check(key, history[key], (2,))
+            parts.append(history[key].float())
+        effector = torch.cat(parts, dim=-1).reshape(b, -1)  # frame by frame
     for name, x in (("images", images), ("state", state), ("effector", effector),
                     ("tokens", tokens)):
         # min and max propagate NaN and show +-inf, in one pass without isfinite's bool
@@ -131,7 +134,8 @@ class Normalizer(nn.Module):
         super().__init__()
         c, d, a = config.image_channels, config.state_dim, config.action_dim
         self.config = config
-        for name, size in (("image", c), ("state", d), ("effector", 2), ("action", a)):
+        e = config.effector_width or 2
+        for name, size in (("image", c), ("state", d), ("effector", e), ("action", a)):
             self.register_buffer(f"{name}_mean", torch.zeros(size))
             self.register_buffer(f"{name}_std", torch.ones(size))
         if config.tokens is not None:  # every token value but the valid flag
@@ -155,7 +159,7 @@ class Normalizer(nn.Module):
                 inputs.state.reshape(-1, cfg.state_dim), (0,))
         if inputs.effector is not None:
             self.effector_mean[:], self.effector_std[:] = _mean_std(
-                inputs.effector.reshape(-1, 2), (0,))
+                inputs.effector.reshape(-1, cfg.effector_width), (0,))
         if inputs.tokens is not None:  # over the real tokens, not the padding
             rows = inputs.tokens.reshape(-1, inputs.tokens.shape[-1])
             rows = rows[rows[:, -1] > 0.5, :-1]

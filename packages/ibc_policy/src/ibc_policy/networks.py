@@ -108,7 +108,7 @@ class ObservationEncoder(nn.Module):
         width = ((self.image.out_dim if self.image is not None else 0)
                  + (t * self.tokens.frame_dim if self.tokens is not None else 0)
                  + (config.state_width if self.state is not None else 0)
-                 + config.num_targets + (2 * t if config.use_effector else 0))
+                 + config.num_targets + config.effector_width * t)
         trunk: list[nn.Module] = []
         for _ in range(config.trunk_layers):
             trunk += [nn.Linear(width, config.trunk_width), nn.ReLU()]
