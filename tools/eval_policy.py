@@ -28,7 +28,6 @@ from typing import TYPE_CHECKING, Literal
 
 import imageio.v2 as imageio
 from _cli import run_tool
-from _policy_inputs import ORACLE, RANDOM, Evaluator, check_disjoint, load_predictor
 from _run_lock import run_lock
 from tqdm import tqdm
 
@@ -40,6 +39,7 @@ from push_env.collect import evaluation_seed
 from push_env.data import open_demos
 from push_env.io import write_json_atomic
 from push_env.registration import EnvId
+from slots4robots.inputs import ORACLE, RANDOM, Evaluator, check_disjoint, load_predictor
 
 if TYPE_CHECKING:
     from slot_repr.wrappers import FrozenFeatures

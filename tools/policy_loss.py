@@ -60,7 +60,7 @@ def score(policy, data, counter_examples: int, batch_size: int, seed: int) -> di
 
 
 def main(args: Args) -> None:
-    from _policy_inputs import load_predictor, policy_data
+    from slots4robots.inputs import load_predictor, policy_data
 
     if args.counter_examples < 1 or args.batch_size < 1:
         raise ValueError(f"need --counter-examples and --batch-size >= 1, got "

@@ -52,7 +52,7 @@ def _recording(readout: SpatialReadout, record: list) -> None:
 
 
 def main(args: Args) -> None:
-    from _policy_inputs import load_predictor
+    from slots4robots.inputs import load_predictor
 
     if args.episodes < 1 or args.steps < 1:
         raise ValueError(f"--episodes and --steps must be >= 1, got {args.episodes} and "

@@ -31,15 +31,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 from _cli import run_tool
-from _policy_inputs import (
-    Evaluator,
-    Representation,
-    encoding_record,
-    frozen_features,
-    policy_data,
-    policy_inputs,
-    save_encoding,
-)
 from _run_lock import run_lock
 from tqdm import tqdm
 
@@ -57,6 +48,15 @@ from ibc_policy.networks import check_network_size
 from ibc_policy.training import check_run_folder
 from push_env.collect import evaluation_seed
 from push_env.data import DemoDataset, open_demos
+from slots4robots.inputs import (
+    Evaluator,
+    Representation,
+    encoding_record,
+    frozen_features,
+    policy_data,
+    policy_inputs,
+    save_encoding,
+)
 
 if TYPE_CHECKING:
     from slot_repr.wrappers import FrozenFeatures

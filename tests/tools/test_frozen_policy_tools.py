@@ -23,8 +23,9 @@ from slot_repr.wrappers.vector import FeatureWrapper
 TOOLS = Path(__file__).resolve().parents[2] / "tools"
 if str(TOOLS) not in sys.path:  # as conftest does, whichever conftest module is imported
     sys.path.insert(0, str(TOOLS))
-import _policy_inputs as pi  # noqa: E402
 from test_policy_tools import _run  # noqa: E402
+
+import slots4robots.inputs as pi  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,6 @@ import math
 
 import pytest
 import torch
-from _policy_inputs import policy_data
 from conftest import run_tool_here
 
 from ibc_policy import PolicyConfig, TrainConfig, make_policy, train
@@ -13,6 +12,7 @@ from ibc_policy.training import fit_statistics
 from push_env.collect import CollectConfig, collect
 from push_env.data import open_demos
 from push_env.observations import STATE_KEY, state_dim
+from slots4robots.inputs import policy_data
 
 
 @pytest.fixture(scope="module")

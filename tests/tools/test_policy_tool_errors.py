@@ -208,7 +208,7 @@ def test_an_evaluator_closed_by_an_error_mid_reply_stops_its_workers_at_once():
     other's: waiting for the whole reply again then never ends (the hang CI saw)."""
     import signal
 
-    from _policy_inputs import Evaluator
+    from slots4robots.inputs import Evaluator
 
     def hung(*_):
         raise TimeoutError("closing the evaluator hung")

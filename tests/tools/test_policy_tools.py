@@ -6,7 +6,6 @@ import sys
 
 import pytest
 import torch
-from _policy_inputs import policy_inputs
 from conftest import TOOLS, run_tool_here
 
 from ibc_policy import PolicyConfig
@@ -14,6 +13,7 @@ from ibc_policy.inputs import stack_inputs
 from push_env.collect import CollectConfig, collect
 from push_env.data import open_demos
 from push_env.observations import SEGMENTATION_KEY, demo_observations
+from slots4robots.inputs import policy_inputs
 
 
 @pytest.fixture(scope="module")

@@ -5,13 +5,13 @@ import json
 
 import pytest
 import torch
-from _policy_inputs import policy_data
 
 from ibc_policy import PolicyConfig, TrainConfig, make_policy
 from ibc_policy.config import ImageInput
 from ibc_policy.training import fit_statistics
 from push_env.collect import CollectConfig, collect
 from push_env.data import open_demos
+from slots4robots.inputs import policy_data
 
 
 @pytest.fixture(scope="module")

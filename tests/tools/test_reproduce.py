@@ -120,9 +120,10 @@ def test_the_pipeline_knows_every_representation_the_tools_train(load_tool):
     load_tool("reproduce")
     import typing
 
-    import _policy_inputs as pi
     from _reproduce import stages
     from _reproduce.presets import PolicyRepresentation
+
+    import slots4robots.inputs as pi
 
     assert set(typing.get_args(PolicyRepresentation)) == set(pi.REPRESENTATIONS) - {"state"}
     assert set(stages.ENCODER_KIND) == set(pi.ENCODED)

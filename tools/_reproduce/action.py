@@ -26,10 +26,10 @@ def action_prediction(folder: Path, root: Path, data: Path, representation: str,
                       encoder: Path | None, fraction: float, heldout: float, network, train,
                       feature_size, seed: int, device: str, ddp: int = 1) -> dict[str, Any]:
     import train_policy
-    from _policy_inputs import find_encoding, frozen_features, policy_data
 
     from ibc_policy import load_run_policy
     from push_env.data import open_demos
+    from slots4robots.inputs import find_encoding, frozen_features, policy_data
 
     split = open_demos(data).split(test_fraction=heldout)
     episodes = max(1, round(fraction * split.train.num_episodes))
