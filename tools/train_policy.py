@@ -48,14 +48,15 @@ from ibc_policy.networks import check_network_size
 from ibc_policy.training import check_run_folder
 from push_env.collect import evaluation_seed
 from push_env.data import DemoDataset, open_demos
+from slots4robots.envs import env_record
 from slots4robots.inputs import (
     Evaluator,
     Representation,
+    describe_policy,
     encoding_record,
     frozen_features,
     policy_data,
     policy_inputs,
-    save_encoding,
 )
 
 if TYPE_CHECKING:
@@ -276,7 +277,8 @@ def _train(args: Args, ds: DemoDataset, config: PolicyConfig, features: FrozenFe
             train(config, args.train, data, args.out, sampler=args.sampler, evaluate=evaluate,
                   resume=args.resume, overwrite=args.overwrite, extra=extra,
                   on_metrics=on_metrics)
-        save_encoding(args.out, extra.get("encoding"))
+        describe_policy(args.out, env_record(ds.env_id, ds.image_size, args.representation),
+                        extra.get("encoding"))
     print(f"{args.out}: trained {args.train.steps} steps on {data.num_episodes} episodes "
           f"({len(data)} steps) of {args.data}")
 

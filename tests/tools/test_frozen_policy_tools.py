@@ -25,6 +25,7 @@ if str(TOOLS) not in sys.path:  # as conftest does, whichever conftest module is
     sys.path.insert(0, str(TOOLS))
 from test_policy_tools import _run  # noqa: E402
 
+import slots4robots  # noqa: E402
 import slots4robots.inputs as pi  # noqa: E402
 
 
@@ -90,6 +91,12 @@ def test_a_slot_policy_trains_and_evaluates_from_its_folder_alone(demos, encoder
     shutil.copytree(out / "best", alone)
     _eval(alone, tmp_path / "eval")
     assert json.loads((tmp_path / "eval" / "results.json").read_text())["num_episodes"] == 2
+    # from Python: the policy and its env with the features added
+    policy, env = slots4robots.load(alone)
+    obs, _ = env.reset(seed=0)
+    assert obs["slot_features"].shape == (4, 16, 32)
+    assert policy.predict(obs, None, episode_start=np.array([True]))[0].shape == (2,)
+    env.close()
     # a second run on the same data and encoder reads the cache (same key)
     _run("train_policy", "--data", demos, "--representation", "slot", "--encoder", encoder,
          "--out", tmp_path / "again", "--num-episodes", 2, *TINY, here=True)

@@ -243,12 +243,13 @@ def _update_average(average: BasePolicy, policy: BasePolicy, decay: float) -> No
 
 def run_weights(path: str | Path) -> Path:
     """The saved policy a run folder is scored with: ``best/`` when the run evaluated (the
-    best by success), else ``final/``, else ``checkpoint/`` (an unfinished run); ``path``
-    itself when it is a saved policy folder."""
+    best by success), else ``final/``, else ``checkpoint/`` (an unfinished run), else a
+    ``best/`` alone (a copied row without its metrics); ``path`` itself when it is a saved
+    policy folder."""
     path = Path(path)
     evaluated = any("eval/success_rate" in m for m in _metric_lines(path / METRICS_FILE)
                     if m is not None)
-    for sub in ((BEST_DIR,) if evaluated else ()) + (FINAL_DIR, CHECKPOINT_DIR):
+    for sub in ((BEST_DIR,) if evaluated else ()) + (FINAL_DIR, CHECKPOINT_DIR, BEST_DIR):
         if saved_folder(path / sub) is not None:
             return path / sub
     return path

@@ -18,7 +18,7 @@ both. The ``encoding`` record (encoder path and sha256, settings) is saved with 
 
 from __future__ import annotations
 
-import functools
+import os
 from pathlib import Path
 from typing import Any, Literal
 
@@ -44,7 +44,6 @@ from push_env.observations import (
     BLOCKS_OFFSET,
     SEGMENTATION_KEY,
     STATE_KEY,
-    GroundTruthObservation,
     demo_observations,
     state_dim,
 )
@@ -52,6 +51,7 @@ from slot_repr import load_encoder, with_reading
 from slot_repr.feature_cache import CachedFeatures, cached_features, encoder_digest
 from slot_repr.wrappers import OUTPUTS, FeatureSize, FrozenFeatures
 from slot_repr.wrappers.vector import FeatureWrapper
+from slots4robots.envs import ENV_FILE, STATE_ONLY_IMAGE_SIZE, env_factory
 
 Representation = Literal["state", "rgb", "rgb+gtseg", "slot", "rgb+slot", "ae", "rgb+ae",
                          "moco", "slot-tokens"]
@@ -187,46 +187,50 @@ def dataset_features(ds: DemoDataset, features: FrozenFeatures, encoding: dict,
                            encoding["encoder"], source, progress, workers)
 
 
-def save_encoding(out: Path, encoding: dict[str, Any] | None) -> None:
-    """``encoding.json`` in each saved policy folder of a run, so one evaluates alone."""
+def describe_policy(out: Path, env: dict[str, Any], encoding: dict[str, Any] | None) -> None:
+    """What a saved policy needs beside its weights, in each saved policy folder of a run:
+    ``env.json`` (:func:`slots4robots.envs.env_record`) and, for a frozen encoder's
+    representation, ``encoding.json`` with the encoder's path also relative to that folder,
+    so the policy loads from any working directory."""
     from slot_repr.checkpoint import write_json
 
     for folder in (out / "best", out / "final"):
-        if encoding is not None and folder.is_dir():
-            write_json(folder / ENCODING_FILE, encoding)
+        if not folder.is_dir():
+            continue
+        write_json(folder / ENV_FILE, env)
+        if encoding is not None:
+            relative = os.path.relpath(Path(encoding["encoder"]).resolve(), folder.resolve())
+            write_json(folder / ENCODING_FILE, {**encoding, "encoder_from_policy": relative})
 
 
 def find_encoding(spec: str) -> dict[str, Any] | None:
-    """The encoding record beside a policy: its ``encoding.json``, or its run's ``run.json``."""
+    """The encoding record beside a policy (its ``encoding.json``, or its run's ``run.json``),
+    with ``encoder`` a path that exists from here when one does: the record's own, else the
+    one relative to the policy folder, else the record's path read from a folder above the
+    policy (the repository it was trained in)."""
     folder = Path(spec)
     for path in (folder / ENCODING_FILE, folder / "best" / ENCODING_FILE,
                  folder / "final" / ENCODING_FILE):
         if path.is_file():
-            return read_json_object(path)
+            return _locate_encoder(read_json_object(path), path.parent)
     for run in (folder / "run.json", folder.parent / "run.json"):
         if run.is_file():
-            return read_json_object(run).get("encoding")
+            record = read_json_object(run).get("encoding")
+            return record and _locate_encoder(record, run.parent)
     return None
 
 
-def make_env(env_id: str, image_size: tuple[int, int] | None, keys: tuple[str, ...],
-             oracle: bool = False) -> gym.Env:
-    """The env a policy reading ``keys`` is evaluated in (the oracle's too)."""
-    import push_env  # noqa: F401  (registers the envs in a worker process)
-
-    segmentation = SEGMENTATION_KEY in keys
-    kwargs = {"image_size": tuple(image_size)} if image_size else {}
-    env = gym.make(env_id, segmentation=segmentation, **kwargs)
-    if STATE_KEY in keys or segmentation or oracle:
-        env = GroundTruthObservation(env, state=STATE_KEY in keys, segmentation=segmentation,
-                                     oracle=oracle)
-    return env
-
-
-def env_factory(env_id: str, image_size: tuple[int, int] | None, keys: tuple[str, ...],
-                oracle: bool = False):
-    """A picklable ``make_env`` for worker processes."""
-    return functools.partial(make_env, env_id, image_size, tuple(keys), oracle)
+def _locate_encoder(record: dict[str, Any], folder: Path) -> dict[str, Any]:
+    named = Path(record["encoder"])
+    candidates = [named]
+    if record.get("encoder_from_policy"):
+        candidates.append(folder / record["encoder_from_policy"])
+    if not named.is_absolute():
+        candidates += [parent / named for parent in folder.resolve().parents]
+    for path in candidates:
+        if path.exists():
+            return {**record, "encoder": str(path)}
+    return record  # frozen_features says it is missing
 
 
 def check_disjoint(seeds: list[int], ds_seeds: np.ndarray | None) -> None:
@@ -241,8 +245,6 @@ def check_disjoint(seeds: list[int], ds_seeds: np.ndarray | None) -> None:
 
 
 ORACLE, RANDOM = "oracle", "random"
-STATE_ONLY_IMAGE_SIZE = (64, 128)
-"""The camera size for policies that read no image (the frames go to videos only)."""
 
 
 def load_predictor(spec: str, device: str = "cpu", sampler: SamplerConfig | None = None):
