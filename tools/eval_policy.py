@@ -39,6 +39,7 @@ from push_env.collect import evaluation_seed
 from push_env.data import open_demos
 from push_env.io import write_json_atomic
 from push_env.registration import EnvId
+from slots4robots.envs import read_env_record
 from slots4robots.inputs import ORACLE, RANDOM, Evaluator, check_disjoint, load_predictor
 
 if TYPE_CHECKING:
@@ -51,8 +52,9 @@ EPISODES_FILE, RESULTS_FILE, SETTINGS_FILE = "episodes.jsonl", "results.json", "
 class Args:
     policy: str
     """A training run folder, a saved policy folder, oracle or random."""
-    env: EnvId = "BlockPush8-v0"
-    """Environment id."""
+    env: EnvId | None = None
+    """Environment id (default: the one the policy learned from, named in its env.json or
+    run.json; BlockPush8-v0 for oracle and random)."""
     num_episodes: int = 200
     """Evaluation episodes (initial configurations)."""
     seed: int = 0
@@ -145,11 +147,23 @@ def _training_seeds(args: Args):
     return None
 
 
+def _own_env(policy: str) -> str:
+    if policy in (ORACLE, RANDOM):
+        return "BlockPush8-v0"
+    record = read_env_record(policy)
+    if record is None:
+        raise ValueError(f"{policy} records no env (no env.json, no run.json beside it): pass "
+                         f"--env")
+    return record["env_id"]
+
+
 def main(args: Args) -> dict:
     if args.num_episodes < 1 or args.workers < 1 or args.videos < 0 or args.threads < 1:
         raise ValueError(f"need --num-episodes >= 1, --workers >= 1, --videos >= 0, "
                          f"--threads >= 1; got {args.num_episodes}, {args.workers}, "
                          f"{args.videos}, {args.threads}")
+    if args.env is None:
+        args = replace(args, env=_own_env(args.policy))
     import torch  # here: --help and bad arguments answer before torch loads
 
     torch.set_num_threads(args.threads)

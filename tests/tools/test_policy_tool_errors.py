@@ -141,6 +141,22 @@ def test_eval_policy_refuses_a_crafted_policy_in_one_line(tmp_path, monkeypatch,
     assert not (tmp_path / "eval").exists()
 
 
+def test_eval_policy_acts_in_the_policys_own_env_or_asks_for_one(tmp_path, monkeypatch, capsys):
+    policy = _saved_policy(tmp_path / "p")
+    status, err = _tool("eval_policy", "--policy", policy, "--num-episodes", 1, "--workers", 1,
+                        "--out", tmp_path / "eval", monkeypatch=monkeypatch, capsys=capsys)
+    assert status == 2 and "records no env (no env.json, no run.json beside it): pass --env" \
+        in _error(err)
+    (policy / "env.json").write_text(json.dumps(
+        {"env_id": "BlockPush1-v0", "image_size": [16, 32], "representation": "state"}))
+    monkeypatch.setattr(sys, "argv", ["eval_policy", "--policy", str(policy), "--num-episodes",
+                                      "1", "--workers", "1", "--videos", "0", "--out",
+                                      str(tmp_path / "eval")])
+    runpy.run_path(str(TOOLS / "eval_policy.py"), run_name="__main__")  # no --env: its own
+    assert json.loads((tmp_path / "eval" / "results.json").read_text())["settings"]["env"] \
+        == "BlockPush1-v0"
+
+
 def _eval(tool, policy, out, **kwargs):
     return tool.main(tool.Args(policy=str(policy), env="BlockPush1-v0", num_episodes=1,
                                workers=1, out=out, videos=0, device="cpu", **kwargs))
