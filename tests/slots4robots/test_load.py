@@ -120,3 +120,30 @@ def test_an_env_worker_builds_its_env_without_torch():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+WORKERS_SCRIPT = """
+import sys, time
+import torch  # a tool's main imports torch; its env workers need not
+from slots4robots.inputs import Evaluator
+
+def loaded(pid):
+    with open(f"/proc/{pid}/maps") as maps:
+        return "libtorch" in maps.read()
+
+if __name__ == "__main__":
+    start = time.perf_counter()
+    with Evaluator("BlockPush1-v0", (16, 32), ("rgb", "target"), False, 2) as evaluator:
+        evaluator.envs.reset(seed=0)
+        print(f"started in {time.perf_counter() - start:.1f} s")
+        assert [loaded(p.pid) for p in evaluator.envs.processes] == [False, False]
+"""
+
+
+@pytest.mark.slow
+def test_evaluation_workers_do_not_run_the_tools_main_again(tmp_path):
+    script = tmp_path / "tool.py"
+    script.write_text(WORKERS_SCRIPT)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]

@@ -10,8 +10,10 @@ depends on its seed alone, not on the number of envs or on the episodes run befo
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
+import sys
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -121,21 +123,41 @@ def across_seeds(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "pooled_ci95": list(wilson_interval(wins, n)), "episodes": n}
 
 
-def make_vector_env(env_fns: Sequence[Callable[[], gym.Env]]) -> gym.vector.VectorEnv:
+def make_vector_env(env_fns: Sequence[Callable[[], gym.Env]], import_main: bool = True
+                    ) -> gym.vector.VectorEnv:
     """Worker processes for several envs, this process for one; episodes end, not restart.
 
     The workers ignore SIGINT (spawned processes keep an ignored signal ignored): Ctrl-C
     reaches the whole process group, and this process, which closes them, reports it once.
+    A spawned worker first runs the parent's ``__main__`` script again, whose imports may be
+    heavy (a tool that imports torch: seconds a worker); ``import_main=False`` skips that,
+    for ``env_fns`` that need nothing defined in ``__main__`` (partials of library
+    functions).
     """
     if len(env_fns) == 1:
         return SyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.DISABLED)
-    if threading.current_thread() is not threading.main_thread():  # signals: main thread only
+    with contextlib.ExitStack() as stack:
+        if not import_main:
+            stack.enter_context(_main_not_rerun())
+        if threading.current_thread() is threading.main_thread():  # signals: main thread only
+            previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+            stack.callback(signal.signal, signal.SIGINT, previous)
         return AsyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.DISABLED, context="spawn")
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def _main_not_rerun():
+    """While processes start: a ``__main__`` without file or spec, which multiprocessing's
+    spawn does not run again in the child (as for an interactive session)."""
+    main = sys.modules["__main__"].__dict__
+    saved = {k: main[k] for k in ("__file__", "__spec__") if k in main}
+    main.pop("__file__", None)
+    main["__spec__"] = None
     try:
-        return AsyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.DISABLED, context="spawn")
+        yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        main.pop("__spec__", None)
+        main.update(saved)
 
 
 def evaluate(policy: Predictor, envs: gym.vector.VectorEnv, seeds: Sequence[int],

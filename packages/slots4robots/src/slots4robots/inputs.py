@@ -279,7 +279,7 @@ class Evaluator:
                  workers: int, features: FrozenFeatures | None = None):
         own = features.key if features is not None else None
         self.envs = make_vector_env([env_factory(env_id, image_size, tuple(
-            k for k in keys if k != own), oracle)] * workers)
+            k for k in keys if k != own), oracle)] * workers, import_main=False)
         if features is not None:  # one batched encoding of all the envs' frames, here
             self.envs = FeatureWrapper(self.envs, features)
 
