@@ -91,6 +91,8 @@ class NetworkOptions:
     slot-tokens: over the tokens."""
     token_width: int = 128
     """slot-tokens: width of each token's embedding."""
+    free_heads: int = 0
+    """slot-tokens: more heads with one query for every target (the rod)."""
     readout_scale: float | None = None
     """spatial: a learnable scale on the keypoints' and goal heads' softmax logits, starting
     here (None: none)."""

@@ -155,3 +155,19 @@ def test_an_auxiliary_explicit_head_trains_beside_the_energy_head(tmp_path):
     np.testing.assert_allclose(again.predict(obs)[0], policy.predict(obs)[0], atol=1e-6)
     with pytest.raises(ValueError, match="aux_mse_weight must be >= 0, and only for kind ibc"):
         PolicyConfig(kind="mse", aux_mse_weight=1.0)
+
+
+def test_a_free_head_asks_the_same_whatever_the_target_and_learns():
+    torch.manual_seed(0)
+    encoder = TokenEncoder(F, width=8, heads=2, num_targets=KINDS, free_heads=1)
+    tokens, kinds = _tokens(4, real=4)
+    x = _one_hot_kinds(tokens, kinds)
+    weights = [encoder.attention(x, torch.full((4,), t))[0] for t in range(KINDS)]
+    assert weights[0].shape == (4, 1, 3, S) and encoder.frame_dim == 3 * (2 + 32) + 8
+    for other in weights[1:]:
+        torch.testing.assert_close(other[:, :, 2], weights[0][:, :, 2])  # the free head
+        assert not torch.allclose(other[:, :, :2], weights[0][:, :, :2])  # the goal heads
+    encoder(x, torch.zeros(4)).sum().backward()
+    assert encoder.free_query.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="free_heads must be >= 0 and only with tokens"):
+        PolicyConfig(free_heads=1)

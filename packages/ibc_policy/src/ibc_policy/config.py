@@ -124,6 +124,9 @@ class PolicyConfig:
     goal_heads: int = 4
     """spatial: heads of the goal query's attention over positions (0: none); tokens: heads of
     the goal query's attention over the tokens."""
+    free_heads: int = 0
+    """tokens: more heads whose query is learnt once for every target (what each episode
+    needs whatever the goal, such as the rod), beside the goal_heads."""
     readout_scale: float | None = None
     """spatial: a learnable scale on every keypoint's and goal head's softmax logits, starting
     here (None: none). Unscaled logits of a fresh 1x1 conv spread a softmax over the whole
@@ -200,6 +203,9 @@ class PolicyConfig:
         if self.use_setpoint and not self.use_effector:
             raise ValueError("use_setpoint reads the set-point beside the effector: set "
                              "use_effector too")
+        if self.free_heads < 0 or (self.free_heads and self.tokens is None):
+            raise ValueError(f"free_heads must be >= 0 and only with tokens, got "
+                             f"{self.free_heads}")
         if self.tokens is not None and not (self.goal_heads > 0 and self.token_width > 0):
             raise ValueError(f"tokens need goal_heads > 0 and token_width > 0, got "
                              f"{self.goal_heads} / {self.token_width}")

@@ -5,8 +5,10 @@ slot vector with its centroid and area), in no meaningful order, some of them pa
 policy must find the goal block among them. As entity policies do (SMORL, EIT), the target's
 embedding is the query of a multi-head cross-attention over the tokens; each head returns the
 expected position of what it attended to and the attended value vector (several heads: blocks
-of one colour come in pairs, and a head may learn to find the rod). A goal-free max-pool of
-all token embeddings says what else is on the board.
+of one colour come in pairs). Goal-free heads learn one query for every target, for what every
+episode needs whatever the goal (the rod): a per-target query would learn it once per target,
+from an eighth of the data each. A goal-free max-pool of all token embeddings says what else
+is on the board.
 
 Shapes: tokens ``[B, T, S, F]`` (T frames of S tokens of F values, each ending in y, x, area,
 valid, already normalised by ``ibc_policy.inputs.Normalizer`` but the valid flag), target
@@ -26,18 +28,21 @@ uniform one over the padding) on a frame with no tokens at all."""
 
 
 class TokenEncoder(nn.Module):
-    """Per-token MLP, goal-query attention (``heads`` heads) and a goal-free max-pool."""
+    """Per-token MLP, goal-query attention (``heads`` heads; ``free_heads`` more with one
+    query for all targets) and a goal-free max-pool."""
 
     def __init__(self, token_values: int, width: int, heads: int, num_targets: int,
-                 key_dim: int = 32, value_dim: int = 32):
+                 key_dim: int = 32, value_dim: int = 32, free_heads: int = 0):
         super().__init__()
-        self.heads, self.key_dim, self.value_dim = heads, key_dim, value_dim
+        self.goal_heads, self.key_dim, self.value_dim = heads, key_dim, value_dim
+        self.heads = heads + free_heads
         self.embed = nn.Sequential(nn.Linear(token_values - 1, width), nn.ReLU(),
                                    nn.Linear(width, width), nn.ReLU())
         self.query = nn.Embedding(num_targets, heads * key_dim)
-        self.key = nn.Linear(width, heads * key_dim)
-        self.value = nn.Linear(width, heads * value_dim)
-        self.frame_dim = heads * (2 + value_dim) + width
+        self.free_query = nn.Parameter(torch.randn(free_heads, key_dim)) if free_heads else None
+        self.key = nn.Linear(width, self.heads * key_dim)
+        self.value = nn.Linear(width, self.heads * value_dim)
+        self.frame_dim = self.heads * (2 + value_dim) + width
 
     def attention(self, tokens: torch.Tensor, target: torch.Tensor
                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -46,7 +51,10 @@ class TokenEncoder(nn.Module):
         b, t, s, _ = tokens.shape
         valid = tokens[..., -1] > 0.5
         h = self.embed(tokens[..., :-1])
-        q = self.query(target.long()).view(b, self.heads, self.key_dim).to(h.dtype)
+        q = self.query(target.long()).view(b, self.goal_heads, self.key_dim)
+        if self.free_query is not None:
+            q = torch.cat([q, self.free_query.expand(b, -1, -1)], dim=1)
+        q = q.to(h.dtype)
         k = self.key(h).view(b, t, s, self.heads, self.key_dim)
         logits = torch.einsum("bhd,btshd->bths", q, k).float()
         logits = logits / math.sqrt(self.key_dim)
