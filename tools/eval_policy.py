@@ -39,7 +39,7 @@ from push_env.collect import evaluation_seed
 from push_env.data import open_demos
 from push_env.io import write_json_atomic
 from push_env.registration import EnvId
-from slots4robots.envs import read_env_record
+from slots4robots.envs import own_env_id
 from slots4robots.inputs import ORACLE, RANDOM, Evaluator, check_disjoint, load_predictor
 
 if TYPE_CHECKING:
@@ -150,11 +150,7 @@ def _training_seeds(args: Args):
 def _own_env(policy: str) -> str:
     if policy in (ORACLE, RANDOM):
         return "BlockPush8-v0"
-    record = read_env_record(policy)
-    if record is None:
-        raise ValueError(f"{policy} records no env (no env.json, no run.json beside it): pass "
-                         f"--env")
-    return record["env_id"]
+    return own_env_id(policy, "pass --env")
 
 
 def main(args: Args) -> dict:

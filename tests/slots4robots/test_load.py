@@ -5,6 +5,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -88,7 +89,7 @@ def repository(tmp_path, monkeypatch):
         image_size = (16, 32)
 
     monkeypatch.chdir(repo)
-    encoding = encoding_record("slot", slots4robots.inputs.Path("enc"), Frames(), (8, 16))
+    encoding = encoding_record("slot", Path("enc"), Frames(), (8, 16))
     describe_policy(repo / "results" / "run", env_record("BlockPush1-v0", (16, 32), "slot"),
                     encoding)
     return repo
@@ -100,10 +101,10 @@ def test_an_encoder_is_found_from_any_directory_and_after_the_repository_moves(
     assert saved["encoder"] == "enc" and saved["encoder_from_policy"] == "../../../enc"
     monkeypatch.chdir(tmp_path)
     found = find_encoding(str(repository / "results" / "run"))
-    assert slots4robots.inputs.Path(found["encoder"]).resolve() == (repository / "enc")
+    assert Path(found["encoder"]).resolve() == (repository / "enc")
     moved = shutil.move(repository, tmp_path / "moved")
     found = find_encoding(f"{moved}/results/run/best")
-    assert slots4robots.inputs.Path(found["encoder"]).resolve() == (tmp_path / "moved" / "enc")
+    assert Path(found["encoder"]).resolve() == (tmp_path / "moved" / "enc")
     shutil.rmtree(tmp_path / "moved" / "enc")
     assert find_encoding(f"{moved}/results/run")["encoder"] == "enc"  # missing: as recorded
 

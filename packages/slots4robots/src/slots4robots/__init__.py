@@ -35,16 +35,12 @@ def load(path: str | Path, env_id: str | None = None, device: str = "cpu",
         every key the policy reads (a frozen encoder's features or tokens included).
     """
     from slot_repr.wrappers import FeatureWrapper
-    from slots4robots.envs import make_env, read_env_record
+    from slots4robots.envs import make_env, own_env_id
     from slots4robots.inputs import load_predictor
 
     policy, keys, image_size, _, features = load_predictor(str(path), device, sampler)
     if env_id is None:
-        record = read_env_record(path)
-        if record is None:
-            raise ValueError(f"{path} records no env (no env.json, no run.json beside it): "
-                             f"pass env_id")
-        env_id = record["env_id"]
+        env_id = own_env_id(path)
     own = features.key if features is not None else None
     env = make_env(env_id, image_size, tuple(k for k in keys if k != own))
     return policy, env if features is None else FeatureWrapper(env, features)

@@ -44,14 +44,22 @@ def env_record(env_id: str, image_size: tuple[int, int], representation: str
     return {"env_id": env_id, "image_size": list(image_size), "representation": representation}
 
 
-def read_env_record(spec: str | Path) -> dict[str, Any] | None:
-    """A policy's env record: ``env.json`` in the saved policy folder (or a run's ``best/``
-    and ``final/``), else the ``dataset`` entry of its run's ``run.json`` (runs saved before
-    policies described themselves); None when neither is there."""
+def beside_policy(spec: str | Path, name: str) -> Path | None:
+    """The file ``name`` of a saved policy folder, or of a run's ``best/`` or ``final/``."""
     folder = Path(spec)
-    for path in (folder / ENV_FILE, folder / "best" / ENV_FILE, folder / "final" / ENV_FILE):
+    for path in (folder / name, folder / "best" / name, folder / "final" / name):
         if path.is_file():
-            return _json_object(path)
+            return path
+    return None
+
+
+def read_env_record(spec: str | Path) -> dict[str, Any] | None:
+    """A policy's env record: ``env.json`` beside it (:func:`beside_policy`), else the
+    ``dataset`` entry of its run's ``run.json`` (runs saved before policies described
+    themselves); None when neither is there."""
+    folder, path = Path(spec), beside_policy(spec, ENV_FILE)
+    if path is not None:
+        return _json_object(path)
     for run in (folder / "run.json", folder.parent / "run.json"):
         if run.is_file() and isinstance(dataset := _json_object(run).get("dataset"), dict) \
                 and "env_id" in dataset:
@@ -60,7 +68,16 @@ def read_env_record(spec: str | Path) -> dict[str, Any] | None:
     return None
 
 
+def own_env_id(spec: str | Path, how: str = "pass env_id") -> str:
+    """The env id a policy learned from, or a ValueError that says ``how`` to name one."""
+    record = read_env_record(spec)
+    if record is None:
+        raise ValueError(f"{spec} records no env (no env.json, no run.json beside it): {how}")
+    return record["env_id"]
+
+
 def _json_object(path: Path) -> dict[str, Any]:
+    # not ibc_policy.files.read_json_object: importing ibc_policy imports torch
     try:
         value = json.loads(path.read_text())
     except (OSError, ValueError) as e:

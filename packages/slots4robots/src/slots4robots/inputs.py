@@ -51,7 +51,7 @@ from slot_repr import load_encoder, with_reading
 from slot_repr.feature_cache import CachedFeatures, cached_features, encoder_digest
 from slot_repr.wrappers import OUTPUTS, FeatureSize, FrozenFeatures
 from slot_repr.wrappers.vector import FeatureWrapper
-from slots4robots.envs import ENV_FILE, STATE_ONLY_IMAGE_SIZE, env_factory
+from slots4robots.envs import ENV_FILE, STATE_ONLY_IMAGE_SIZE, beside_policy, env_factory
 
 Representation = Literal["state", "rgb", "rgb+gtseg", "slot", "rgb+slot", "ae", "rgb+ae",
                          "moco", "slot-tokens"]
@@ -208,11 +208,9 @@ def find_encoding(spec: str) -> dict[str, Any] | None:
     with ``encoder`` a path that exists from here when one does: the record's own, else the
     one relative to the policy folder, else the record's path read from a folder above the
     policy (the repository it was trained in)."""
-    folder = Path(spec)
-    for path in (folder / ENCODING_FILE, folder / "best" / ENCODING_FILE,
-                 folder / "final" / ENCODING_FILE):
-        if path.is_file():
-            return _locate_encoder(read_json_object(path), path.parent)
+    folder, path = Path(spec), beside_policy(spec, ENCODING_FILE)
+    if path is not None:
+        return _locate_encoder(read_json_object(path), path.parent)
     for run in (folder / "run.json", folder.parent / "run.json"):
         if run.is_file():
             record = read_json_object(run).get("encoding")
