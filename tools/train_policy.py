@@ -52,6 +52,7 @@ from slots4robots.envs import env_record
 from slots4robots.inputs import (
     Evaluator,
     Representation,
+    TokenFrame,
     describe_policy,
     encoding_record,
     frozen_features,
@@ -142,6 +143,10 @@ class Args:
     tile_segments: int | None = None
     """slot-tokens: tokens a frame is read into (the largest segments; the smallest beyond
     are merged into one), instead of the representation's default."""
+    token_frame: TokenFrame = "image"
+    """slot-tokens: where each token's position is read: in the frame (image), on the board in
+    metres (board, through the fixed camera's calibration) or on the board from the effector
+    (effector)."""
     encode_workers: int = 1
     """Processes that encode the dataset into the feature cache when it is not there yet
     (one thread each)."""
@@ -189,6 +194,9 @@ def _check(args: Args, main_rank: bool) -> list[int]:
     seeds (none on a DDP rank other than 0, which neither evaluates nor looks at --out)."""
     if args.tile_segments is not None and args.tile_segments < 1:
         raise ValueError(f"--tile-segments must be >= 1, got {args.tile_segments}")
+    if args.token_frame != "image" and args.representation != "slot-tokens":
+        raise ValueError(f"--token-frame {args.token_frame} is for --representation "
+                         f"slot-tokens, got {args.representation}")
     if args.encode_workers < 1:
         raise ValueError(f"--encode-workers must be >= 1, got {args.encode_workers}")
     if args.eval_episodes < 0 or args.eval_workers < 1:
@@ -226,7 +234,7 @@ def main(args: Args) -> None:
                                None if args.feature_size == "frame" else args.feature_size,
                                reading)
     features = encoding and frozen_features(encoding, args.train.device)
-    inputs = policy_inputs(args.representation, ds, features)
+    inputs = policy_inputs(args.representation, ds, features, args.token_frame)
     if not args.network.goal_object:
         inputs.pop("goal_slice", None)
         inputs.pop("goal_channel", None)

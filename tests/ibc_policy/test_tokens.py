@@ -106,6 +106,33 @@ def test_normalisation_reads_the_real_tokens_and_keeps_padding_zero():
                      config)
 
 
+def test_board_positions_go_through_the_homography_and_are_egocentric_on_request():
+    tokens, _ = _tokens(4, real=2)
+    # a homography that scales x by 2, swaps (y, x) to (x, y) and shifts y by 1
+    h = (0.0, 2.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 1.0)
+    effector = np.random.default_rng(1).normal(size=(4, 1, 2)).astype(np.float32)
+    history = {"slot_tokens": torch.from_numpy(tokens)[:, None],
+               "effector_translation": torch.from_numpy(effector),
+               "target": torch.zeros(4, 1, dtype=torch.long)}
+    for egocentric in (False, True):
+        spec = TokenInput("slot_tokens", S, F, h, egocentric)
+        config = PolicyConfig(images=(), image_size=None, tokens=spec, num_targets=KINDS,
+                              history=1, use_effector=True)
+        out = stack_inputs(history, config).tokens[:, 0].numpy()
+        want = np.stack([2 * tokens[:, :2, 6], tokens[:, :2, 5] + 1], axis=-1)
+        if egocentric:
+            want = want - effector[:, :, :]
+        np.testing.assert_allclose(out[:, :2, 5:7], want, atol=1e-6)
+        assert np.all(out[:, 2:] == 0)  # padding keeps no position
+        np.testing.assert_array_equal(out[..., :5], tokens[..., :5])
+    with pytest.raises(ValueError, match="egocentric tokens need use_effector"):
+        PolicyConfig(images=(), image_size=None, num_targets=KINDS, tokens=spec)
+    with pytest.raises(ValueError, match="need board_from_image"):
+        TokenInput("slot_tokens", S, F, egocentric=True)
+    with pytest.raises(ValueError, match="invertible"):
+        TokenInput("slot_tokens", S, F, (0.0,) * 9)
+
+
 def _task(n: int, seed: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Frames of one token of each kind (in a random order) and padding; the action is the
     queried kind's position."""

@@ -10,6 +10,8 @@ import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
+import numpy as np
+
 ImageLayout = Literal["hwc", "chw", "ids"]
 """How an image key arrives: hwc [H, W, C] (the env's rgb), chw [C, H, W]
 (maps added by wrappers), ids an [H, W] integer map the policy one-hot encodes."""
@@ -61,12 +63,29 @@ class TokenInput:
     key: str
     count: int
     width: int
+    board_from_image: tuple[float, ...] | None = None
+    """The camera's homography (3 x 3, row-major) from a frame position (y, x, 1) to the
+    board's (x, y, 1): the policy reads each token's position on the board, in metres like the
+    effector's, instead of its place in the frame (None: the frame's (y, x))."""
+    egocentric: bool = False
+    """Board positions relative to the effector's, frame by frame (needs board_from_image and
+    the policy's use_effector)."""
 
     def __post_init__(self) -> None:
         _check_positive(self, "count")
         if self.width < 5:
             raise ValueError(f"width must be >= 5 (features, y, x, area, valid), got "
                              f"{self.width}")
+        if self.board_from_image is not None:
+            h = np.asarray(self.board_from_image, dtype=np.float64)
+            if h.shape != (9,) or not np.isfinite(h).all() or abs(np.linalg.det(
+                    h.reshape(3, 3))) < 1e-12:
+                raise ValueError(f"board_from_image must be 9 finite numbers of an invertible "
+                                 f"3 x 3 homography, got {self.board_from_image}")
+            object.__setattr__(self, "board_from_image", tuple(float(v) for v in h))
+        if self.egocentric and self.board_from_image is None:
+            raise ValueError("egocentric token positions need board_from_image (positions "
+                             "on the board, where the effector is)")
 
 
 @dataclass(frozen=True)
@@ -209,6 +228,9 @@ class PolicyConfig:
         if self.tokens is not None and not (self.goal_heads > 0 and self.token_width > 0):
             raise ValueError(f"tokens need goal_heads > 0 and token_width > 0, got "
                              f"{self.goal_heads} / {self.token_width}")
+        if self.tokens is not None and self.tokens.egocentric and not self.use_effector:
+            raise ValueError("egocentric tokens need use_effector (their positions are "
+                             "relative to the effector's)")
         _check_choice("image_encoder", self.image_encoder, ("convmaxpool", "spatial"))
         if self.images and (self.image_size is None or len(self.image_size) != 2
                             or min(self.image_size) < self.image_reduction):

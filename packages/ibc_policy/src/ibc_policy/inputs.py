@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ibc_policy.config import PolicyConfig
+from ibc_policy.config import PolicyConfig, TokenInput
 
 STD_FLOOR = 1e-2
 """Smallest std a channel is divided by (a constant channel is centred, not blown up)."""
@@ -66,6 +66,22 @@ def _write_image(out: torch.Tensor, value: torch.Tensor, layout: str, key: str) 
     out.zero_().scatter_(2, ids[:, :, None], 1.0)  # one-hot without an int64 [.., C] map
 
 
+def _on_board(tokens: torch.Tensor, spec: TokenInput, effector: torch.Tensor | None
+              ) -> torch.Tensor:
+    """Tokens ``[B, T, S, F]`` with each real token's (y, x) in the frame replaced by its
+    board (x, y), less the effector's ``[B, T, 2]`` if egocentric; padding stays at 0."""
+    h = torch.tensor(spec.board_from_image, dtype=torch.float64).view(3, 3)
+    yx = tokens[..., -4:-2].double()
+    board = torch.cat([yx, torch.ones_like(yx[..., :1])], dim=-1) @ h.T
+    xy = board[..., :2] / board[..., 2:]
+    if spec.egocentric:
+        xy = xy - effector.double()[:, :, None, :]
+    valid = tokens[..., -1:] > 0.5
+    out = tokens.clone()
+    out[..., -4:-2] = torch.where(valid, xy, 0.0).float()
+    return out
+
+
 def stack_inputs(history: dict[str, torch.Tensor], config: PolicyConfig) -> Inputs:
     """``{key: [B, T, ...]}`` (the keys of ``config.keys``) to :class:`Inputs`.
 
@@ -100,6 +116,8 @@ def stack_inputs(history: dict[str, torch.Tensor], config: PolicyConfig) -> Inpu
         value = history[config.tokens.key]
         _check(config.tokens.key, value, (config.tokens.count, config.tokens.width))
         tokens = value.float()
+        if config.tokens.board_from_image is not None:
+            tokens = _on_board(tokens, config.tokens, history.get("effector_translation"))
     if config.state_key is not None:
         value = history[config.state_key]
         _check(config.state_key, value, (config.state_dim,))

@@ -188,6 +188,28 @@ class Camera:
         projection = pybullet.computeProjectionMatrixFOV(fov, w / h, 0.05, 3.0)
         return cls(h, w, tuple(view), tuple(projection))
 
+    def _clip_from_world(self) -> np.ndarray:
+        # PyBullet's matrices are OpenGL's, column-major
+        view = np.asarray(self.view).reshape(4, 4).T
+        return np.asarray(self.projection).reshape(4, 4).T @ view
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """World points ``[N, 3]`` -> where the frame shows them, ``[N, 2]`` (y, x) in [0, 1]
+        of the frame (as slot_repr's mask moments: 0 the top or left edge, 1 the other)."""
+        points = np.asarray(points, dtype=np.float64)
+        clip = np.c_[points, np.ones(len(points))] @ self._clip_from_world().T
+        ndc = clip[:, :2] / clip[:, 3:]
+        return np.stack([(1 - ndc[:, 1]) / 2, (ndc[:, 0] + 1) / 2], axis=1)
+
+    def board_from_image(self, height: float) -> np.ndarray:
+        """The homography ``[3, 3]`` from a frame position (y, x, 1) in [0, 1] to the world
+        (x, y, 1) (up to scale) of the point the camera sees there at ``height`` above the
+        board: a fixed calibration, the same for every episode."""
+        m = self._clip_from_world()[[0, 1, 3]]  # ndc x * w, ndc y * w, w
+        ndc_from_board = np.c_[m[:, 0], m[:, 1], m[:, 2] * height + m[:, 3]]
+        image_from_ndc = np.array([[0.0, -0.5, 0.5], [0.5, 0.0, 0.5], [0.0, 0.0, 1.0]])
+        return np.linalg.inv(image_from_ndc @ ndc_from_board)
+
 
 class Scene:
     """A BlockPush world in its own PyBullet client.

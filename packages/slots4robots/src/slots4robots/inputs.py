@@ -47,6 +47,8 @@ from push_env.observations import (
     demo_observations,
     state_dim,
 )
+from push_env.scene import Camera
+from push_env.shapes import BLOCK_HEIGHT
 from slot_repr import load_encoder, with_reading
 from slot_repr.feature_cache import CachedFeatures, cached_features, encoder_digest
 from slot_repr.wrappers import OUTPUTS, FeatureSize, FrozenFeatures
@@ -68,6 +70,14 @@ its checkpoint was saved with: slot-tokens reads every tile's attention maps in 
 pass (no decoder: 4x faster than tiled at the same binding on BlockPush8, results/slot-cpu)
 and keeps the 32 largest segments (a frame of 8 blocks has about 15 that are not tiny)."""
 REPRESENTATIONS: tuple[str, ...] = ("state", "rgb", "rgb+gtseg", *ENCODED)
+TokenFrame = Literal["image", "board", "effector"]
+TOKEN_FRAMES: dict[str, str] = {
+    "image": "the segment's centroid (y, x) in [0, 1] of the frame",
+    "board": "the board point (x, y) in metres the camera sees there, at a block's mid-height "
+             "(the fixed camera's calibration; the effector's frame)",
+    "effector": "that board point less the effector's (x, y): where the segment is from the "
+                "effector"}
+"""Where a token's position is read (``TokenInput.board_from_image``, ``egocentric``)."""
 ENCODING_FILE = "encoding.json"
 
 
@@ -121,18 +131,33 @@ def frozen_features(encoding: dict[str, Any], device: str = "auto") -> FrozenFea
                          f"encoder {path}: {e}") from e
 
 
+def token_input(features: FrozenFeatures, image_size: tuple[int, int],
+                frame: TokenFrame = "image") -> TokenInput:
+    """The token input of ``features`` read in ``frame`` (``TOKEN_FRAMES``) of an env whose
+    frames are ``image_size``."""
+    count, width = features.space.shape
+    if frame not in TOKEN_FRAMES:
+        raise ValueError(f"token frame must be one of {list(TOKEN_FRAMES)}, got {frame!r}")
+    if frame == "image":
+        return TokenInput(features.key, count, width)
+    homography = Camera.for_size(tuple(image_size)).board_from_image(BLOCK_HEIGHT / 2)
+    return TokenInput(features.key, count, width, tuple(homography.ravel()),
+                      egocentric=frame == "effector")
+
+
 def policy_inputs(representation: Representation, ds: DemoDataset,
-                  features: FrozenFeatures | None = None) -> dict[str, object]:
-    """The PolicyConfig fields that say what a representation reads from ``ds``'s env."""
+                  features: FrozenFeatures | None = None,
+                  token_frame: TokenFrame = "image") -> dict[str, object]:
+    """The PolicyConfig fields that say what a representation reads from ``ds``'s env
+    (``token_frame``: where a token representation's positions are, ``TOKEN_FRAMES``)."""
     n = len(ds.block_names)
     common = {"num_targets": n, "image_size": tuple(ds.image_size)}
     if representation == "state":
         return {**common, "images": (), "image_size": None, "state_key": STATE_KEY,
                 "state_dim": state_dim(n), "goal_slice": (BLOCKS_OFFSET, BLOCK_WIDTH)}
     if representation in ENCODED and features.output.tokens:
-        count, width = features.space.shape
         return {**common, "images": (), "image_size": None,
-                "tokens": TokenInput(features.key, count, width)}
+                "tokens": token_input(features, ds.image_size, token_frame)}
     if representation in ENCODED:
         c, h, w = features.space.shape
         return {**common, "images": (ImageInput(features.key, c, "chw"),), "image_size": (h, w)}
