@@ -9,7 +9,7 @@ import torch
 from policy_cases import state_config, state_data
 
 from ibc_policy import TrainConfig, load_policy, load_run_policy, run_weights, train
-from ibc_policy.files import replace_folder, saved_folder
+from ibc_policy.files import replace_folder, saved_folder, write_json
 
 FAST = {"batch_size": 16, "counter_examples": 16, "log_every": 10, "checkpoint_every": 10,
         "device": "cpu"}
@@ -123,3 +123,22 @@ def test_a_damaged_run_file_is_named(tmp_path, name):
     (out / name).write_text('{"step": 1,')
     with pytest.raises(ValueError, match=f"{out / name} is not valid JSON"):
         train(state_config(), TrainConfig(steps=20, **FAST), data, out, resume=True)
+
+
+def test_a_json_write_that_fails_keeps_the_old_file_and_leaves_no_temporary(tmp_path,
+                                                                           monkeypatch):
+    path = tmp_path / "run.json"
+    write_json(path, {"step": 1})
+    with pytest.raises(TypeError):
+        write_json(path, {"step": object()})  # not JSON: nothing touched
+    real_replace = os.replace
+
+    def killed(src, dst):  # the process dies after the temporary is written
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "replace", killed)
+    with pytest.raises(KeyboardInterrupt):
+        write_json(path, {"step": 2})
+    monkeypatch.setattr(os, "replace", real_replace)
+    assert json.loads(path.read_text()) == {"step": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["run.json"]

@@ -95,6 +95,20 @@ def test_resume_falls_back_to_the_newest_intact_checkpoint(tmp_path, square_fram
     assert load_model(run)[1]["step"] == 6
 
 
+def test_a_metrics_line_cut_short_by_a_kill_does_not_stop_a_resume(tmp_path, square_frames):
+    """A kill while a metrics line is written leaves half a line; the resume drops it."""
+    frames, _ = square_frames
+    straight = _train(tmp_path / "straight", frames, steps=6)
+    run = tmp_path / "run"
+    _train(run, frames)
+    with open(run / "metrics.jsonl", "a") as f:
+        f.write('{"step": 5, "train/lo')
+    resumed = _train(run, frames, steps=6, resume=True)
+    assert _steps(run) == [2, 4, 6]  # every line whole again
+    for a, b in zip(straight.state_dict().values(), resumed.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
 def test_a_corrupt_checkpoint_never_costs_an_intact_one(tmp_path, square_frames):
     frames, _ = square_frames
     _train(tmp_path, frames)

@@ -19,6 +19,35 @@ from typing import Any
 logger = logging.getLogger(__name__)
 
 
+def write_json(path: str | Path, data: Any) -> None:
+    """The package's one JSON writer: a reader (or a crash) sees the old file or the new one.
+    The text is made first (a value that is not JSON fails before any file is touched), written
+    to a temporary of this process, fsynced and renamed over ``path``, the folder fsynced so
+    the rename is durable; a failure removes the temporary."""
+    path = Path(path)
+    text = json.dumps(data, indent=1)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_folder(path.parent)
+
+
+def _fsync_folder(folder: Path) -> None:
+    if hasattr(os, "O_DIRECTORY"):  # POSIX
+        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
 def read_json(path: str | Path) -> Any:
     """The JSON in ``path``; a ValueError naming the file when it is not JSON."""
     path = Path(path)
@@ -52,6 +81,7 @@ def replace_folder(tmp: Path, path: Path) -> None:
     if path.exists():
         os.rename(path, old)
     os.rename(tmp, path)
+    _fsync_folder(path.parent)
     for stale in [old, *_siblings(path, ".old")]:  # incl. those of an earlier crash
         shutil.rmtree(stale, ignore_errors=True)
 

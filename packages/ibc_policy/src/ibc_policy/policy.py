@@ -33,7 +33,7 @@ from ibc_policy.config import (
     PolicyConfig,
     SamplerConfig,
 )
-from ibc_policy.files import replace_folder, saved_folder
+from ibc_policy.files import replace_folder, saved_folder, write_json
 from ibc_policy.inference import Generators, sample
 from ibc_policy.inputs import Inputs, Normalizer, as_tensors, stack_inputs
 from ibc_policy.networks import PolicyNetwork, check_network_size
@@ -153,7 +153,7 @@ class BasePolicy(nn.Module):
         meta = {"format_version": FORMAT_VERSION, "kind": self.kind,
                 "config": self.config.to_dict(), "sampler": asdict(self.sampler),
                 "counter_example_bounds": self.normalizer.bounds()}
-        (tmp / CONFIG_FILE).write_text(json.dumps(meta, indent=1))
+        write_json(tmp / CONFIG_FILE, meta)
         replace_folder(tmp, path)
         return path
 

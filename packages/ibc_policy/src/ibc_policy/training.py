@@ -30,7 +30,13 @@ from safetensors.torch import load_file, save_file
 from ibc_policy.augment import random_shift
 from ibc_policy.config import PolicyConfig, SamplerConfig, TrainConfig
 from ibc_policy.data import PolicyData
-from ibc_policy.files import read_json_object, recover_folder, replace_folder, saved_folder
+from ibc_policy.files import (
+    read_json_object,
+    recover_folder,
+    replace_folder,
+    saved_folder,
+    write_json,
+)
 from ibc_policy.inference import langevin, uniform
 from ibc_policy.inputs import stack_inputs
 from ibc_policy.losses import gradient_penalty, info_nce
@@ -296,7 +302,7 @@ def _prepare_folder(out: Path, settings: dict[str, Any], resume: bool, overwrite
         logger.info("%s holds no checkpoint to resume: starting a new run", out)
         _remove(out, (METRICS_FILE, BEST_DIR, FINAL_DIR))
     out.mkdir(parents=True, exist_ok=True)
-    _write_json(out / RUN_FILE, settings)
+    write_json(out / RUN_FILE, settings)
     return start, best
 
 
@@ -344,15 +350,6 @@ def _jsonable(value: Any) -> Any:
     return json.loads(json.dumps(value))
 
 
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=1)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def _log(out: Path, line: dict[str, Any], on_metrics) -> None:
     with open(out / METRICS_FILE, "a") as f:
         f.write(json.dumps(line) + "\n")
@@ -397,7 +394,7 @@ def _save_checkpoint(folder: Path, policy: BasePolicy, optimizer: torch.optim.Op
         tensors.update({f"{EMA_PREFIX}{k}": v.detach().contiguous()
                         for k, v in average.state_dict().items()})
     save_file(tensors, str(tmp / "optimizer.safetensors"))
-    _write_json(tmp / "trainer.json", {"step": step, "best_success": best,
+    write_json(tmp / "trainer.json", {"step": step, "best_success": best,
                                        "param_groups": state["param_groups"]})
     replace_folder(tmp, folder)
 
