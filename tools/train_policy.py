@@ -35,6 +35,7 @@ from _run_lock import run_lock
 from tqdm import tqdm
 
 from ibc_policy import (
+    NetworkConfig,
     PolicyConfig,
     RunExistsError,
     SamplerConfig,
@@ -65,64 +66,19 @@ if TYPE_CHECKING:
 
 
 @dataclass(frozen=True)
-class NetworkOptions:
-    """The policy's networks (IBC's settings by default)."""
+class NetworkOptions(NetworkConfig):
+    """The policy's networks (ibc_policy.NetworkConfig, IBC's settings but the image
+    encoder) and what this tool hands them."""
 
-    kind: Literal["ibc", "mse"] = "ibc"
-    """ibc (implicit) or mse (explicit regression baseline)."""
-    head_width: int = 1024
-    """Dense ResNet head width."""
-    head_blocks: int = 1
-    """Residual blocks in the head."""
-    aux_mse_weight: float = 0.0
-    """ibc: weight of an explicit head's action MSE trained beside the energy head (0: none)."""
     image_encoder: Literal["spatial", "convmaxpool"] = "spatial"
     """images: spatial (CoordConv, keypoints and a goal query over positions: reads where the
     goal block is) or convmaxpool (IBC's and the paper's, ending in an average pool)."""
-    encoder_channels: tuple[int, ...] = (32, 64, 128, 256)
-    """ConvMaxpool channels, one [conv, ReLU, maxpool] stage each."""
-    spatial_channels: tuple[int, ...] = (32, 64, 64)
-    """spatial: channels of its [conv 3x3, ReLU] stages."""
-    spatial_strides: tuple[int, ...] = (2, 2, 1)
-    """spatial: stride of each stage (frozen feature maps: 1 1)."""
-    spatial_keypoints: int = 32
-    """spatial: goal-free keypoints (spatial soft-argmax)."""
-    goal_heads: int = 4
-    """spatial: heads of the goal query (the target's embedding attending over positions);
-    slot-tokens: over the tokens."""
-    token_width: int = 128
-    """slot-tokens: width of each token's embedding."""
-    free_heads: int = 0
-    """slot-tokens: more heads with one query for every target (the rod)."""
-    readout_scale: float | None = None
-    """spatial: a learnable scale on the keypoints' and goal heads' softmax logits, starting
-    here (None: none)."""
-    readout_norm: bool = False
-    """spatial: standardise each feature channel over positions before the softmax logits."""
-    state_width: int = 256
-    """Width of the state vector's embedding."""
-    state_layers: int = 1
-    """Hidden layers of the state vector's embedding (cheap: once per observation)."""
-    trunk_layers: int = 0
-    """Hidden layers of an MLP on the whole observation embedding before the head (0: none)."""
-    trunk_width: int = 512
-    """Width of those layers."""
     goal_object: bool = False
     """Also feed the goal block's own input, gathered by the target: state, its entries (xy,
     sin and cos of yaw) beside the state vector; rgb+gtseg, its GT mask as one more channel."""
-    goal_film: bool = False
-    """images: condition each image-encoder stage on the target (FiLM), so the encoder can
-    look for the goal block."""
-    keypoints: bool = False
-    """images: also read each encoder channel's expected position (spatial softmax)."""
-    history: int = 2
-    """Observations per decision."""
-    use_effector: bool = False
-    """Also read the effector xy."""
-    use_setpoint: bool = False
-    """Also read the effector's set-point xy (effector_target_translation; with use_effector)."""
-    action_norm: Literal["zscore", "minmax"] = "zscore"
-    """Action normalisation."""
+
+    def __post_init__(self) -> None:
+        pass  # validated by _check, so a bad value is one line (tools/_cli.py), not tyro's box
 
 
 @dataclass(frozen=True)
@@ -192,6 +148,7 @@ def _flag_names(args: Args) -> Iterator[None]:
 def _check(args: Args, main_rank: bool) -> list[int]:
     """Refuse bad values before any data is read or file made; the periodic evaluation
     seeds (none on a DDP rank other than 0, which neither evaluates nor looks at --out)."""
+    args.network.validate()
     if args.tile_segments is not None and args.tile_segments < 1:
         raise ValueError(f"--tile-segments must be >= 1, got {args.tile_segments}")
     if args.token_frame != "image" and args.representation != "slot-tokens":
@@ -238,8 +195,7 @@ def main(args: Args) -> None:
     if not args.network.goal_object:
         inputs.pop("goal_slice", None)
         inputs.pop("goal_channel", None)
-    options = {k: v for k, v in vars(args.network).items() if k != "goal_object"}
-    config = PolicyConfig(**options, **inputs)
+    config = PolicyConfig.build(args.network, **inputs)
     check_network_size(config)
     with run_lock(args.out, "train_policy") if main_rank else contextlib.nullcontext():
         _train(args, ds, config, features, encoding, seeds)

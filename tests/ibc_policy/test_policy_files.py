@@ -1,12 +1,13 @@
 """Saved policy files that are crafted or do not fit: one clear line, nothing allocated."""
 
+import dataclasses
 import json
 import time
 
 import pytest
 from policy_cases import state_config
 
-from ibc_policy import PolicyConfig, PolicyFileError, load_policy, make_policy
+from ibc_policy import NetworkConfig, PolicyConfig, PolicyFileError, load_policy, make_policy
 
 
 @pytest.fixture
@@ -57,3 +58,19 @@ def test_an_architecture_mismatch_is_one_line_naming_the_file_and_the_first_keys
     assert "missing network.head.blocks.1.fc1.weight" in text
     assert "shape of network.head.embed_in.weight [32, 66] (needs [64, 66])" in text
     assert "more" in text and len(text) < 600
+
+
+def test_a_policy_config_is_built_from_network_settings_and_the_datas_inputs():
+    @dataclasses.dataclass(frozen=True)
+    class ToolOptions(NetworkConfig):  # a tool's own option beside the network's
+        goal_object: bool = True
+
+    network = ToolOptions(kind="mse", head_width=64, history=1, use_effector=True)
+    config = PolicyConfig.build(network, images=(), image_size=None, state_key="state",
+                                state_dim=4, num_targets=3)
+    assert (config.kind, config.head_width, config.history, config.num_targets) == (
+        "mse", 64, 1, 3)
+    assert not hasattr(config, "goal_object")
+    assert PolicyConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
+    with pytest.raises(ValueError, match="history must be at most 64, got 100"):
+        NetworkConfig(history=100)

@@ -196,5 +196,5 @@ def test_a_free_head_asks_the_same_whatever_the_target_and_learns():
         assert not torch.allclose(other[:, :, :2], weights[0][:, :, :2])  # the goal heads
     encoder(x, torch.zeros(4)).sum().backward()
     assert encoder.free_query.grad.abs().sum() > 0
-    with pytest.raises(ValueError, match="free_heads must be >= 0 and only with tokens"):
+    with pytest.raises(ValueError, match="free_heads must be 0 without tokens"):
         PolicyConfig(free_heads=1)

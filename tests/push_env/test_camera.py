@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from push_env.geometry import BOARD_X, BOARD_Y
 from push_env.env import BlockPushEnv
+from push_env.geometry import BOARD_X, BOARD_Y
 from push_env.scene import REFERENCE_FOCAL, Camera, focal_length
 from push_env.shapes import BLOCK_HEIGHT
 

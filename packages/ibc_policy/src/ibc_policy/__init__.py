@@ -8,7 +8,14 @@ arrays (:class:`PolicyData`), observations as the env gives them.
     >>> action, state = policy.predict(obs, state, episode_start)
 """
 
-from ibc_policy.config import ImageInput, PolicyConfig, SamplerConfig, TokenInput, TrainConfig
+from ibc_policy.config import (
+    ImageInput,
+    NetworkConfig,
+    PolicyConfig,
+    SamplerConfig,
+    TokenInput,
+    TrainConfig,
+)
 from ibc_policy.data import PolicyData
 from ibc_policy.evaluation import (
     ObservationActionPolicy,
@@ -37,9 +44,9 @@ from ibc_policy.training import (
 
 __version__ = "0.1.0"
 __all__ = [
-    "BasePolicy", "IBCPolicy", "ImageInput", "MSEPolicy", "ObservationActionPolicy",
-    "PolicyConfig", "PolicyData", "PolicyFileError", "RandomPolicy", "RunExistsError",
-    "SamplerConfig", "SettingsChangedError", "TokenInput", "TrainConfig", "__version__",
+    "BasePolicy", "IBCPolicy", "ImageInput", "MSEPolicy", "NetworkConfig",
+    "ObservationActionPolicy", "PolicyConfig", "PolicyData", "PolicyFileError", "RandomPolicy",
+    "RunExistsError", "SamplerConfig", "SettingsChangedError", "TokenInput", "TrainConfig",
     "across_seeds", "evaluate", "load_policy", "load_run_policy", "make_policy",
-    "make_vector_env", "run_weights", "summarise", "train", "wilson_interval",
+    "make_vector_env", "run_weights", "summarise", "train", "wilson_interval", "__version__",
 ]

@@ -89,8 +89,10 @@ class TokenInput:
 
 
 @dataclass(frozen=True)
-class PolicyConfig:
-    """What a policy reads and how big its networks are.
+class NetworkConfig:
+    """How big a policy's networks are and what it chooses to read beyond its inputs: the
+    settings a user picks (a training tool's ``--network.*``), where :class:`PolicyConfig`
+    adds what the data decides (keys, sizes, the action box).
 
     The energy model fuses late: the image encoder (IBC's ConvMaxpool) runs once per
     observation on the stacked history [B, T * C, H, W]; its embedding, the target's
@@ -100,19 +102,8 @@ class PolicyConfig:
 
     kind: PolicyKind = "ibc"
     """ibc (implicit: energy + sampler) or mse (explicit regression, the baseline)."""
-    images: tuple[ImageInput, ...] = (ImageInput("rgb", 3, "hwc"),)
-    """Image keys, stacked along channels in this order; empty for a state-only policy."""
-    tokens: TokenInput | None = None
-    """A set of object tokens read by the token encoder (ibc_policy.tokens): the target's
-    embedding queries them (goal_heads heads), beside a goal-free pooling of all of them."""
     token_width: int = 128
     """tokens: width of each token's embedding (a 2-layer MLP of its values)."""
-    image_size: tuple[int, int] | None = (64, 128)
-    """(H, W) every image key must have (None without images)."""
-    state_key: str | None = None
-    """A flat float observation key (state: the GT state vector) or None."""
-    state_dim: int = 0
-    """Length of the state_key vector."""
     use_effector: bool = False
     """Also read effector_translation (xy)."""
     use_setpoint: bool = False
@@ -120,14 +111,8 @@ class PolicyConfig:
     effector (needs use_effector). The oracle's action is the step from the set-point to the
     effector's next waypoint, so without it the policy must infer the controller's lag from
     the effector's history (the GT state vector holds it)."""
-    num_targets: int = 1
-    """Values of target (the goal block's index), one-hot encoded."""
     history: int = 2
     """Observations stacked per decision (the first is repeated at an episode start)."""
-    action_dim: int = 2
-    action_low: tuple[float, ...] = (-0.1, -0.1)
-    """The env's action box; samples and predictions stay inside it."""
-    action_high: tuple[float, ...] = (0.1, 0.1)
     image_encoder: ImageEncoderKind = "convmaxpool"
     """convmaxpool (IBC's and the paper's: conv + maxpool stages, a global average pool) or
     spatial (CoordConv stages, keypoints and a goal query: where things are, see
@@ -157,15 +142,6 @@ class PolicyConfig:
     still stands out of its map (as a GT mask channel does)."""
     state_width: int = 256
     """Width of the MLP that embeds the state vector (a state-only policy's encoder)."""
-    goal_slice: tuple[int, int] | None = None
-    """(offset, width): the state holds num_targets objects of width entries each from
-    offset on; the goal object's entries (selected by target) are fed again beside the
-    state, so the network need not learn to gate 8 objects by a one-hot. None: off."""
-    goal_channel: int | None = None
-    """The image stack (one frame's keys, in order) holds one channel per target from this
-    channel on (rgb+gtseg: the blocks' GT masks); the goal block's channel is stacked again
-    as a last channel of each frame, gathered by target, so the encoder need not learn to
-    pick one of 8 masks by a one-hot. None: off."""
     goal_film: bool = False
     """Condition every image-encoder stage (ConvMaxpool's or the spatial encoder's convs) on
     the target (FiLM: a per-channel scale and shift looked up by the goal block's index,
@@ -198,11 +174,17 @@ class PolicyConfig:
     action_norm: Literal["zscore", "minmax"] = "zscore"
     """How actions are normalised from dataset statistics."""
 
+
     def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Refuse settings no network can have (a ValueError naming the value)."""
         _check_choice("kind", self.kind, ("ibc", "mse"))
         _check_choice("action_norm", self.action_norm, ("zscore", "minmax"))
-        _check_positive(self, "num_targets", "history", "action_dim", "head_width",
-                        "state_width", "state_layers", "trunk_width")
+        _check_choice("image_encoder", self.image_encoder, ("convmaxpool", "spatial"))
+        _check_positive(self, "history", "head_width", "state_width", "state_layers",
+                        "trunk_width")
         if self.trunk_layers < 0:
             raise ValueError(f"trunk_layers must be >= 0, got {self.trunk_layers}")
         if not self.aux_mse_weight >= 0 or (self.aux_mse_weight and self.kind != "ibc"):
@@ -214,29 +196,11 @@ class PolicyConfig:
             if getattr(self, name) > MAX_DEPTH:
                 raise ValueError(f"{name} must be at most {MAX_DEPTH}, got "
                                  f"{getattr(self, name)}")
-        if self.image_size is not None and max(self.image_size, default=0) > MAX_IMAGE_SIDE:
-            raise ValueError(f"image_size sides must be at most {MAX_IMAGE_SIDE} pixels, got "
-                             f"{self.image_size}")
-        if not self.images and self.state_key is None and self.tokens is None:
-            raise ValueError("a policy needs images, tokens or a state_key to read")
         if self.use_setpoint and not self.use_effector:
             raise ValueError("use_setpoint reads the set-point beside the effector: set "
                              "use_effector too")
-        if self.free_heads < 0 or (self.free_heads and self.tokens is None):
-            raise ValueError(f"free_heads must be >= 0 and only with tokens, got "
-                             f"{self.free_heads}")
-        if self.tokens is not None and not (self.goal_heads > 0 and self.token_width > 0):
-            raise ValueError(f"tokens need goal_heads > 0 and token_width > 0, got "
-                             f"{self.goal_heads} / {self.token_width}")
-        if self.tokens is not None and self.tokens.egocentric and not self.use_effector:
-            raise ValueError("egocentric tokens need use_effector (their positions are "
-                             "relative to the effector's)")
-        _check_choice("image_encoder", self.image_encoder, ("convmaxpool", "spatial"))
-        if self.images and (self.image_size is None or len(self.image_size) != 2
-                            or min(self.image_size) < self.image_reduction):
-            raise ValueError(f"image_size must be (H, W) of at least "
-                             f"{self.image_reduction} pixels each (the encoder's strides), "
-                             f"got {self.image_size}")
+        if self.free_heads < 0:
+            raise ValueError(f"free_heads must be >= 0, got {self.free_heads}")
         if len(self.spatial_channels) != len(self.spatial_strides) or not self.spatial_channels \
                 or min(self.spatial_channels + self.spatial_strides) < 1:
             raise ValueError(f"spatial_channels and spatial_strides need one positive entry "
@@ -252,6 +216,69 @@ class PolicyConfig:
         if self.image_encoder == "spatial" and self.keypoints:
             raise ValueError("keypoints acts on ConvMaxpool; the spatial encoder has its own "
                              "(spatial_keypoints, goal_heads)")
+
+    @property
+    def image_reduction(self) -> int:
+        """How many times smaller the image encoder's last map is than its input."""
+        if self.image_encoder == "spatial":
+            return math.prod(self.spatial_strides)
+        return 2 ** len(self.encoder_channels)
+
+
+@dataclass(frozen=True)
+class PolicyConfig(NetworkConfig):
+    """What a policy reads and how big its networks are: its :class:`NetworkConfig` and the
+    inputs the data decides (:meth:`build` joins the two)."""
+
+    images: tuple[ImageInput, ...] = (ImageInput("rgb", 3, "hwc"),)
+    """Image keys, stacked along channels in this order; empty for a state-only policy."""
+    tokens: TokenInput | None = None
+    """A set of object tokens read by the token encoder (ibc_policy.tokens): the target's
+    embedding queries them (goal_heads heads), beside a goal-free pooling of all of them."""
+    image_size: tuple[int, int] | None = (64, 128)
+    """(H, W) every image key must have (None without images)."""
+    state_key: str | None = None
+    """A flat float observation key (state: the GT state vector) or None."""
+    state_dim: int = 0
+    """Length of the state_key vector."""
+    num_targets: int = 1
+    """Values of target (the goal block's index), one-hot encoded."""
+    action_dim: int = 2
+    action_low: tuple[float, ...] = (-0.1, -0.1)
+    """The env's action box; samples and predictions stay inside it."""
+    action_high: tuple[float, ...] = (0.1, 0.1)
+    goal_slice: tuple[int, int] | None = None
+    """(offset, width): the state holds num_targets objects of width entries each from
+    offset on; the goal object's entries (selected by target) are fed again beside the
+    state, so the network need not learn to gate 8 objects by a one-hot. None: off."""
+    goal_channel: int | None = None
+    """The image stack (one frame's keys, in order) holds one channel per target from this
+    channel on (rgb+gtseg: the blocks' GT masks); the goal block's channel is stacked again
+    as a last channel of each frame, gathered by target, so the encoder need not learn to
+    pick one of 8 masks by a one-hot. None: off."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _check_positive(self, "num_targets", "action_dim")
+        if self.image_size is not None and max(self.image_size, default=0) > MAX_IMAGE_SIDE:
+            raise ValueError(f"image_size sides must be at most {MAX_IMAGE_SIDE} pixels, got "
+                             f"{self.image_size}")
+        if not self.images and self.state_key is None and self.tokens is None:
+            raise ValueError("a policy needs images, tokens or a state_key to read")
+        if self.free_heads and self.tokens is None:
+            raise ValueError(f"free_heads must be 0 without tokens to attend over, got "
+                             f"{self.free_heads}")
+        if self.tokens is not None and not (self.goal_heads > 0 and self.token_width > 0):
+            raise ValueError(f"tokens need goal_heads > 0 and token_width > 0, got "
+                             f"{self.goal_heads} / {self.token_width}")
+        if self.tokens is not None and self.tokens.egocentric and not self.use_effector:
+            raise ValueError("egocentric tokens need use_effector (their positions are "
+                             "relative to the effector's)")
+        if self.images and (self.image_size is None or len(self.image_size) != 2
+                            or min(self.image_size) < self.image_reduction):
+            raise ValueError(f"image_size must be (H, W) of at least "
+                             f"{self.image_reduction} pixels each (the encoder's strides), "
+                             f"got {self.image_size}")
         if self.state_key is not None and self.state_dim <= 0:
             raise ValueError(f"state_dim must be > 0 with state_key={self.state_key!r}")
         if (self.goal_film or self.keypoints) and not self.images:
@@ -275,13 +302,6 @@ class PolicyConfig:
         if any(lo >= hi for lo, hi in zip(self.action_low, self.action_high, strict=True)):
             raise ValueError(f"action_low must be below action_high, got {self.action_low} / "
                              f"{self.action_high}")
-
-    @property
-    def image_reduction(self) -> int:
-        """How many times smaller the image encoder's last map is than its input."""
-        if self.image_encoder == "spatial":
-            return math.prod(self.spatial_strides)
-        return 2 ** len(self.encoder_channels)
 
     @property
     def input_channels(self) -> int:
@@ -311,6 +331,13 @@ class PolicyConfig:
     def effector_width(self) -> int:
         """Values of the effector input per observation (xy, and the set-point's xy)."""
         return (2 + 2 * self.use_setpoint) * self.use_effector
+
+    @classmethod
+    def build(cls, network: NetworkConfig, **inputs: Any) -> PolicyConfig:
+        """A policy config of ``network``'s settings and the data's ``inputs`` (the other
+        fields); a subclass's extra fields (a tool's own options) are not carried over."""
+        own = {f.name: getattr(network, f.name) for f in fields(NetworkConfig)}
+        return cls(**own, **inputs)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
