@@ -39,6 +39,7 @@ from push_env.data import DemoDataset, open_demos
 from slot_repr.autoencoder import AutoencoderConfig
 from slot_repr.checkpoint import plan_run
 from slot_repr.encoding import resize_frames
+from slot_repr.frame_file import FrameFile, write_frame_file
 from slot_repr.moco import MoCoConfig
 from slot_repr.registry import config_name
 from slot_repr.slot_autoencoder import SlotAttentionConfig
@@ -47,6 +48,9 @@ from slot_repr.training import RUN_FILES, TrainConfig, train
 ModelConfig = (Annotated[SlotAttentionConfig, tyro.conf.subcommand("slot")]
                | Annotated[AutoencoderConfig, tyro.conf.subcommand("ae")]
                | Annotated[MoCoConfig, tyro.conf.subcommand("moco")])
+
+
+FRAME_CACHE = "frame_cache"
 
 
 @dataclass
@@ -61,6 +65,9 @@ class Args:
     """Use only the first this many episodes (before the held-out split)."""
     heldout: float = 0.1
     """Fraction of the episodes (the last ones) held out for evaluation."""
+    frame_cache: Path | None = None
+    """Folder of the frames as training reads them (resized, uncompressed: written once per
+    episode set and size, then read a batch at a time; default DATA/frame_cache)."""
     resume: bool = False
     """Continue the run in --out from its newest intact checkpoint."""
     overwrite: bool = False
@@ -79,11 +86,11 @@ def main(args: Args):
     model_config = args.model
     name = config_name(model_config)
     size = model_config.image_size
-    train_frames = resize_frames(train_ds.frames(), size)
-    eval_frames = resize_frames(eval_ds.frames(), size)
-    segmentation = None
-    if eval_ds.has_segmentation:
-        segmentation = resize_frames(eval_ds.segmentations(), size, nearest=True)
+    cache = args.frame_cache or args.data / FRAME_CACHE
+    train_frames = frame_file(train_ds, size, cache)
+    eval_frames = frame_file(eval_ds, size, cache)
+    segmentation = frame_file(eval_ds, size, cache, ids=True) if eval_ds.has_segmentation \
+        else None
     layout = ds.segmentation_ids
     object_ids = np.array([layout[b] for b in ds.block_names])  # frames with >= 2 blocks count
     print(f"{name}: {len(train_frames)} training frames ({train_ds.num_episodes} "
@@ -98,6 +105,22 @@ def main(args: Args):
         return train(model_config, args.train, args.out, train_frames, eval_frames,
                      segmentation, object_ids, resume=args.resume, overwrite=args.overwrite,
                      progress=progress, data=data)
+
+
+def frame_file(ds: DemoDataset, size: tuple[int, int], cache: Path, ids: bool = False
+               ) -> FrameFile:
+    """``ds``'s frames (or GT segmentation ids) at ``size``, streamed episode by episode into
+    a frame file under ``cache`` the first time (named by the episodes and size, so every run
+    on them shares it), then read a batch at a time: memory stays flat in the dataset's size."""
+    kind = "ids" if ids else "rgb"
+    h, w = size
+    source = hashlib.sha256(f"{ds.env_id} {list(ds.image_size)} {_digest(ds)}".encode())
+    path = cache / f"{kind}-{source.hexdigest()[:16]}-{h}x{w}.npy"
+    if not path.exists():
+        print(f"writing {path} ({ds.num_frames} frames)", flush=True)
+    parts = (resize_frames(e.segmentation if ids else e.rgb, size, nearest=ids)
+             for e in ds.episodes())
+    return write_frame_file(path, parts, ds.num_frames, (h, w) if ids else (h, w, 3))
 
 
 def _digest(ds: DemoDataset) -> str:

@@ -27,12 +27,17 @@ def test_rerun_refuses_resume_continues_overwrite_starts_over(load_tool, tmp_pat
 
     run(2)
     assert (out / "masks_00000002.png").exists()
+    # the frames as training reads them: written once (train and held-out), then reused
+    cached = sorted(p.name.split("-")[0] for p in (data / "frame_cache").glob("*.npy"))
+    assert cached == ["rgb", "rgb"]
+    written = {p: p.stat().st_mtime_ns for p in (data / "frame_cache").iterdir()}
     with monkeypatch.context() as m:
         m.setattr(tool, "open_demos", lambda *a: pytest.fail("loaded the data to refuse"))
         with pytest.raises(RunExistsError, match="--resume"):
             run(3)
     run(3, resume=True)
     assert load_model(out)[1]["step"] == 3
+    assert {p: p.stat().st_mtime_ns for p in (data / "frame_cache").iterdir()} == written
     run(1, overwrite=True)
     steps = [json.loads(line)["step"] for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert steps == [1] and sorted(p.name for p in out.glob("masks_*")) == ["masks_00000001.png"]

@@ -19,6 +19,9 @@ OFFICIAL_CHANNELS = 64
 IBC_STEP_S_PER_PIXEL_SAMPLE = 0.28 / (64 * 128 * 32)
 ROLLOUT_STEPS_PER_S = 23.0
 STEPS_PER_EPISODE = 100  # a rough mean of a policy's episode (200 when it fails)
+FRAMES_PER_DEMO = {1: 30, 4: 35, 8: 48}  # the oracle's episodes, measured on data/
+DATASET_BYTES_PER_PIXEL = 0.3  # JPEG frames and GT ids on disk, measured on data/
+FEATURE_BYTES = 2  # float16 feature caches
 
 
 def _pixels(size) -> int:
@@ -88,9 +91,39 @@ def estimate(config: Config) -> list[tuple[str, str, float]]:
     ]
 
 
+def disk(config: Config) -> list[tuple[str, str, float]]:
+    """(what, how, GB) rows of the disk a preset fills: the datasets, the frame files that
+    representation training reads (uncompressed, at each model's size) and the policies'
+    frozen-feature caches."""
+    c, r, p = config.collect, config.repr, config.policy
+    loc_frames = sum(c.localization_episodes * FRAMES_PER_DEMO[n] for n in BLOCK_COUNTS)
+    policy_frames = c.policy_episodes * FRAMES_PER_DEMO[8]
+    datasets = DATASET_BYTES_PER_PIXEL * (loc_frames * _pixels(c.localization_image_size)
+                                          + policy_frames * _pixels(c.policy_image_size))
+    frame_files = 3 * (loc_frames * _pixels(r.localization_model.image_size)
+                       + policy_frames * _pixels(r.policy_model.image_size))
+    size = p.training.feature_size
+    if size == "frame":
+        size = c.policy_image_size
+    elif size == "native":
+        size = r.policy_model.decoder_grid  # a lower bound: the encoder's map is larger
+    frozen = [x for x in p.representations if x not in ("rgb", "rgb+gtseg")]
+    features = len(frozen) * policy_frames * _pixels(size) * r.policy_model.channels * \
+        FEATURE_BYTES
+    return [
+        ("datasets", f"{loc_frames + policy_frames:,} frames as JPEG", datasets / 1e9),
+        ("frame files", "the frames representation training reads, raw", frame_files / 1e9),
+        ("features", f"{len(frozen)} float16 caches of {size[0]}x{size[1]} maps", features / 1e9),
+    ]
+
+
 def describe(config: Config) -> str:
     rows = estimate(config)
     lines = [f"Rough cost of the {config.preset} preset on this CPU (no CUDA found):"]
-    lines += [f"  {stage:9s} {hours:12,.1f} h  {what}" for stage, what, hours in rows]
-    lines.append(f"  {'total':9s} {sum(h for *_, h in rows):12,.1f} h")
+    lines += [f"  {stage:11s} {hours:12,.1f} h  {what}" for stage, what, hours in rows]
+    lines.append(f"  {'total':11s} {sum(h for *_, h in rows):12,.1f} h")
+    space = disk(config)
+    lines.append("and the disk it fills:")
+    lines += [f"  {what:11s} {gb:12,.1f} GB {how}" for what, how, gb in space]
+    lines.append(f"  {'total':11s} {sum(gb for *_, gb in space):12,.1f} GB")
     return "\n".join(lines)

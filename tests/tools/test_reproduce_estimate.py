@@ -1,0 +1,24 @@
+"""The preset cost estimate: its disk rows grow with the data a preset collects, and the
+paper preset says it needs terabytes before it starts."""
+
+from dataclasses import replace
+
+from _reproduce.estimate import describe, disk
+from _reproduce.presets import PRESETS
+
+
+def _gb(config) -> dict[str, float]:
+    return {what: gb for what, _, gb in disk(config)}
+
+
+def test_disk_grows_with_the_episodes_and_the_paper_preset_needs_terabytes():
+    cpu = PRESETS["cpu"]()
+    more = replace(cpu, collect=replace(cpu.collect, localization_episodes=
+                                        2 * cpu.collect.localization_episodes))
+    small, big = _gb(cpu), _gb(more)
+    assert big["datasets"] > small["datasets"] and big["frame files"] > small["frame files"]
+    assert big["features"] == small["features"]  # the policy dataset did not change
+    assert 1 < sum(small.values()) < 50  # GB: what this machine kind holds
+    assert sum(_gb(PRESETS["paper"]()).values()) > 1000
+    text = describe(PRESETS["paper"]())
+    assert "and the disk it fills:" in text and "frame files" in text
