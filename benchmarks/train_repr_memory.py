@@ -4,11 +4,11 @@
         [--episodes 200 2000] [--steps 20]
 
 For each episode count, in fresh processes measured side by side in this run: the peak RSS of
-`tools/train_repr.py slot` (a small Slot Attention model, ``--steps`` steps, its frames
+`tools/train_repr.py slot` (a small Slot Attention model, --steps steps, its frames
 streamed once into a frame file and read a batch at a time), and of loading the same frames
 into memory (`DemoDataset.frames()`, what training held before); then the ratio of the
 largest count's peak to the smallest's for each. The frame files go to a temporary folder
-(their size on disk is printed) unless ``--frame-cache`` names one.
+(their size on disk is printed) unless --frame-cache names one.
 """
 
 from __future__ import annotations

@@ -38,19 +38,15 @@ from _run_lock import run_lock
 from push_env.data import DemoDataset, open_demos
 from slot_repr.autoencoder import AutoencoderConfig
 from slot_repr.checkpoint import plan_run
-from slot_repr.encoding import resize_frames
-from slot_repr.frame_file import FrameFile, write_frame_file
 from slot_repr.moco import MoCoConfig
 from slot_repr.registry import config_name
 from slot_repr.slot_autoencoder import SlotAttentionConfig
 from slot_repr.training import RUN_FILES, TrainConfig, train
+from slots4robots.frames import dataset_frames
 
 ModelConfig = (Annotated[SlotAttentionConfig, tyro.conf.subcommand("slot")]
                | Annotated[AutoencoderConfig, tyro.conf.subcommand("ae")]
                | Annotated[MoCoConfig, tyro.conf.subcommand("moco")])
-
-
-FRAME_CACHE = "frame_cache"
 
 
 @dataclass
@@ -86,11 +82,11 @@ def main(args: Args):
     model_config = args.model
     name = config_name(model_config)
     size = model_config.image_size
-    cache = args.frame_cache or args.data / FRAME_CACHE
-    train_frames = frame_file(train_ds, size, cache)
-    eval_frames = frame_file(eval_ds, size, cache)
-    segmentation = frame_file(eval_ds, size, cache, ids=True) if eval_ds.has_segmentation \
-        else None
+    cache = args.frame_cache
+    train_frames = dataset_frames(train_ds, cache, size)
+    eval_frames = dataset_frames(eval_ds, cache, size)
+    segmentation = dataset_frames(eval_ds, cache, size, ids=True) \
+        if eval_ds.has_segmentation else None
     layout = ds.segmentation_ids
     object_ids = np.array([layout[b] for b in ds.block_names])  # frames with >= 2 blocks count
     print(f"{name}: {len(train_frames)} training frames ({train_ds.num_episodes} "
@@ -105,22 +101,6 @@ def main(args: Args):
         return train(model_config, args.train, args.out, train_frames, eval_frames,
                      segmentation, object_ids, resume=args.resume, overwrite=args.overwrite,
                      progress=progress, data=data)
-
-
-def frame_file(ds: DemoDataset, size: tuple[int, int], cache: Path, ids: bool = False
-               ) -> FrameFile:
-    """``ds``'s frames (or GT segmentation ids) at ``size``, streamed episode by episode into
-    a frame file under ``cache`` the first time (named by the episodes and size, so every run
-    on them shares it), then read a batch at a time: memory stays flat in the dataset's size."""
-    kind = "ids" if ids else "rgb"
-    h, w = size
-    source = hashlib.sha256(f"{ds.env_id} {list(ds.image_size)} {_digest(ds)}".encode())
-    path = cache / f"{kind}-{source.hexdigest()[:16]}-{h}x{w}.npy"
-    if not path.exists():
-        print(f"writing {path} ({ds.num_frames} frames)", flush=True)
-    parts = (resize_frames(e.segmentation if ids else e.rgb, size, nearest=ids)
-             for e in ds.episodes())
-    return write_frame_file(path, parts, ds.num_frames, (h, w) if ids else (h, w, 3))
 
 
 def _digest(ds: DemoDataset) -> str:

@@ -35,7 +35,14 @@ def test_rows_read_back_as_the_array_holds_them(tmp_path):
     np.testing.assert_array_equal(np.load(tmp_path / "f.npy"), whole)  # a plain .npy
     with pytest.raises(IndexError, match="out of range"):
         frames[np.array([len(whole)])]
-    with pytest.raises(TypeError, match="1-D int array"):
+    grid = np.array([[0, 1], [5, 2]])
+    np.testing.assert_array_equal(frames[grid], whole[grid])  # histories: [B, T] rows
+    head = FrameFile(tmp_path / "f.npy", rows=4)
+    assert head.shape == (4, 4, 6, 3)
+    np.testing.assert_array_equal(head[np.arange(4)], whole[:4])
+    with pytest.raises(IndexError, match="out of range for 4 rows"):
+        head[np.array([4])]
+    with pytest.raises(TypeError, match="an int array"):
         frames[np.ones(len(whole), bool)]
 
 

@@ -80,7 +80,7 @@ def resize_frames(frames: np.ndarray, size: tuple[int, int], nearest: bool = Fal
     size = tuple(size)
     if frames.shape[1:3] == size:
         return frames
-    x = torch.from_numpy(np.ascontiguousarray(frames))
+    x = torch.from_numpy(np.require(frames, requirements=["C", "W"]))  # a read-only view is copied
     x = x.unsqueeze(1).float() if nearest else x.permute(0, 3, 1, 2).float()
     y = F.interpolate(x, size=size, mode="nearest" if nearest else "area")
     y = y[:, 0] if nearest else y.permute(0, 2, 3, 1)

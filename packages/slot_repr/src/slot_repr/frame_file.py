@@ -22,9 +22,10 @@ import numpy as np
 
 class FrameFile:
     """Rows of a C-ordered ``.npy`` file, read on demand (``frames[i]``, ``frames[a:b]``,
-    ``frames[index_array]``)."""
+    ``frames[index_array]`` of any shape: ``[*index.shape, *row]``); ``rows``: only the first
+    this many (a prefix's view, read from the same file)."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, rows: int | None = None):
         self.path = Path(path)
         try:
             with open(self.path, "rb") as f:
@@ -45,6 +46,10 @@ class FrameFile:
         if self.path.stat().st_size != expected:
             raise ValueError(f"{self.path} holds {self.path.stat().st_size} bytes where its "
                              f"header says {expected}; remove it and rerun")
+        if rows is not None:
+            if not 0 <= rows <= self.shape[0]:
+                raise ValueError(f"rows must be in 0..{self.shape[0]} ({self.path}), got {rows}")
+            self.shape = (rows, *self.shape[1:])
 
     @property
     def ndim(self) -> int:
@@ -62,9 +67,11 @@ class FrameFile:
                 return self._read_run(start, max(stop - start, 0))
             index = np.arange(start, stop, step)
         index = np.asarray(index)
-        if index.dtype == bool or index.ndim != 1 or not np.issubdtype(index.dtype, np.integer):
-            raise TypeError(f"a FrameFile is indexed by an int, a slice or a 1-D int array, "
-                            f"got {index.dtype} {index.shape}")
+        if index.dtype == bool or not np.issubdtype(index.dtype, np.integer):
+            raise TypeError(f"a FrameFile is indexed by an int, a slice or an int array, got "
+                            f"{index.dtype} {index.shape}")
+        if index.ndim != 1:
+            return self[index.reshape(-1)].reshape(*index.shape, *self.shape[1:])
         index = np.where(index < 0, index + len(self), index)
         if index.size and (index.min() < 0 or index.max() >= len(self)):
             raise IndexError(f"index out of range for {len(self)} rows: "

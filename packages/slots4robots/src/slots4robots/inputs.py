@@ -54,6 +54,7 @@ from slot_repr.feature_cache import CachedFeatures, cached_features, encoder_dig
 from slot_repr.wrappers import OUTPUTS, FeatureSize, FrozenFeatures
 from slot_repr.wrappers.vector import FeatureWrapper
 from slots4robots.envs import ENV_FILE, STATE_ONLY_IMAGE_SIZE, beside_policy, env_factory
+from slots4robots.frames import dataset_frames
 
 Representation = Literal["state", "rgb", "rgb+gtseg", "slot", "rgb+slot", "ae", "rgb+ae",
                          "moco", "slot-tokens"]
@@ -184,12 +185,16 @@ def policy_data(ds: DemoDataset, config: PolicyConfig, features: FrozenFeatures 
                 encoding: dict | None = None, cache: Path | None = None, progress=None,
                 workers: int = 1) -> tuple[PolicyData, str | None]:
     """The steps of ``ds`` as the policy reads them (the keys of ``config``), and the feature
-    cache key. Features are cached for the whole dataset (in ``cache``, default
+    cache key. Frames and GT ids stay on disk (``slots4robots.frames``), read a batch at a
+    time. Features are cached for the whole dataset (in ``cache``, default
     ``<dataset>/feature_cache``) when ``ds`` is a prefix of it, so every prefix shares them."""
     own = features.key if features is not None else None
     keys = [k for k in config.keys if k not in ("target", own)] + ["target"]
-    arrays = demo_observations(ds, keys)
-    observations, key = {k: arrays[k] for k in keys}, None
+    frames = [k for k in keys if k in ("rgb", SEGMENTATION_KEY)]  # read a batch at a time
+    arrays = demo_observations(ds, [k for k in keys if k not in frames])
+    observations, key = {k: arrays[k] for k in keys if k not in frames}, None
+    for k in frames:
+        observations[k] = dataset_frames(ds, ids=k == SEGMENTATION_KEY, steps=True)
     if features is not None:
         entry = dataset_features(ds, features, encoding, cache, progress, workers)
         observations[own], key = entry.features[:len(arrays["action"])], entry.key
