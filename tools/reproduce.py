@@ -1,21 +1,23 @@
 """The main job: the paper's pipeline end to end at a preset scale, ending in a report.
 
     uv run tools/reproduce.py                          # smoke: toy scale, minutes on a CPU
-    uv run tools/reproduce.py --preset test            # seconds a stage (the tests use it)
-    uv run tools/reproduce.py --preset cpu --out runs/reproduce-cpu     # hours; resumable
-    uv run tools/reproduce.py --preset paper --yes     # the paper's settings (GPUs)
-    uv run tools/reproduce.py --preset smoke --policy.demos 10 20 --stages policy
+    uv run tools/reproduce.py test                     # seconds a stage (the tests use it)
+    uv run tools/reproduce.py cpu --out runs/reproduce-cpu     # hours; resumable
+    uv run tools/reproduce.py paper --yes              # the paper's settings (GPUs)
+    uv run tools/reproduce.py smoke --policy.demos 10 20 --stages policy
+    uv run tools/reproduce.py cpu --help               # every setting of a preset
 
 Stages: (1) collect oracle demonstrations of BlockPush1/4/8; (2) train Slot Attention,
 autoencoder and MoCo encoders; (3) localization, PCK@0.1 (paper Tables I-III) and PCK against
 the number of blocks; (4) IBC for each representation x demonstrations x training seed,
 evaluated on held-out configurations (Table IV); (5) action prediction from one frame and
-the target (Table V); (6) IBC success against the number of slots. The preset (printed at
-start, saved as OUT/preset.json) holds one config a stage; any field can be set from the
-command line. Every tool run is an item cached in OUT/items by a hash of its settings and of
-its inputs; a stage is skipped when its record in OUT/stages matches, so a killed job resumes
-with the same command and a changed setting recomputes the stages it affects. The report:
-OUT/report.md, a self-contained OUT/report.html and every number in OUT/results.json.
+the target (Table V); (6) IBC success against the number of slots. The preset, a subcommand
+(smoke when none is named; printed at start, saved as OUT/preset.json), holds one config a
+stage; any field can be set after it on the command line. Every tool run is an item cached
+in OUT/items by a hash of its settings and of its inputs; a stage is skipped when its record
+in OUT/stages matches, so a killed job resumes with the same command and a changed setting
+recomputes the stages it affects. The report: OUT/report.md, a self-contained
+OUT/report.html and every number in OUT/results.json.
 """
 
 from __future__ import annotations
@@ -31,24 +33,17 @@ from _reproduce.estimate import describe
 from _reproduce.presets import Config, as_dict
 
 
-def preset_name(argv: Sequence[str]) -> str:
-    """The --preset value on the command line (smoke when absent)."""
-    for i, arg in enumerate(argv):
-        if arg == "--preset":
-            if i + 1 >= len(argv):
-                raise ValueError("--preset needs a value: one of "
-                                 f"{list(presets.PRESETS)}")
-            return argv[i + 1]
-        if arg.startswith("--preset="):
-            return arg.split("=", 1)[1]
-    return "smoke"
-
-
 def parse(argv: Sequence[str]) -> Config:
-    """The preset named on the command line, with the command line's overrides."""
-    base = presets.preset(preset_name(argv))
+    """The preset the command line names (its subcommand; smoke when none), with the command
+    line's overrides."""
+    defaults = {name: make() for name, make in presets.PRESETS.items()}
+    descriptions = {name: " ".join((make.__doc__ or "").split()).split(": ")[0].split(". ")[0]
+                    for name, make in presets.PRESETS.items()}  # its first clause
+    choice = tyro.extras.subcommand_type_from_defaults(defaults, descriptions,
+                                                       prefix_names=False)
     description = f"{__doc__.rstrip()}\n\nAdd --debug to see tracebacks."
-    return tyro.cli(Config, default=base, args=list(argv), description=description)
+    return tyro.cli(choice, default=defaults["smoke"], args=list(argv),
+                    description=description)
 
 
 def main(config: Config, echo=print) -> dict:

@@ -229,10 +229,9 @@ def test_prune_deletes_only_the_runs_of_earlier_settings(tool, run):
 
 
 def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
-    done = run_tool_here("reproduce", "--preset", "huge", "--out", str(tmp_path / "x"))
-    assert done.returncode == 2
-    assert done.stderr == (  # one line, no traceback
-        "error: --preset must be one of ['smoke', 'cpu', 'paper', 'test'], got 'huge'\n")
+    done = run_tool_here("reproduce", "huge", "--out", str(tmp_path / "x"))
+    assert done.returncode == 2 and "Traceback" not in done.stderr  # tyro's usage error
+    assert "huge" in done.stderr and "smoke" in done.stderr  # the preset and the choices
     assert not (tmp_path / "x").exists()
     tool = load_tool("reproduce")
     from _reproduce.presets import test
@@ -252,9 +251,10 @@ def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
             tool.main(config, echo=lambda _: None)
     assert not (tmp_path / "y").exists()
     with pytest.raises(SystemExit):  # tyro's own usage error for an unknown flag
-        tool.parse(["--preset", "test", "--no-such-flag"])
-    parsed = tool.parse(["--preset", "test", "--policy.demos", "2", "3"])
+        tool.parse(["test", "--no-such-flag"])
+    parsed = tool.parse(["test", "--policy.demos", "2", "3"])
     assert parsed.policy.demos == (2, 3) and parsed.repr == test().repr
+    assert parsed.preset == "test" and tool.parse([]).preset == "smoke"  # the default
 
 
 def test_the_paper_preset_asks_before_it_runs_on_a_cpu(load_tool, tmp_path):
@@ -264,7 +264,7 @@ def test_the_paper_preset_asks_before_it_runs_on_a_cpu(load_tool, tmp_path):
         pytest.skip("CUDA is present: the paper preset starts without asking")
     tool = load_tool("reproduce")
     lines = []
-    config = dataclasses.replace(tool.parse(["--preset", "paper"]), out=tmp_path / "p")
+    config = dataclasses.replace(tool.parse(["paper"]), out=tmp_path / "p")
     assert config.policy.demos == (1000, 2000, 3000, 10_000) and config.repr.policy_slots == 16
     with pytest.raises(ValueError, match="--yes"):
         tool.main(config, echo=lines.append)

@@ -15,7 +15,7 @@ def test_a_failed_stage_writes_the_report_and_exits_1_naming_it(load_tool, tmp_p
 
     monkeypatch.setitem(stages.STAGE_FUNCTIONS, "collect", broken)
     out = tmp_path / "run"
-    monkeypatch.setattr(sys, "argv", ["reproduce.py", "--preset", "test", "--out", str(out),
+    monkeypatch.setattr(sys, "argv", ["reproduce.py", "test", "--out", str(out),
                                       "--stages", "collect"])
     with pytest.raises(SystemExit) as exit_:
         tool.run_tool(tool.command, tool.Config, parse=tool.parse)

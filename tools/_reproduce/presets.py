@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
+import tyro
 from train_policy import NetworkOptions
 
 from ibc_policy import SamplerConfig
@@ -278,8 +279,9 @@ class AblationStage:
 class Config:
     """The whole job."""
 
-    preset: PresetName = "smoke"
-    """Scale: smoke (CPU, minutes), cpu (CPU, hours), paper (GPUs), test (seconds)."""
+    preset: tyro.conf.Suppress[PresetName] = "smoke"
+    """Scale: smoke (CPU, minutes), cpu (CPU, hours), paper (GPUs), test (seconds); on the
+    command line, the subcommand."""
     out: Path | None = None
     """Run folder (default runs/reproduce-PRESET); a rerun into it resumes."""
     stages: tuple[StageName, ...] = STAGES
@@ -522,7 +524,7 @@ PRESETS = {"smoke": smoke, "cpu": cpu, "paper": paper, "test": test}
 def preset(name: str) -> Config:
     """The named preset; ValueError naming the choices for another name."""
     if name not in PRESETS:
-        raise ValueError(f"--preset must be one of {list(PRESETS)}, got {name!r}")
+        raise ValueError(f"the preset must be one of {list(PRESETS)}, got {name!r}")
     return PRESETS[name]()
 
 
