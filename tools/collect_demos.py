@@ -15,45 +15,9 @@ A second collection into an --out in use is refused.
 
 from __future__ import annotations
 
-import time
-
-from _cli import run_tool
-from _run_lock import run_lock
-from tqdm import tqdm
-
-from push_env.collect import CollectConfig, CollectProgress, collect
-
-
-def main(config: CollectConfig) -> CollectProgress:
-    start = time.perf_counter()
-    bars: list[tqdm] = []  # made at the first report: a refused command draws no bar
-    first: list[int] = []
-
-    def progress(p: CollectProgress) -> None:
-        if not bars:
-            bars.append(tqdm(total=config.num_episodes, desc=f"{config.env} -> {config.out}",
-                             unit="ep"))
-            first.append(p.episodes)  # episodes found on disk when resuming
-        bar = bars[0]
-        bar.n = p.episodes
-        bar.set_postfix(attempts=p.attempts, success=f"{p.success_rate:.1%}", refresh=False)
-        bar.refresh()
-
-    config.validate()  # before the lock makes --out, so a bad setting leaves no folder
-    try:
-        with run_lock(config.out, "collect_demos"):  # two collections would mix their files
-            status = collect(config, progress)
-    finally:
-        for bar in bars:
-            bar.close()
-    elapsed = time.perf_counter() - start
-    new = status.episodes - first[0]
-    repaired = f"; {status.repaired} damaged or missing collected again" if status.repaired else ""
-    print(f"{config.out}: {status.episodes} episodes ({new} new in {elapsed:.1f} s, "
-          f"{new / elapsed:.2f} episodes/s{repaired}); {status.failures} failed of "
-          f"{status.attempts} attempts (oracle success {status.success_rate:.1%})")
-    return status
-
+from push_env.collect import CollectConfig
+from slots4robots.cli import run_tool
+from slots4robots.jobs.collect_demos import main
 
 if __name__ == "__main__":
     run_tool(main, CollectConfig, description=__doc__)

@@ -16,7 +16,6 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from _cli import run_tool
 from tqdm import tqdm
 
 from push_env import OracleConfig, PushOracle
@@ -24,6 +23,7 @@ from push_env.collect import episode_seed
 from push_env.registration import EnvId
 from push_env.rollout import run_episode
 from push_env.viz import save_video
+from slots4robots.cli import run_tool
 
 
 @dataclass

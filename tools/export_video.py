@@ -10,10 +10,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from _cli import run_tool
 
 from push_env.data import open_demos
 from push_env.viz import overlay_segmentation, save_video
+from slots4robots.cli import run_tool
 
 
 @dataclass

@@ -13,7 +13,8 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only, no display
 import matplotlib.pyplot as plt  # noqa: E402
-from _cli import run_tool  # noqa: E402
+
+from slots4robots.cli import run_tool  # noqa: E402
 
 
 @dataclass

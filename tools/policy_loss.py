@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from _cli import run_tool
 
 from ibc_policy import SamplerConfig, TrainConfig
 from ibc_policy.training import loss_fn
 from push_env.data import open_demos
+from slots4robots.cli import run_tool
 
 
 @dataclass

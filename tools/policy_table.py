@@ -17,11 +17,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import tyro
-from _cli import run_tool
 
 from ibc_policy import across_seeds
 from ibc_policy.files import read_json_object
 from push_env.io import write_json_atomic
+from slots4robots.cli import run_tool
 
 
 @dataclass

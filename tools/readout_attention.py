@@ -19,10 +19,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn.functional as F
-from _cli import run_tool
 
 import push_env  # noqa: F401  (registers the envs)
 from ibc_policy.spatial import SpatialReadout
+from slots4robots.cli import run_tool
 
 
 @dataclass

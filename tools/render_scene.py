@@ -12,11 +12,11 @@ from pathlib import Path
 import gymnasium as gym
 import imageio.v2 as imageio
 import numpy as np
-from _cli import run_tool
 
 import push_env  # noqa: F401  (registers the envs)
 from push_env.registration import EnvId
 from push_env.viz import colour_segmentation
+from slots4robots.cli import run_tool
 
 
 @dataclass

@@ -27,10 +27,11 @@ import sys
 from collections.abc import Sequence
 
 import tyro
-from _cli import UNEXPECTED, run_tool
-from _reproduce import pipeline, presets
-from _reproduce.estimate import describe
-from _reproduce.presets import Config, as_dict
+
+from slots4robots.cli import UNEXPECTED, run_tool
+from slots4robots.reproduce import pipeline, presets
+from slots4robots.reproduce.estimate import describe
+from slots4robots.reproduce.presets import Config, as_dict
 
 
 def parse(argv: Sequence[str]) -> Config:

@@ -19,8 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from _cli import run_tool
-
 from slot_repr.checkpoint import (
     CheckpointError,
     load_model,
@@ -29,6 +27,7 @@ from slot_repr.checkpoint import (
     save_checkpoint,
 )
 from slot_repr.slot_autoencoder import SlotAttentionConfig
+from slots4robots.cli import run_tool
 
 
 @dataclass

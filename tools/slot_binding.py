@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from _cli import run_tool
 
 from push_env.data import open_demos
 from slot_repr.checkpoint import load_encoder, write_json
@@ -30,6 +29,7 @@ from slot_repr.encoding import resize_frames
 from slot_repr.interface import ObjectCentricEncoder
 from slot_repr.metrics import binding
 from slot_repr.registry import model_name
+from slots4robots.cli import run_tool
 
 
 @dataclass

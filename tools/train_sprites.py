@@ -19,13 +19,13 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from _cli import StepBar, run_tool
 
 from slot_repr.checkpoint import plan_run, write_json
 from slot_repr.metrics import fg_ari, region_masks
 from slot_repr.slot_autoencoder import SlotAttentionConfig
 from slot_repr.sprites import SpriteConfig, make_sprites
 from slot_repr.training import RUN_FILES, TrainConfig, train
+from slots4robots.cli import StepBar, run_tool
 
 
 @dataclass

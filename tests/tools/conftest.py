@@ -9,22 +9,30 @@ from pathlib import Path
 import pytest
 
 TOOLS = Path(__file__).resolve().parents[2] / "tools"
-if str(TOOLS) not in sys.path:  # tools import their shared runner, tools/_cli.py
-    sys.path.insert(0, str(TOOLS))
+
+
+def import_tool(name: str):
+    """A script of tools/ as a module (by its path: tools import only the packages)."""
+    spec = importlib.util.spec_from_file_location(f"tools_{name}", TOOLS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up here
+    spec.loader.exec_module(module)
+    return module
+
+
+def tool_body(name: str):
+    """What a tool runs: its ``slots4robots.jobs`` module when it has one (the script is then
+    its command line only), else the script itself."""
+    try:
+        return importlib.import_module(f"slots4robots.jobs.{name}")
+    except ModuleNotFoundError:
+        return import_tool(name)
 
 
 @pytest.fixture
 def load_tool():
-    """Import a script of tools/ as a module."""
-
-    def load(name: str):
-        spec = importlib.util.spec_from_file_location(f"tools_{name}", TOOLS / f"{name}.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module  # dataclasses look their module up here
-        spec.loader.exec_module(module)
-        return module
-
-    return load
+    """A tool's body as a module (tool_body)."""
+    return tool_body
 
 
 @dataclass

@@ -3,9 +3,9 @@ file is made (issue 28, item 11)."""
 
 import json
 import re
-import sys
 
 import pytest
+from conftest import run_tool_here
 
 from push_env.collect import CollectConfig, collect
 from slot_repr import SlotAttentionAutoEncoder, SlotAttentionConfig, save_checkpoint
@@ -56,17 +56,13 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_a_bad_value_is_one_error_line_before_any_file(load_tool, inputs, tmp_path,
-                                                       monkeypatch, capsys, case):
+def test_a_bad_value_is_one_error_line_before_any_file(inputs, tmp_path, monkeypatch, case):
     name, args, expected = CASES[case]
-    tool = load_tool(name)
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", [f"{name}.py", *(a.format(root=inputs) for a in args)])
     before = sorted(inputs.rglob("*"))
-    with pytest.raises(SystemExit) as exit_:
-        tool.run_tool(tool.main, tool.Args, description=tool.__doc__)
-    assert exit_.value.code == 2
-    err = capsys.readouterr().err
+    done = run_tool_here(name, *(a.format(root=inputs) for a in args))
+    assert done.returncode == 2
+    err = done.stderr
     assert err.startswith("error: ") and err.count("\n") == 1, err
     assert re.search(expected, err), err
     assert list(tmp_path.iterdir()) == [] and sorted(inputs.rglob("*")) == before

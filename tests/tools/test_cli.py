@@ -1,15 +1,14 @@
-"""tools/_cli.py: every tool ends a failure with one `error:` line and a status, not a trace."""
+"""slots4robots.cli: every tool ends a failure with one `error:` line and a status, not a trace."""
 
 import subprocess
 import sys
 import textwrap
 
 import pytest
-from conftest import TOOLS
 
 SCRIPT = textwrap.dedent('''
     from dataclasses import dataclass
-    from _cli import run_tool
+    from slots4robots.cli import run_tool
 
     @dataclass
     class Args:
@@ -31,9 +30,8 @@ SCRIPT = textwrap.dedent('''
 def run(tmp_path, *flags):
     script = tmp_path / "tool.py"
     script.write_text(SCRIPT)
-    env = {"PYTHONPATH": str(TOOLS)}
     return subprocess.run([sys.executable, str(script), *flags], capture_output=True, text=True,
-                          env=env, timeout=60)
+                          timeout=60)
 
 
 @pytest.mark.parametrize(("fail", "status", "line"), [

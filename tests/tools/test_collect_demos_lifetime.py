@@ -10,35 +10,32 @@ import time
 from pathlib import Path
 
 import pytest
-from _run_lock import run_lock
+from conftest import run_tool_here
+
+from slots4robots.run_lock import run_lock
 
 TOOL = Path(__file__).resolve().parents[2] / "tools" / "collect_demos.py"
 ARGS = ["--env", "BlockPush1-v0", "--image-size", "16", "32"]
 
 
-def test_a_second_collection_into_a_folder_in_use_is_refused(load_tool, tmp_path,
-                                                             monkeypatch, capsys):
+def test_a_second_collection_into_a_folder_in_use_is_refused(tmp_path):
     import minari
 
     from push_env.data import open_demos
 
-    tool = load_tool("collect_demos")
     out = tmp_path / "demos"
-    monkeypatch.setattr(sys, "argv", ["collect_demos.py", *ARGS, "--num-episodes", "1",
-                                      "--out", str(out)])
 
     def run():
-        tool.run_tool(tool.main, tool.CollectConfig, description=tool.__doc__)
+        return run_tool_here("collect_demos", *ARGS, "--num-episodes", "1", "--out", str(out))
 
-    with run_lock(out, "collect_demos"), pytest.raises(SystemExit) as refused:
-        run()
-    assert refused.value.code == 2
-    assert capsys.readouterr().err == (f"error: {out} is in use by collect_demos (pid "
-                                       f"{os.getpid()}); wait for it to end or use another "
-                                       "folder\n")
+    with run_lock(out, "collect_demos"):
+        refused = run()
+    assert refused.returncode == 2
+    assert refused.stderr == (f"error: {out} is in use by collect_demos (pid "
+                              f"{os.getpid()}); wait for it to end or use another folder\n")
     assert [p.name for p in out.iterdir()] == [".lock"]  # nothing was collected
-    run()  # the lock file left in the folder is no foreign file to the collection,
-    run()  # nor to its resume (here: nothing left to do), the reader or Minari
+    assert run().returncode == 0  # the lock file left in the folder is no foreign file to
+    assert run().returncode == 0  # the collection, its resume (nothing left), the reader or Minari
     assert open_demos(out).num_episodes == 1
     assert minari.MinariDataset(out / "data").total_episodes == 1
 

@@ -3,7 +3,6 @@ moco, slot-tokens): one float16 encoding for the dataset's cache and the env, en
 
 import json
 import shutil
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -21,8 +20,6 @@ from slot_repr.registry import build
 from slot_repr.wrappers.vector import FeatureWrapper
 
 TOOLS = Path(__file__).resolve().parents[2] / "tools"
-if str(TOOLS) not in sys.path:  # as conftest does, whichever conftest module is imported
-    sys.path.insert(0, str(TOOLS))
 from test_policy_tools import _run  # noqa: E402
 
 import slots4robots  # noqa: E402

@@ -1,7 +1,7 @@
 """Every tool and benchmark answers --help with a description and help text on every flag.
 
-Each script runs as a user runs it (`python SCRIPT --help`: its folder first on sys.path, so
-tools find tools/_cli.py), in this process, so torch is imported once for all of them.
+Each script runs as a user runs it (`python SCRIPT --help`), in this process, so torch is
+imported once for all of them.
 """
 
 from __future__ import annotations

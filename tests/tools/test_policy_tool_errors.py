@@ -10,13 +10,13 @@ import sys
 import numpy as np
 import pytest
 import torch
-from _run_lock import run_lock
 from conftest import TOOLS
 
 from ibc_policy import PolicyConfig, PolicyData, SamplerConfig, TrainConfig, make_policy, train
 from ibc_policy.policy import policy_digest
 from push_env.collect import CollectConfig, collect
 from push_env.observations import STATE_KEY, state_dim
+from slots4robots.run_lock import run_lock
 
 
 @pytest.fixture(scope="module")
@@ -91,12 +91,12 @@ def test_train_policy_and_eval_policy_refuse_a_folder_in_use(demos, tmp_path, mo
 
 def test_an_interrupted_training_says_to_resume_with_the_flag(demos, tmp_path, monkeypatch,
                                                             capsys):
-    import push_env.data
+    from slots4robots.jobs import train_policy
 
     def interrupted(path):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(push_env.data, "open_demos", interrupted)
+    monkeypatch.setattr(train_policy, "open_demos", interrupted)  # where the job reads it
     status, err = _tool("train_policy", "--data", demos, "--out", tmp_path / "run",
                         monkeypatch=monkeypatch, capsys=capsys)
     assert status == 130

@@ -6,28 +6,26 @@ is slow (the run takes half a minute); the quick checks of presets and flags are
 """
 
 import dataclasses
-import importlib
 import json
 import os
 import re
 from dataclasses import replace
 
 import pytest
-from conftest import run_tool_here
+from conftest import import_tool, run_tool_here
 
 STAGES = ("collect", "repr", "localization", "policy", "action", "ablation")
 
 
 @pytest.fixture(scope="module")
 def tool():
-    # load_tool is function-scoped; the shared run needs the module once per module, and
-    # tools/ is on sys.path (conftest), so it is imported by name here.
-    return importlib.import_module("reproduce")
+    # load_tool is function-scoped; the shared run needs the module once per module
+    return import_tool("reproduce")
 
 
 @pytest.fixture(scope="module")
 def run(tool, tmp_path_factory):
-    from _reproduce.presets import test
+    from slots4robots.reproduce.presets import test
 
     config = replace(test(), out=tmp_path_factory.mktemp("reproduce") / "run")
     lines = []
@@ -103,9 +101,9 @@ def test_the_sanity_checks_are_a_part_of_table_iv_of_their_own(run):
 
 
 def test_the_sanity_checks_are_off_in_the_cpu_and_paper_presets(load_tool):
-    load_tool("reproduce")
-    from _reproduce import stages
-    from _reproduce.presets import cpu, paper, smoke
+
+    from slots4robots.reproduce import stages
+    from slots4robots.reproduce.presets import cpu, paper, smoke
 
     for config in (cpu(), paper()):
         assert not config.policy.sanity.representations
@@ -117,13 +115,12 @@ def test_the_sanity_checks_are_off_in_the_cpu_and_paper_presets(load_tool):
 
 
 def test_the_pipeline_knows_every_representation_the_tools_train(load_tool):
-    load_tool("reproduce")
+
     import typing
 
-    from _reproduce import stages
-    from _reproduce.presets import PolicyRepresentation
-
     import slots4robots.inputs as pi
+    from slots4robots.reproduce import stages
+    from slots4robots.reproduce.presets import PolicyRepresentation
 
     assert set(typing.get_args(PolicyRepresentation)) == set(pi.REPRESENTATIONS) - {"state"}
     assert set(stages.ENCODER_KIND) == set(pi.ENCODED)
@@ -166,7 +163,7 @@ def test_a_changed_setting_recomputes_only_what_it_affects(tool, run):
 
 @pytest.mark.slow
 def test_a_killed_stage_resumes_and_skips_finished_work(tool, run, monkeypatch):
-    from _reproduce import runners
+    from slots4robots.reproduce import runners
 
     config = run[0]
     training = replace(config.policy.training, eval_episodes=2)
@@ -234,7 +231,7 @@ def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
     assert "huge" in done.stderr and "smoke" in done.stderr  # the preset and the choices
     assert not (tmp_path / "x").exists()
     tool = load_tool("reproduce")
-    from _reproduce.presets import test
+    from slots4robots.reproduce.presets import test
 
     base = replace(test(), out=tmp_path / "y")
     bad = {"--policy.demos": replace(base, policy=replace(base.policy, demos=(0,))),
@@ -275,7 +272,7 @@ def test_the_paper_preset_asks_before_it_runs_on_a_cpu(load_tool, tmp_path):
 def test_the_ray_executor_needs_ray(load_tool, monkeypatch):
     import builtins
 
-    from _reproduce.executor import make_executor
+    from slots4robots.reproduce.executor import make_executor
 
     real_import = builtins.__import__
 
@@ -319,9 +316,9 @@ def test_local_jobs_run_items_side_by_side_in_worker_processes(load_tool, tmp_pa
     import os
 
     import _jobs_helper
-    load_tool("reproduce")  # tools/ on the path for _reproduce
-    from _reproduce.cache import Item, execute
-    from _reproduce.executor import LocalExecutor
+
+    from slots4robots.reproduce.cache import Item, execute
+    from slots4robots.reproduce.executor import LocalExecutor
 
     items = [Item(f"i{n}", {"n": n}, functools.partial(_jobs_helper.meet, others=1))
              for n in range(3)]
@@ -373,7 +370,7 @@ def test_with_jobs_independent_stages_run_side_by_side(tool, run, tmp_path):
 
 @pytest.mark.slow
 def test_a_second_job_into_a_folder_in_use_is_refused(tool, run):
-    from _reproduce import pipeline
+    from slots4robots.reproduce import pipeline
 
     config = run[0]
     busy = f"in use by another reproduce.py job \\(pid {os.getpid()}\\)"
@@ -387,8 +384,8 @@ def test_a_second_job_into_a_folder_in_use_is_refused(tool, run):
 def test_trainings_run_under_ddp_in_two_gloo_processes(tool, run):
     """--ddp 2 on a CPU: an encoder and a policy each train in two processes (torchrun's
     launcher, gloo); they are items of their own beside the one-process ones."""
-    from _reproduce import stages
-    from _reproduce.executor import LocalExecutor
+    from slots4robots.reproduce import stages
+    from slots4robots.reproduce.executor import LocalExecutor
 
     one = stages.Context(run[0], run[0].out, LocalExecutor())
     ctx = stages.Context(replace(run[0], ddp=2), run[0].out, LocalExecutor())
@@ -402,9 +399,8 @@ def test_trainings_run_under_ddp_in_two_gloo_processes(tool, run):
 
 
 def test_the_cpu_preset_trains_its_localization_slots_by_the_cpu_recipe(load_tool, tmp_path):
-    load_tool("reproduce")  # tools/ on the path for _reproduce
-    from _reproduce import stages
-    from _reproduce.presets import cpu
+    from slots4robots.reproduce import stages
+    from slots4robots.reproduce.presets import cpu
 
     config = replace(cpu(), out=tmp_path / "cpu")
     ctx = stages.Context(config, tmp_path / "cpu", executor=None)
@@ -433,7 +429,7 @@ def test_the_cpu_preset_trains_its_localization_slots_by_the_cpu_recipe(load_too
     assert training["network"]["goal_object"] and training["network"]["goal_film"]
     assert training["train"]["steps"] == 4000 and training["train"]["batch_size"] == 32
     # the other presets keep the paper's options on their localization slots
-    from _reproduce.presets import smoke
+    from slots4robots.reproduce.presets import smoke
 
     smoke_ctx = stages.Context(smoke(), tmp_path / "smoke", executor=None)
     smoke_slot = stages.encoder(smoke_ctx, "bp4", "slot").spec["model_config"]

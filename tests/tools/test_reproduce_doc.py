@@ -1,7 +1,8 @@
-"""tools/_reproduce/doc.py: the report embeds only files of its run folder."""
+"""slots4robots.reproduce.doc: the report embeds only files of its run folder."""
 
 import pytest
-from _reproduce.doc import Doc
+
+from slots4robots.reproduce.doc import Doc
 
 
 @pytest.fixture

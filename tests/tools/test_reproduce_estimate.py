@@ -3,8 +3,8 @@ paper preset says it needs terabytes before it starts."""
 
 from dataclasses import replace
 
-from _reproduce.estimate import describe, disk
-from _reproduce.presets import PRESETS
+from slots4robots.reproduce.estimate import describe, disk
+from slots4robots.reproduce.presets import PRESETS
 
 
 def _gb(config) -> dict[str, float]:

@@ -8,7 +8,7 @@ import pytest
 def test_a_failed_stage_writes_the_report_and_exits_1_naming_it(load_tool, tmp_path,
                                                                 monkeypatch, capsys):
     tool = load_tool("reproduce")
-    from _reproduce import stages
+    from slots4robots.reproduce import stages
 
     def broken(ctx):
         raise ValueError("no demonstrations here")

@@ -12,9 +12,8 @@ COMMITTED = Path(__file__).resolve().parents[2] / "results" / "reproduce-cpu" / 
 
 @pytest.mark.skipif(not COMMITTED.is_dir(), reason="results/reproduce-cpu is not checked out")
 def test_the_cpu_preset_finds_its_committed_runs(load_tool, tmp_path):
-    load_tool("reproduce")  # tools/ on the path for _reproduce
-    from _reproduce import stages
-    from _reproduce.presets import cpu
+    from slots4robots.reproduce import stages
+    from slots4robots.reproduce.presets import cpu
 
     config = replace(cpu(), out=tmp_path / "cpu")
     ctx, c = stages.Context(config, tmp_path / "cpu", executor=None), config
@@ -37,9 +36,9 @@ def test_the_cpu_preset_finds_its_committed_runs(load_tool, tmp_path):
 
 
 def test_the_spatial_encoder_is_another_item(load_tool, tmp_path):
-    load_tool("reproduce")
-    from _reproduce import stages
-    from _reproduce.presets import cpu
+
+    from slots4robots.reproduce import stages
+    from slots4robots.reproduce.presets import cpu
 
     config = cpu()
     network = replace(config.policy.training.network, image_encoder="spatial",

@@ -6,7 +6,8 @@ import subprocess
 import sys
 
 import pytest
-from _run_lock import LOCK_FILE, FolderInUseError, run_lock
+
+from slots4robots.run_lock import LOCK_FILE, FolderInUseError, run_lock
 
 
 def test_a_second_holder_is_refused_with_the_first_ones_name(tmp_path):

@@ -53,9 +53,8 @@ def test_rerun_refuses_resume_continues_overwrite_starts_over(load_tool, tmp_pat
 
 
 def test_resume_refuses_another_dataset_or_split_and_a_second_run(load_tool, tmp_path):
-    from _run_lock import FolderInUseError, run_lock
-
     from slot_repr.training import SettingsChangedError
+    from slots4robots.run_lock import FolderInUseError, run_lock
 
     tool = load_tool("train_repr")
     first, other, out = tmp_path / "a", tmp_path / "b", tmp_path / "run"

@@ -4,7 +4,7 @@
 
 Each NAME is a variant below: a representation, a fraction of the training episodes and
 changes to the preset's network or training. It is trained and scored exactly as the
-preset's action item (tools/_reproduce/action.py: the same split, steps, seed and held-out
+preset's action item (slots4robots.reproduce.action: the same split, steps, seed and held-out
 score) on the dataset and encoder of `runs/reproduce-cpu` (the cpu job must have collected
 them), in `runs/action-variants/NAME`; a rerun resumes or reads the finished result.
 Results are appended to `results.jsonl` beside this file (one line a variant, the last one
@@ -15,17 +15,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[3]
-sys.path.insert(0, str(ROOT / "tools"))
+from slots4robots.reproduce import stages
+from slots4robots.reproduce.action import action_prediction
+from slots4robots.reproduce.presets import cpu
 
-from _reproduce import stages  # noqa: E402
-from _reproduce.action import action_prediction  # noqa: E402
-from _reproduce.presets import cpu  # noqa: E402
+ROOT = Path(__file__).resolve().parents[3]
 
 RUN = ROOT / "runs" / "reproduce-cpu"
 OUT = ROOT / "runs" / "action-variants"

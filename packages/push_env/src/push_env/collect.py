@@ -61,7 +61,7 @@ logger = logging.getLogger(__name__)
 # 2 added each episode's attempt and checksum; a state of version 1 is upgraded on resume.
 STATE_VERSION = 2
 STAGING_DIR = ".staging"
-# The run lock tools/collect_demos.py holds in the folder (tools/_run_lock.py): not the
+# The run lock tools/collect_demos.py holds in the folder (slots4robots.run_lock): not the
 # dataset's, so a new folder that holds only it is still empty.
 LOCK_FILE = ".lock"
 # Minari's metadata.json (megabytes: it holds the serialised spaces) is brought up to date

@@ -10,15 +10,17 @@ state), ``model.safetensors`` and, for resuming, ``optimizer.safetensors``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
 import re
 import shutil
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import torch
 from safetensors import SafetensorError
@@ -48,34 +50,41 @@ class RunExistsError(ValueError):
     """A folder that already holds a run, where neither resuming nor starting over was asked."""
 
 
-def write_json(path: str | Path, data: Any) -> None:
-    """slot_repr's one JSON writer, for every file a run or a tool writes: a reader (or a
-    crash, or a second writer) sees the old file or the new one, never a part.
-
-    The text is made first (a value that is not JSON fails before any file is touched),
-    written to a temporary private to this process and thread, fsynced, renamed over
-    ``path``, and the folder fsynced so the rename is durable; a failure removes the
-    temporary. (push_env has the same contract in ``push_env.io.write_json_atomic``: each
-    package installs without the other.)
-    """
+@contextlib.contextmanager
+def replacing(path: str | Path, mode: str = "w") -> Iterator[IO]:
+    """A file that replaces ``path`` whole when the block ends, and leaves nothing when it
+    raises (a kill included: only a temporary, ``.NAME.<pid>.<thread>.tmp``, is ever
+    partial): written to a temporary private to this process and thread, fsynced, renamed
+    over ``path``, the folder fsynced so the rename survives a power cut."""
     path = Path(path)
-    text = json.dumps(data, indent=1)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
-        with open(tmp, "w") as f:
-            f.write(text)
+        with open(tmp, mode) as f:
+            yield f
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    if hasattr(os, "O_DIRECTORY"):  # POSIX: the rename survives a power cut
+    if hasattr(os, "O_DIRECTORY"):  # POSIX
         fd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
         try:
             os.fsync(fd)
         finally:
             os.close(fd)
+
+
+def write_json(path: str | Path, data: Any) -> None:
+    """slot_repr's one JSON writer, for every file a run or a tool writes: a reader (or a
+    crash, or a second writer) sees the old file or the new one, never a part
+    (:func:`replacing`). The text is made first, so a value that is not JSON fails before any
+    file is touched. (push_env has the same contract in ``push_env.io.write_json_atomic``:
+    each package installs without the other.)
+    """
+    text = json.dumps(data, indent=1)
+    with replacing(path) as f:
+        f.write(text)
 
 
 def _optimizer_tensors(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict]:

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from slot_repr.checkpoint import replacing
+
 
 class FrameFile:
     """Rows of a C-ordered ``.npy`` file, read on demand (``frames[i]``, ``frames[a:b]``,
@@ -114,37 +116,29 @@ def write_frame_file(path: str | Path, parts: Iterable[np.ndarray], num_rows: in
                          f"{shape}; remove it to write it again")
     path.parent.mkdir(parents=True, exist_ok=True)
     _remove_stale_temporaries(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     written = 0
-    try:
-        with open(tmp, "wb") as f:
-            np.lib.format.write_array_header_1_0(f, {"descr": np.lib.format.dtype_to_descr(
-                dtype), "fortran_order": False, "shape": shape})
-            for part in parts:
-                part = np.ascontiguousarray(part, dtype=dtype)
-                if part.shape[1:] != tuple(row_shape):
-                    raise ValueError(f"rows of {path.name} must be {tuple(row_shape)}, got "
-                                     f"{part.shape[1:]}")
-                written += len(part)
-                if written > num_rows:
-                    break
-                f.write(part.tobytes())
-            if written != num_rows:
-                raise ValueError(f"{path.name}: expected {num_rows} rows, the source gave "
-                                 f"{'more' if written > num_rows else written}")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with replacing(path, "wb") as f:
+        np.lib.format.write_array_header_1_0(f, {"descr": np.lib.format.dtype_to_descr(
+            dtype), "fortran_order": False, "shape": shape})
+        for part in parts:
+            part = np.ascontiguousarray(part, dtype=dtype)
+            if part.shape[1:] != tuple(row_shape):
+                raise ValueError(f"rows of {path.name} must be {tuple(row_shape)}, got "
+                                 f"{part.shape[1:]}")
+            written += len(part)
+            if written > num_rows:
+                break
+            f.write(part.tobytes())
+        if written != num_rows:
+            raise ValueError(f"{path.name}: expected {num_rows} rows, the source gave "
+                             f"{'more' if written > num_rows else written}")
     return FrameFile(path)
 
 
 def _remove_stale_temporaries(path: Path) -> None:
     """The temporaries of writers of ``path`` that died (a kill -9 leaves one behind)."""
     for tmp in path.parent.glob(f".{path.name}.*.tmp"):
-        pid = tmp.name[len(path.name) + 2:-len(".tmp")]
+        pid = tmp.name[len(path.name) + 2:].split(".")[0]  # .NAME.<pid>.<thread>.tmp
         if pid.isdigit() and not _alive(int(pid)):
             tmp.unlink(missing_ok=True)
 

@@ -8,10 +8,10 @@ import math
 from pathlib import Path
 from typing import Any
 
-from _reproduce import figures
-from _reproduce.doc import Doc
-from _reproduce.paper import ABLATION, ACTION, NAMES, POLICY, POLICY_NOTES
 from slot_repr.localization_results import PAPER as PAPER_PCK
+from slots4robots.reproduce import figures
+from slots4robots.reproduce.doc import Doc
+from slots4robots.reproduce.paper import ABLATION, ACTION, NAMES, POLICY, POLICY_NOTES
 
 REFERENCE_NAMES = {"random": "uniform random actions", "oracle": "the scripted oracle"}
 HEAD_NAMES = {"ibc": "IBC", "mse": "MSE head"}

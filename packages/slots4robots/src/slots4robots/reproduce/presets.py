@@ -14,12 +14,12 @@ from pathlib import Path
 from typing import Any, Literal
 
 import tyro
-from train_policy import NetworkOptions
 
 from ibc_policy import SamplerConfig
 from ibc_policy import TrainConfig as PolicyTrainConfig
 from slot_repr.localization import ProbeConfig
 from slot_repr.training import TrainConfig as ReprTrainConfig
+from slots4robots.jobs.train_policy import NetworkOptions
 
 PresetName = Literal["smoke", "cpu", "paper", "test"]
 StageName = Literal["collect", "repr", "localization", "policy", "action", "ablation"]

@@ -11,7 +11,7 @@ measured 0.15 s on 2 threads against 0.27 s estimated).
 
 from __future__ import annotations
 
-from _reproduce.presets import BLOCK_COUNTS, Config
+from slots4robots.reproduce.presets import BLOCK_COUNTS, Config
 
 EPISODE_S = {1: 0.17, 4: 0.3, 8: 0.46}  # at 64x128
 SLOT_STEP_S_PER_PIXEL_IMAGE = 8.7 / (128 * 128 * 8)

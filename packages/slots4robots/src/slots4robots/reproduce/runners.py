@@ -15,7 +15,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from _reproduce.cache import relative
+from slots4robots.reproduce.cache import relative
 
 SUMMARY_KEYS = ("num_episodes", "successes", "success_rate", "success_rate_ci95",
                 "mean_length")
@@ -24,9 +24,8 @@ SUMMARY_KEYS = ("num_episodes", "successes", "success_rate", "success_rate_ci95"
 
 def collect(folder: Path, root: Path, env: str, episodes: int, image_size: tuple[int, int],
             seed: int, noise_std: float, lossless: bool, workers: int) -> dict[str, Any]:
-    import collect_demos
-
     from push_env.collect import CollectConfig
+    from slots4robots.jobs import collect_demos
 
     status = collect_demos.main(CollectConfig(
         env=env, num_episodes=episodes, out=folder / "data", image_size=tuple(image_size),
@@ -38,7 +37,7 @@ def collect(folder: Path, root: Path, env: str, episodes: int, image_size: tuple
 
 def train_repr(folder: Path, root: Path, data: Path, model, train, heldout: float,
                device: str, ddp: int = 1) -> dict[str, Any]:
-    import train_repr as tool
+    from slots4robots.jobs import train_repr as tool
 
     run = folder / "run"
     processes = call_tool("train_repr", tool.Args(
@@ -53,7 +52,7 @@ def train_repr(folder: Path, root: Path, data: Path, model, train, heldout: floa
 
 def localization(folder: Path, root: Path, data: list[Path], encoders: dict[str, list],
                  stage, device: str) -> dict[str, Any]:
-    import eval_localization as tool
+    from slots4robots.jobs import eval_localization as tool
 
     study = folder / "study"
     results = tool.main(tool.Args(
@@ -74,8 +73,7 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
            device: str, ddp: int = 1) -> dict[str, Any]:
     """Train one IBC policy (train_policy.py), then evaluate it on held-out configurations
     (eval_policy.py, evaluation seed 0; the periodic evaluations use seed 1)."""
-    import eval_policy
-    import train_policy
+    from slots4robots.jobs import eval_policy, train_policy
 
     t = training
     train_dir, eval_dir = folder / "train", folder / "eval"
@@ -102,7 +100,7 @@ def reference(folder: Path, root: Path, env: str, policy: str, episodes: int,
               workers: int) -> dict[str, Any]:
     """A reference policy (random or oracle) on the configurations the policies are scored
     on (eval_policy.py, evaluation seed 0)."""
-    import eval_policy
+    from slots4robots.jobs import eval_policy
 
     eval_dir = folder / "eval"
     summary = eval_policy.main(eval_policy.Args(
@@ -135,7 +133,7 @@ def call_tool(tool: str, args, ddp: int = 1) -> int:
 
 def _tool_main(tool: str, args) -> int:
     """One process's run of a tool (module level: the DDP launcher spawns it by name)."""
-    importlib.import_module(tool).main(args)
+    importlib.import_module(f"slots4robots.jobs.{tool}").main(args)
     return int(os.environ.get("RANK", 0))
 
 

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from _reproduce.cache import relative
-from _reproduce.runners import call_tool
+from slots4robots.reproduce.cache import relative
+from slots4robots.reproduce.runners import call_tool
 
 SQUARED_CM = 1e4  # m^2 -> cm^2
 BATCH = 256
@@ -25,11 +25,10 @@ BATCH = 256
 def action_prediction(folder: Path, root: Path, data: Path, representation: str,
                       encoder: Path | None, fraction: float, heldout: float, network, train,
                       feature_size, seed: int, device: str, ddp: int = 1) -> dict[str, Any]:
-    import train_policy
-
     from ibc_policy import load_run_policy
     from push_env.data import open_demos
     from slots4robots.inputs import find_encoding, frozen_features, policy_data
+    from slots4robots.jobs import train_policy
 
     split = open_demos(data).split(test_fraction=heldout)
     episodes = max(1, round(fraction * split.train.num_episodes))

@@ -11,11 +11,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from _reproduce import runners
-from _reproduce.action import action_prediction
-from _reproduce.cache import Item, item_folder
-from _reproduce.presets import BLOCK_COUNTS, Config, EncoderSize, SlotRecipe, as_dict
 from ibc_policy import across_seeds
+from slots4robots.reproduce import runners
+from slots4robots.reproduce.action import action_prediction
+from slots4robots.reproduce.cache import Item, item_folder
+from slots4robots.reproduce.presets import BLOCK_COUNTS, Config, EncoderSize, SlotRecipe, as_dict
 
 POLICY_ENV = "BlockPush8-v0"
 ENCODER_KIND = {"slot": "slot", "rgb+slot": "slot", "ae": "ae", "rgb+ae": "ae", "moco": "moco",

@@ -10,8 +10,8 @@ import matplotlib
 matplotlib.use("Agg")  # files only, no display
 import matplotlib.pyplot as plt  # noqa: E402
 
-from _reproduce.paper import POLICY  # noqa: E402
 from push_env.viz import save_video  # noqa: E402
+from slots4robots.reproduce.paper import POLICY  # noqa: E402
 
 
 def _save(fig, path: Path) -> Path:

@@ -23,11 +23,17 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from _reproduce import cache, report
-from _reproduce.executor import make_executor
-from _reproduce.presets import STAGES, Config, as_dict
-from _reproduce.stages import INPUTS, STAGE_FUNCTIONS, Context, input_items, stage_settings
 from push_env.io import write_json_atomic
+from slots4robots.reproduce import cache, report
+from slots4robots.reproduce.executor import make_executor
+from slots4robots.reproduce.presets import STAGES, Config, as_dict
+from slots4robots.reproduce.stages import (
+    INPUTS,
+    STAGE_FUNCTIONS,
+    Context,
+    input_items,
+    stage_settings,
+)
 
 logger = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[2]

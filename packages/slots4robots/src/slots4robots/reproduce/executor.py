@@ -12,9 +12,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from _reproduce.cache import Item, cached_result, execute
-
-TOOLS = Path(__file__).resolve().parents[1]
+from slots4robots.reproduce.cache import Item, cached_result, execute
 
 
 class _Shared:
@@ -122,13 +120,10 @@ class RayExecutor(_Shared):
         self.ray = ray
         if not ray.is_initialized():  # else: the caller's instance or cluster, as it is
             ray.init()
-        # The tasks import the tools' modules: tools/ by its path here (a local instance) and
-        # relative to the working directory (where Ray's uv integration unpacks the repo).
-        path = os.pathsep.join(p for p in (str(TOOLS), "tools", os.environ.get("PYTHONPATH"))
-                               if p)
+        # the tasks import slots4robots, installed in the workers' environment as here
         gpus = ray.cluster_resources().get("GPU", 0)
-        self.task = ray.remote(num_cpus=1, num_gpus=1 if gpus and device != "cpu" else 0,
-                               runtime_env={"env_vars": {"PYTHONPATH": path}})(execute)
+        self.task = ray.remote(num_cpus=1, num_gpus=1 if gpus and device != "cpu" else 0
+                               )(execute)
 
     def _submit(self, out: Path, item: Item) -> Any:
         return self.task.remote(out, item)
