@@ -111,18 +111,22 @@ def test_a_slot_policy_trains_and_evaluates_from_its_folder_alone(demos, encoder
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("frame", ["image", "effector"])
 def test_a_slot_token_policy_trains_and_evaluates_from_its_folder_alone(demos, crop_encoder,
-                                                                          tmp_path):
+                                                                          tmp_path, frame):
     out = tmp_path / "tokens"
     _run("train_policy", "--data", demos, "--representation", "slot-tokens", "--encoder",
          crop_encoder, "--out", out, "--eval-episodes", 1, "--train.eval-every", 3,
-         "--eval-workers", 1, "--network.token-width", 8, *TINY, here=True)
+         "--eval-workers", 1, "--network.token-width", 8, "--token-frame", frame,
+         "--network.use-effector", *TINY, here=True)
     run = json.loads((out / "run.json").read_text())
     encoding = run["encoding"]
     assert encoding["output"] == "slot_tokens" and encoding["reading"] == pi.READINGS[
         "slot-tokens"] and encoding["feature_size"] is None
-    assert run["policy"]["images"] == [] and run["policy"]["tokens"] == {
-        "key": "slot_tokens", "count": 32, "width": 4 + 4}
+    tokens = run["policy"]["tokens"]
+    assert run["policy"]["images"] == [] and (tokens["key"], tokens["count"], tokens[
+        "width"], tokens["egocentric"]) == ("slot_tokens", 32, 4 + 4, frame == "effector")
+    assert (tokens["board_from_image"] is None) == (frame == "image")  # the camera's, saved
     alone = tmp_path / "copied"
     shutil.copytree(out / "best", alone)
     _eval(alone, tmp_path / "eval")
