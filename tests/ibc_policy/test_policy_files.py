@@ -3,11 +3,23 @@
 import dataclasses
 import json
 import time
+from dataclasses import replace
 
+import numpy as np
 import pytest
-from policy_cases import state_config
+import torch
+from policy_cases import state_config, state_data
 
-from ibc_policy import NetworkConfig, PolicyConfig, PolicyFileError, load_policy, make_policy
+from ibc_policy import (
+    NetworkConfig,
+    PolicyConfig,
+    PolicyFileError,
+    SamplerConfig,
+    load_policy,
+    make_policy,
+    shrinkage_gain,
+)
+from ibc_policy.inputs import stack_inputs
 
 
 @pytest.fixture
@@ -74,3 +86,26 @@ def test_a_policy_config_is_built_from_network_settings_and_the_datas_inputs():
     assert PolicyConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
     with pytest.raises(ValueError, match="history must be at most 64, got 100"):
         NetworkConfig(history=100)
+
+
+def test_the_action_gain_scales_actions_within_the_box_and_measures_shrinkage(tmp_path):
+    data = state_data()
+    policy = make_policy(state_config(kind="mse", history=1, head_width=16, state_width=16))
+    every = np.arange(len(data))
+    history = data.histories(every, policy.config.keys, 1)
+    policy.normalizer.fit(stack_inputs(history, policy.config), torch.from_numpy(data.actions),
+                          0.05)
+    obs = {k: v.numpy()[:, -1] for k, v in history.items()}
+    base, _ = policy.predict(obs)
+    gain = shrinkage_gain(policy, data, rows=len(data))
+    lengths = np.linalg.norm(data.actions, axis=1).mean()
+    assert gain == pytest.approx(lengths / np.linalg.norm(base, axis=1).mean(), rel=1e-5)
+    policy.sampler = replace(policy.sampler, action_gain=3.0)
+    scaled, _ = policy.predict(obs)
+    np.testing.assert_allclose(scaled, np.clip(3.0 * base, -0.1, 0.1), atol=1e-6)
+    if not np.any(np.abs(3.0 * base) > 0.1):  # no step clipped: the saved gain is undone
+        assert shrinkage_gain(policy, data, rows=len(data)) == pytest.approx(gain, rel=1e-5)
+    with pytest.raises(ValueError, match="action_gain must be > 0, got 0"):
+        SamplerConfig(action_gain=0)
+    policy.save(tmp_path / "p")
+    assert load_policy(tmp_path / "p").sampler.action_gain == 3.0  # saved with the policy

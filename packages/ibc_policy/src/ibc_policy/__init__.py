@@ -39,6 +39,7 @@ from ibc_policy.training import (
     SettingsChangedError,
     load_run_policy,
     run_weights,
+    shrinkage_gain,
     train,
 )
 
@@ -48,5 +49,6 @@ __all__ = [
     "ObservationActionPolicy", "PolicyConfig", "PolicyData", "PolicyFileError", "RandomPolicy",
     "RunExistsError", "SamplerConfig", "SettingsChangedError", "TokenInput", "TrainConfig",
     "across_seeds", "evaluate", "load_policy", "load_run_policy", "make_policy",
-    "make_vector_env", "run_weights", "summarise", "train", "wilson_interval", "__version__",
+    "make_vector_env", "run_weights", "shrinkage_gain", "summarise", "train",
+    "wilson_interval", "__version__",
 ]

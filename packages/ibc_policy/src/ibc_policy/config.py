@@ -388,8 +388,17 @@ class SamplerConfig:
     """Score candidates under bfloat16 autocast (about 2x faster matrix multiplies on CPUs
     with AVX512-BF16 or AMX, and on GPUs); the argmax is taken in float32."""
 
+    action_gain: float = 1.0
+    """A factor on the chosen action before the env's box clips it (both kinds). An MSE
+    head regresses to the mean of the demonstrated actions where they disagree, so its
+    steps come out shorter than the demonstrator's (0.77x on the token policy's training
+    steps, results/policies-cpu); the ratio of the two, measured on the demonstrations
+    (ibc_policy.shrinkage_gain), undoes that."""
+
     def __post_init__(self) -> None:
         _check_choice("method", self.method, ("dfo", "langevin"))
+        if not self.action_gain > 0:
+            raise ValueError(f"action_gain must be > 0, got {self.action_gain}")
         _check_positive(self, "samples", "langevin_steps", "langevin_step_start",
                         "langevin_step_end")
         if self.iterations < 1 or self.noise < 0 or not 0 < self.noise_shrink <= 1:

@@ -224,11 +224,11 @@ class Normalizer(nn.Module):
     def normalise_action(self, action: torch.Tensor) -> torch.Tensor:
         return (action - self.action_mean) / self.action_std
 
-    def action(self, normalised: torch.Tensor) -> torch.Tensor:
-        """Back to env units, clipped to the env's action box."""
+    def action(self, normalised: torch.Tensor, gain: float = 1.0) -> torch.Tensor:
+        """Back to env units, times ``gain``, clipped to the env's action box."""
         low = torch.tensor(self.config.action_low, device=normalised.device)
         high = torch.tensor(self.config.action_high, device=normalised.device)
-        return torch.clamp(normalised * self.action_std + self.action_mean, low, high)
+        return torch.clamp(gain * (normalised * self.action_std + self.action_mean), low, high)
 
     def bounds(self) -> dict[str, list[float]]:
         """The counter-example box in env units (logged and saved with the policy)."""

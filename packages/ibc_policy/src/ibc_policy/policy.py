@@ -182,7 +182,7 @@ class IBCPolicy(BasePolicy):
             n = self.normalizer
             best = sample(self.score(emb), len(emb), n.sample_low, n.sample_high, self.sampler,
                           self.generators(len(emb)))
-        return n.action(best.float())
+        return n.action(best.float(), self.sampler.action_gain)
 
 
 class MSEPolicy(BasePolicy):
@@ -191,7 +191,7 @@ class MSEPolicy(BasePolicy):
     kind = "mse"
 
     def act(self, x: Inputs) -> torch.Tensor:
-        return self.normalizer.action(self.network.head(self.embed(x)))
+        return self.normalizer.action(self.network.head(self.embed(x)), self.sampler.action_gain)
 
 
 POLICIES: dict[str, type[BasePolicy]] = {"ibc": IBCPolicy, "mse": MSEPolicy}

@@ -86,6 +86,24 @@ def fit_statistics(policy: BasePolicy, data: PolicyData, margin: float,
     policy.normalizer.fit(x, torch.from_numpy(data.actions), margin)
 
 
+def shrinkage_gain(policy: BasePolicy, data: PolicyData, rows: int = 3000, seed: int = 0
+                   ) -> float:
+    """The demonstrated actions' mean length over the policy's on ``rows`` sampled steps of
+    ``data`` (as it acts, with its saved gain undone): the ``SamplerConfig.action_gain`` that
+    gives its steps the demonstrator's length."""
+    picked = np.random.default_rng(seed).choice(len(data), min(rows, len(data)), replace=False)
+    cfg = policy.config
+    predicted = []
+    policy.eval()
+    for chunk in np.array_split(picked, max(1, len(picked) // 256)):
+        x = stack_inputs(data.histories(chunk, cfg.keys, cfg.history), cfg)
+        with torch.no_grad():
+            predicted.append(policy.act(x).float().cpu().numpy())
+    length = np.linalg.norm(np.concatenate(predicted), axis=1).mean() / \
+        policy.sampler.action_gain
+    return float(np.linalg.norm(data.actions[picked], axis=1).mean() / max(length, 1e-12))
+
+
 def loss_fn(policy: BasePolicy, network: torch.nn.Module, data: PolicyData, rows: np.ndarray,
             config: TrainConfig, sampler: SamplerConfig, generator: torch.Generator,
             device: torch.device) -> tuple[torch.Tensor, dict[str, float]]:

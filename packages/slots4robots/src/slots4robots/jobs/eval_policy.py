@@ -58,6 +58,9 @@ class Args:
     """Episodes (the first ones) saved as mp4 videos."""
     sampler: Literal["saved", "dfo", "langevin"] = "saved"
     """Sampler of an implicit policy: as saved, or DFO / Langevin with their defaults."""
+    action_gain: float | None = None
+    """A factor on a learned policy's actions before the env's box clips them (None: as
+    saved, SamplerConfig.action_gain): e.g. ibc_policy.shrinkage_gain of an MSE policy."""
     data: Path | None = None
     """Dataset to check the seeds against (default: the one the policy was trained on)."""
     device: str = "auto"
@@ -66,7 +69,7 @@ class Args:
     """Replace results of other settings in --out."""
 
 
-COMPARED = ("policy_sha256", "env", "num_episodes", "seed", "sampler")
+COMPARED = ("policy_sha256", "env", "num_episodes", "seed", "sampler", "action_gain")
 """The settings that decide the results: the policy by what it is, not by the path typed (a
 moved folder or a trailing slash is the same evaluation); workers, threads, device and videos do
 not."""
@@ -80,7 +83,8 @@ def _settings(args: Args) -> dict:
     return {"policy": args.policy, "weights": None if named else str(weights),
             "policy_sha256": args.policy if named else policy_digest(weights),
             "env": args.env, "num_episodes": args.num_episodes, "seed": args.seed,
-            "sampler": args.sampler, "data": None if args.data is None else str(args.data)}
+            "sampler": args.sampler, "action_gain": args.action_gain,
+            "data": None if args.data is None else str(args.data)}
 
 
 def _changed(old: dict, new: dict) -> list[str]:
@@ -140,6 +144,8 @@ def _own_env(policy: str) -> str:
 
 
 def main(args: Args) -> dict:
+    if args.action_gain is not None and not args.action_gain > 0:
+        raise ValueError(f"--action-gain must be > 0, got {args.action_gain}")
     if args.num_episodes < 1 or args.workers < 1 or args.videos < 0 or args.threads < 1:
         raise ValueError(f"need --num-episodes >= 1, --workers >= 1, --videos >= 0, "
                          f"--threads >= 1; got {args.num_episodes}, {args.workers}, "
@@ -154,6 +160,11 @@ def main(args: Args) -> dict:
         from ibc_policy import SamplerConfig
         sampler = replace(SamplerConfig(), method=args.sampler)
     predictor, keys, size, oracle, features = load_predictor(args.policy, args.device, sampler)
+    if args.action_gain is not None:
+        if not hasattr(predictor, "sampler"):
+            raise ValueError(f"--action-gain scales a learned policy's actions, not "
+                             f"{args.policy}'s")
+        predictor.sampler = replace(predictor.sampler, action_gain=args.action_gain)
     seeds = [evaluation_seed(args.seed, i) for i in range(args.num_episodes)]
     check_disjoint(seeds, _training_seeds(args))
     settings = _settings(args)
