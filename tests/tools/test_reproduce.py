@@ -12,7 +12,7 @@ import re
 from dataclasses import replace
 
 import pytest
-from conftest import import_tool, run_tool_here
+from conftest import run_tool_here, tool_body
 
 STAGES = ("collect", "repr", "localization", "policy", "action", "ablation")
 
@@ -20,7 +20,7 @@ STAGES = ("collect", "repr", "localization", "policy", "action", "ablation")
 @pytest.fixture(scope="module")
 def tool():
     # load_tool is function-scoped; the shared run needs the module once per module
-    return import_tool("reproduce")
+    return tool_body("reproduce")
 
 
 @pytest.fixture(scope="module")

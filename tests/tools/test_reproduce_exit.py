@@ -4,6 +4,9 @@ import sys
 
 import pytest
 
+from slots4robots.cli import run_tool
+from slots4robots.reproduce.presets import Config
+
 
 def test_a_failed_stage_writes_the_report_and_exits_1_naming_it(load_tool, tmp_path,
                                                                 monkeypatch, capsys):
@@ -18,7 +21,7 @@ def test_a_failed_stage_writes_the_report_and_exits_1_naming_it(load_tool, tmp_p
     monkeypatch.setattr(sys, "argv", ["reproduce.py", "test", "--out", str(out),
                                       "--stages", "collect"])
     with pytest.raises(SystemExit) as exit_:
-        tool.run_tool(tool.command, tool.Config, parse=tool.parse)
+        run_tool(tool.command, Config, parse=tool.parse)
     assert exit_.value.code == 1
     captured = capsys.readouterr()
     assert "[collect] failed: ValueError: no demonstrations here" in captured.out
