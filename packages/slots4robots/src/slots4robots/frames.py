@@ -39,10 +39,10 @@ def dataset_frames(ds: DemoDataset, cache: Path | None = None,
     kind = ("ids" if ids else "rgb") + ("-steps" if steps else "")
     folder = Path(cache or ds.path / FRAME_CACHE)
     rows = ds.num_steps if steps else ds.num_frames
-    full = open_demos(ds.path)
-    whole = folder / _name(full, kind, h, w)
-    if np.array_equal(ds.episode_indices, np.arange(ds.num_episodes)) and whole.exists():
-        return FrameFile(whole, rows=rows)
+    if np.array_equal(ds.episode_indices, np.arange(ds.num_episodes)):  # a prefix
+        whole = folder / _name(open_demos(ds.path), kind, h, w)
+        if whole.exists():
+            return FrameFile(whole, rows=rows)
     path = folder / _name(ds, kind, h, w)
     if not path.exists():
         print(f"writing {path} (the {'steps' if steps else 'frames'} of {ds.num_episodes} "
