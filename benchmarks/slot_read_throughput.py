@@ -38,6 +38,7 @@ from push_env.collect import CollectConfig, collect
 from push_env.data import open_demos
 from push_env.registration import EnvId
 from slot_repr.checkpoint import load_encoder
+from slot_repr.device import bf16_kernels
 from slot_repr.metrics import binding
 from slot_repr.modules import to_model_input
 
@@ -136,12 +137,15 @@ def main(args: Args) -> dict:
             raise SystemExit(f"error: --{role}-run {runs[role]} does not exist")
     models = {role: load_encoder(runs[role]).eval() for role in {MODES[m][0] for m in args.modes}}
     size = next(iter(models.values())).config.image_size
-    report = {"threads": args.threads, "runs": {k: str(v) for k, v in runs.items()}, "modes": {}}
+    bf16 = bf16_kernels("cpu")  # without them the -bf16 modes read in float32
+    report = {"threads": args.threads, "bf16_kernels": bf16,
+              "runs": {k: str(v) for k, v in runs.items()}, "modes": {}}
     with tempfile.TemporaryDirectory() as workdir:
         frames, ids, layout = _frames(args, size, Path(workdir))
     report["frames"], report["timed"] = len(frames), args.timed
     print(f"{len(frames)} frames of {size[0]}x{size[1]} ({args.data or args.env}), "
-          f"{args.timed} timed one at a time on {args.threads} thread(s)")
+          f"{args.timed} timed one at a time on {args.threads} thread(s); bf16 kernels: "
+          f"{'yes' if bf16 else 'no (the -bf16 modes run in float32)'}")
     for mode in args.modes:
         role, settings = MODES[mode]
         base = models[role]

@@ -259,3 +259,17 @@ def test_policy_table_names_a_damaged_file(tmp_path, monkeypatch, capsys, name):
     damaged.write_text(damaged.read_text()[:-5])
     status, err = _tool("policy_table", evaluation, monkeypatch=monkeypatch, capsys=capsys)
     assert status == 2 and _error(err).startswith(f"error: {damaged} is not valid JSON")
+
+
+def test_an_ensemble_evaluation_names_its_members_and_refuses_others(tmp_path, load_tool):
+    eval_policy = load_tool("eval_policy")
+    first, second = (_saved_policy(tmp_path / name) for name in ("a", "b"))
+    torch.manual_seed(1)
+    make_policy(_bp1_state_config(), SamplerConfig(samples=8, iterations=1)).save(second)
+    result = _eval(eval_policy, first, tmp_path / "eval", ensemble=(str(second),))
+    assert result["settings"]["ensemble_sha256"] == [policy_digest(second)]
+    assert result["num_episodes"] == 1
+    with pytest.raises(ValueError, match="other settings \\(ensemble_sha256\\)"):
+        _eval(eval_policy, first, tmp_path / "eval")
+    with pytest.raises(ValueError, match="averages learned policies, not oracle"):
+        _eval(eval_policy, first, tmp_path / "eval-oracle", ensemble=("oracle",))

@@ -17,6 +17,7 @@ from ibc_policy.config import (
     TrainConfig,
 )
 from ibc_policy.data import PolicyData
+from ibc_policy.ensemble import PolicyEnsemble
 from ibc_policy.evaluation import (
     ObservationActionPolicy,
     RandomPolicy,
@@ -46,8 +47,9 @@ from ibc_policy.training import (
 __version__ = "0.1.0"
 __all__ = [
     "BasePolicy", "IBCPolicy", "ImageInput", "MSEPolicy", "NetworkConfig",
-    "ObservationActionPolicy", "PolicyConfig", "PolicyData", "PolicyFileError", "RandomPolicy",
-    "RunExistsError", "SamplerConfig", "SettingsChangedError", "TokenInput", "TrainConfig",
+    "ObservationActionPolicy", "PolicyConfig", "PolicyData", "PolicyEnsemble", "PolicyFileError",
+    "RandomPolicy", "RunExistsError", "SamplerConfig", "SettingsChangedError", "TokenInput",
+    "TrainConfig",
     "across_seeds", "evaluate", "load_policy", "load_run_policy", "make_policy",
     "make_vector_env", "run_weights", "shrinkage_gain", "summarise", "train",
     "wilson_interval", "__version__",

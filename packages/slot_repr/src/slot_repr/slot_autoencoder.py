@@ -11,6 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from slot_repr.device import bf16_kernels
 from slot_repr.localization import mask_features
 from slot_repr.modules import (
     BroadcastDecoder,
@@ -111,9 +112,10 @@ class SlotAttentionConfig(EncoderSettings):
     the mixture posterior of the colours, posterior_sigma) as its masks: no decoder; with
     crop_context phi also runs once on the whole frame (slot_repr.tiling.read_fast)."""
     read_bf16: bool = False
-    """With inference tiled or fast: the model under bfloat16 autocast (about twice as fast
-    on CPUs with AVX-512 BF16 or AMX, and on GPUs; on BlockPush8 the tiled reading's binding
-    was unchanged, results/slot-cpu)."""
+    """With inference tiled or fast: the model under bfloat16 autocast where the device has
+    bf16 kernels (about twice as fast on CPUs with AVX-512 BF16 or AMX, and on GPUs; on
+    BlockPush8 the tiled reading's binding was unchanged, results/slot-cpu); float32 elsewhere
+    (slot_repr.device.bf16_kernels: PyTorch's fallback kernels are 45x slower)."""
     posterior_sigma: float = 0.0
     """How masks are read (training is unaffected): 0, the decoder's masks (the paper's);
     > 0, the mixture's posterior, each pixel's responsibility of slot k given the colour
@@ -321,11 +323,12 @@ class SlotAttentionAutoEncoder(nn.Module):
         ``tile_segments`` one-hot segments), ``slots [B, S', D]`` (one per object mask) and
         ``recon`` (not fast, which runs no decoder)."""
         c = self.config
+        bf16 = c.read_bf16 and bf16_kernels(image.device)
         if c.inference == "tiled":
-            return read_tiled(self, image, c.tile_segments, c.tile_merge_iou, c.read_bf16)
+            return read_tiled(self, image, c.tile_segments, c.tile_merge_iou, bf16)
         if c.inference == "fast":
             return read_fast(self, image, c.tile_segments, c.tile_merge_iou,
-                             c.posterior_sigma, c.read_bf16)
+                             c.posterior_sigma, bf16)
         out = self(image)
         return {**out, "masks": self.posterior(out, image)}
 

@@ -37,6 +37,7 @@ from ibc_policy import (
     load_run_policy,
     make_vector_env,
 )
+from ibc_policy.ensemble import PolicyEnsemble
 from ibc_policy.files import read_json_object
 from push_env.data import DemoDataset, open_demos
 from push_env.observations import (
@@ -298,6 +299,35 @@ def load_predictor(spec: str, device: str = "cpu", sampler: SamplerConfig | None
                          f"with its encoding) naming its encoder")
     features = frozen_features(encoding, device)
     return policy, policy.config.keys, tuple(encoding["frame_size"]), False, features
+
+
+ENCODING_IDENTITY = ("encoder_sha256", "output", "concat_rgb", "frame_size", "feature_size",
+                     "reading")
+"""What makes two policies' encodings give the same observation (not where the encoder is)."""
+
+
+def load_ensemble(specs: list[str], device: str = "cpu", sampler: SamplerConfig | None = None):
+    """:func:`load_predictor` of several learned policies as one ``PolicyEnsemble`` (the
+    mean of their actions), refused unless they read the same observation: the same keys,
+    frame size and encoding."""
+    named = [spec for spec in specs if spec in (ORACLE, RANDOM)]
+    if named:
+        raise ValueError(f"an ensemble averages learned policies, not {named[0]}")
+    loaded = [load_predictor(spec, device, sampler) for spec in specs]
+    first = _observation_identity(specs[0], loaded[0])
+    for spec, member in zip(specs[1:], loaded[1:], strict=True):
+        if _observation_identity(spec, member) != first:
+            raise ValueError(f"{spec} reads other observations than {specs[0]} (keys, frame "
+                             f"size or encoder differ): an ensemble's members share one env")
+    _, keys, size, _, features = loaded[0]
+    return PolicyEnsemble([m[0] for m in loaded]), keys, size, False, features
+
+
+def _observation_identity(spec: str, loaded) -> tuple:
+    _, keys, size, _, features = loaded
+    encoding = find_encoding(spec) if features is not None else None
+    identity = None if encoding is None else [encoding.get(k) for k in ENCODING_IDENTITY]
+    return sorted(keys), tuple(size), identity
 
 
 class Evaluator:

@@ -47,6 +47,7 @@ from gymnasium import spaces
 from torch import nn
 
 from slot_repr.autoencoder import ConvAutoencoder
+from slot_repr.device import bf16_kernels
 from slot_repr.encoding import FrozenEncoding, frames_of
 from slot_repr.moco import MoCo
 from slot_repr.objects import FrozenObjects, token_reading
@@ -176,6 +177,9 @@ class FrozenFeatures:
             config = self._encoding.encoder.config
             settings["feature_size"] = None
             settings["reading"] = {k: getattr(config, k) for k in READING_FIELDS}
+            # what the values are: bf16 only where it runs (a cache made without it differs)
+            settings["reading"]["read_bf16"] = (config.read_bf16
+                                                and bf16_kernels(self._encoding.device))
         return settings
 
     def _read(self, model: nn.Module, x: torch.Tensor, _frame: tuple[int, int]) -> torch.Tensor:

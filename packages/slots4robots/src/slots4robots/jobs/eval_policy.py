@@ -17,6 +17,7 @@ import imageio.v2 as imageio
 from tqdm import tqdm
 
 from ibc_policy import run_weights, summarise
+from ibc_policy.ensemble import PolicyEnsemble
 from ibc_policy.evaluation import EpisodeResult, Predictor
 from ibc_policy.files import read_json_object
 from ibc_policy.policy import policy_digest
@@ -25,7 +26,14 @@ from push_env.data import open_demos
 from push_env.io import write_json_atomic
 from push_env.registration import EnvId
 from slots4robots.envs import own_env_id
-from slots4robots.inputs import ORACLE, RANDOM, Evaluator, check_disjoint, load_predictor
+from slots4robots.inputs import (
+    ORACLE,
+    RANDOM,
+    Evaluator,
+    check_disjoint,
+    load_ensemble,
+    load_predictor,
+)
 from slots4robots.run_lock import run_lock
 
 if TYPE_CHECKING:
@@ -38,6 +46,9 @@ EPISODES_FILE, RESULTS_FILE, SETTINGS_FILE = "episodes.jsonl", "results.json", "
 class Args:
     policy: str
     """A training run folder, a saved policy folder, oracle or random."""
+    ensemble: tuple[str, ...] = ()
+    """More learned policies (run or policy folders) acting with --policy as one, by the
+    mean of their actions; all must read the same observations (keys, frames, encoder)."""
     env: EnvId | None = None
     """Environment id (default: the one the policy learned from, named in its env.json or
     run.json; BlockPush8-v0 for oracle and random)."""
@@ -69,7 +80,8 @@ class Args:
     """Replace results of other settings in --out."""
 
 
-COMPARED = ("policy_sha256", "env", "num_episodes", "seed", "sampler", "action_gain")
+COMPARED = ("policy_sha256", "ensemble_sha256", "env", "num_episodes", "seed", "sampler",
+            "action_gain")
 """The settings that decide the results: the policy by what it is, not by the path typed (a
 moved folder or a trailing slash is the same evaluation); workers, threads, device and videos do
 not."""
@@ -82,6 +94,8 @@ def _settings(args: Args) -> dict:
     weights = None if named else run_weights(args.policy)
     return {"policy": args.policy, "weights": None if named else str(weights),
             "policy_sha256": args.policy if named else policy_digest(weights),
+            "ensemble": list(args.ensemble) or None,
+            "ensemble_sha256": [policy_digest(run_weights(m)) for m in args.ensemble] or None,
             "env": args.env, "num_episodes": args.num_episodes, "seed": args.seed,
             "sampler": args.sampler, "action_gain": args.action_gain,
             "data": None if args.data is None else str(args.data)}
@@ -123,14 +137,14 @@ def _prepare(args: Args, settings: dict) -> dict[int, dict]:
     return done
 
 
-def _training_seeds(args: Args):
-    """The policy's demonstrations' seeds: --data, or the dataset its run names when it is
-    on this machine (a committed policy travels without its data)."""
+def _training_seeds(args: Args, policy: str):
+    """The demonstrations' seeds of ``policy``: --data, or the dataset its run names when it
+    is on this machine (a committed policy travels without its data)."""
     if args.data is not None:
         return open_demos(args.data).episode_seeds
-    for folder in (Path(args.policy), Path(args.policy).parent):
+    for folder in (Path(policy), Path(policy).parent):
         run = folder / "run.json"
-        if args.policy not in (ORACLE, RANDOM) and run.is_file():
+        if policy not in (ORACLE, RANDOM) and run.is_file():
             path = read_json_object(run).get("dataset", {}).get("path")
             if path is not None and Path(path).is_dir():
                 return open_demos(path).episode_seeds
@@ -159,14 +173,23 @@ def main(args: Args) -> dict:
     if args.sampler != "saved":
         from ibc_policy import SamplerConfig
         sampler = replace(SamplerConfig(), method=args.sampler)
-    predictor, keys, size, oracle, features = load_predictor(args.policy, args.device, sampler)
+    if args.ensemble:
+        predictor, keys, size, oracle, features = load_ensemble(
+            [args.policy, *args.ensemble], args.device, sampler)
+    else:
+        predictor, keys, size, oracle, features = load_predictor(args.policy, args.device,
+                                                                 sampler)
     if args.action_gain is not None:
-        if not hasattr(predictor, "sampler"):
+        if isinstance(predictor, PolicyEnsemble):
+            predictor.set_action_gain(args.action_gain)
+        elif hasattr(predictor, "sampler"):
+            predictor.sampler = replace(predictor.sampler, action_gain=args.action_gain)
+        else:
             raise ValueError(f"--action-gain scales a learned policy's actions, not "
                              f"{args.policy}'s")
-        predictor.sampler = replace(predictor.sampler, action_gain=args.action_gain)
     seeds = [evaluation_seed(args.seed, i) for i in range(args.num_episodes)]
-    check_disjoint(seeds, _training_seeds(args))
+    for policy in (args.policy, *args.ensemble):
+        check_disjoint(seeds, _training_seeds(args, policy))
     settings = _settings(args)
     with run_lock(args.out, "eval_policy"):
         return _evaluate(args, predictor, keys, size, oracle, features, seeds, settings)
@@ -210,6 +233,8 @@ def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tup
     write_json_atomic(args.out / RESULTS_FILE, summary, indent=1)
     low, high = summary["success_rate_ci95"]
     weights = f" ({settings['weights']})" if settings["weights"] else ""
+    if args.ensemble:
+        weights += f" with {', '.join(args.ensemble)}"
     print(f"{args.policy}{weights} on {args.env}: success {summary['success_rate']:.1%} "
           f"({summary['successes']}/{summary['num_episodes']}, 95% CI {low:.1%}-{high:.1%}), "
           f"mean length {summary['mean_length']:.1f} steps -> {args.out / RESULTS_FILE}")
