@@ -23,7 +23,6 @@ model's frame size from collection seed 10000 (the encoders were trained on seed
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import tempfile
 import time
@@ -149,7 +148,7 @@ def main(args: Args) -> dict:
     for mode in args.modes:
         role, settings = MODES[mode]
         base = models[role]
-        model = type(base)(dataclasses.replace(base.config, **settings))
+        model = type(base)(base.config.with_reading(**settings))
         model.load_state_dict(base.state_dict())
         figures = measure(model.eval(), frames, ids, layout, args.timed)
         report["modes"][mode] = {"run": str(runs[role]), **settings, **figures}

@@ -17,7 +17,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+
+import tyro
 
 from slot_repr.checkpoint import (
     CheckpointError,
@@ -26,7 +27,7 @@ from slot_repr.checkpoint import (
     resolve_checkpoint,
     save_checkpoint,
 )
-from slot_repr.slot_autoencoder import SlotAttentionConfig
+from slot_repr.slot_autoencoder import SlotAttentionConfig, SlotReading
 from slots4robots.cli import run_tool
 
 
@@ -36,21 +37,10 @@ class Args:
     """Slot Attention run folder (its latest checkpoint) or checkpoint folder."""
     out: Path
     """Folder of the new checkpoint (a run folder: step_N/ and latest.json)."""
-    inference: Literal["whole", "tiled", "fast"] = "tiled"
-    """whole: one pass over a frame; tiled: crops of the training size at half strides,
-    merged (needs a model trained with train_crop); fast: the tiled reading in one pass, the
-    tiles' attention maps as masks (for a model trained with crop_context)."""
-    posterior_sigma: float = 0.0
-    """0: the decoder's masks; > 0: the mixture's posterior given the observed colours,
-    with a Gaussian likelihood of this std (slot_repr.SlotAttentionConfig.posterior_sigma)."""
-    tile_segments: int = 64
-    """Segments a tiled frame is padded to."""
-    tile_merge_iou: float = 0.5
-    """Overlap IoU above which two tiles' slots are one segment."""
-    tile_stride: int | None = None
-    """Pixels between neighbouring tiles (None: half the crop)."""
-    read_bf16: bool = False
-    """fast: run phi, the projections and the attention under bfloat16 autocast."""
+    reading: tyro.conf.OmitArgPrefixes[SlotReading] = dataclasses.field(
+        default_factory=lambda: SlotReading(inference="tiled"))
+    """The reading (slot_repr.SlotReading): tiled merges tiles of the training crop (a model
+    trained with train_crop), fast reads them in one pass without the decoder."""
 
 
 def _source_of(checkpoint: Path) -> str | None:
@@ -67,11 +57,7 @@ def main(args: Args) -> Path:
     if not isinstance(model.config, SlotAttentionConfig):
         raise ValueError(f"{source} holds a {record['model']} model: only Slot Attention "
                          "reads frames in tiles")
-    config = dataclasses.replace(model.config, inference=args.inference,
-                                 posterior_sigma=args.posterior_sigma,
-                                 tile_segments=args.tile_segments,
-                                 tile_merge_iou=args.tile_merge_iou,
-                                 tile_stride=args.tile_stride, read_bf16=args.read_bf16)
+    config = dataclasses.replace(model.config, reading=args.reading)
     others = [p.name for p in args.out.glob("step_*")
               if p.is_dir() and _source_of(p) != str(source)]
     if args.out.resolve() == source.parent.resolve() or others:
@@ -82,11 +68,12 @@ def main(args: Args) -> Path:
             if k not in ("format_version", "model", "model_config", "step", "optimizer")}
     path = save_checkpoint(args.out, model, record["step"],
                            extra={**keep, "inference_from": str(source)})
-    print(f"{path}: {source}'s weights, inference {config.inference}, posterior sigma "
-          f"{config.posterior_sigma}"
-          + (f" (segments {config.tile_segments}, merge IoU {config.tile_merge_iou})"
-             if config.inference != "whole" else "")
-          + (", bfloat16" if config.read_bf16 else ""))
+    r = config.reading
+    print(f"{path}: {source}'s weights, inference {r.inference}, posterior sigma "
+          f"{r.posterior_sigma}"
+          + (f" (segments {r.tile_segments}, merge IoU {r.tile_merge_iou})"
+             if r.inference != "whole" else "")
+          + (", bfloat16" if r.read_bf16 else ""))
     return path
 
 

@@ -38,6 +38,7 @@ class Args:
     """Training frames (drawn from --seed; the --train.eval-frames held-out ones from
     --seed + 1)."""
     seed: int = 0
+    """Seed of the training frames (the held-out ones: seed + 1)."""
     model: SlotAttentionConfig = field(default_factory=lambda: SlotAttentionConfig(
         image_size=(32, 32), decoder_grid=(8, 8)))
     """Slot Attention settings; image_size and num_slots follow --sprites."""

@@ -36,14 +36,15 @@ def main() -> None:
         model.train()  # crops are drawn in training mode; nothing is updated
         offset = model.crop_offsets(image, torch.Generator().manual_seed(0))
         model.eval()
-        crops = crop_frames(image, offset, c.train_crop)
+        crops = crop_frames(image, offset, c.training.train_crop)
         masks = torch.cat([model(crops[i:i + 32], offset[i:i + 32])["masks"][:, :c.num_slots]
                            for i in range(0, len(crops), 32)]).numpy()
-    truth = crop_frames(torch.from_numpy(segmentation)[:, None], offset, c.train_crop)[:, 0]
+    crop = c.training.train_crop
+    truth = crop_frames(torch.from_numpy(segmentation)[:, None], offset, crop)[:, 0]
     truth = truth.numpy()
-    regions = np.broadcast_to(region_masks(c.num_slots, *c.train_crop), masks.shape)
+    regions = np.broadcast_to(region_masks(c.num_slots, *c.training.train_crop), masks.shape)
     names, ids, scored = scored_objects(layout)
-    print(f"{args.run}: {len(crops)} held-out crops of {c.train_crop}, K={c.num_slots}")
+    print(f"{args.run}: {len(crops)} held-out crops of {c.training.train_crop}, K={c.num_slots}")
     print(f"{'object':<18}{'slots':>8}{'fixed':>8}{'in view':>9}")
     for name, slot_iou, fixed_iou in zip(names, best_overlap(truth, masks, ids).T,
                                          best_overlap(truth, regions, ids).T, strict=True):

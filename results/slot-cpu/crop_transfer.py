@@ -32,11 +32,11 @@ def main() -> None:
 
     with torch.no_grad():
         offset = model.crop_offsets(x, torch.Generator().manual_seed(0))
-        crops = crop_frames(x, offset, c.train_crop)
+        crops = crop_frames(x, offset, c.training.train_crop)
         whole = model.bind(x)[0]
 
         def recon(slots, at=None):
-            return model.decode(slots, at, None if at is None else c.train_crop)["recon"]
+            return model.decode(slots, at, None if at is None else c.training.train_crop)["recon"]
 
         rows = {"crop slots -> crops": recon(model.bind(crops, offset)[0], offset) - crops,
                 "whole-frame slots -> crops": recon(whole, offset) - crops,

@@ -4,7 +4,7 @@
         --run results/slot-sprites-cpu/boqsa-learned-2t/step_00015000
 
 The model is the run's, unchanged; only how its masks are read differs
-(SlotAttentionConfig.posterior_sigma: 0 = the decoder's masks, > 0 = each pixel's
+(SlotReading.posterior_sigma: 0 = the decoder's masks, > 0 = each pixel's
 responsibility of each slot given the colour observed there, with a Gaussian likelihood of
 that std). On frames of the training seed (to choose sigma) and of the held-out seed (to
 report), beside K fixed regions.
@@ -13,7 +13,6 @@ report), beside K fixed regions.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 import numpy as np
 import torch
@@ -43,7 +42,7 @@ def main() -> None:
         with torch.no_grad():
             out = model(x)
         for sigma in args.sigmas:
-            model.config = dataclasses.replace(model.config, posterior_sigma=sigma)
+            model.config = model.config.with_reading(posterior_sigma=sigma)
             scores[part, sigma] = fg_ari(ids, model.posterior(out, x).numpy()).mean()
         k, size = model.config.num_slots, sprites.image_size
         scores[part, "fixed"] = fg_ari(ids, np.broadcast_to(

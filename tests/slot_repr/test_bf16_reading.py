@@ -17,9 +17,9 @@ from slot_repr.wrappers import FrozenFeatures
 
 def _model():
     torch.manual_seed(0)
-    config = SlotAttentionConfig(image_size=(16, 32), channels=8, num_slots=3, slot_dim=8,
-                                 mlp_hidden=16, decoder_grid=(4, 8), decoder_channels=8,
-                                 train_crop=(8, 8), inference="fast", tile_segments=8)
+    config = SlotAttentionConfig.of(image_size=(16, 32), channels=8, num_slots=3, slot_dim=8,
+                                    mlp_hidden=16, decoder_grid=(4, 8), decoder_channels=8,
+                                    train_crop=(8, 8), inference="fast", tile_segments=8)
     return SlotAttentionAutoEncoder(config).eval()
 
 

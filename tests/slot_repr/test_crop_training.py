@@ -1,4 +1,4 @@
-"""Training Slot Attention on crops in frame coordinates (SlotAttentionConfig.train_crop)."""
+"""Training Slot Attention on crops in frame coordinates (SlotTraining.train_crop)."""
 
 import numpy as np
 import pytest
@@ -7,12 +7,12 @@ from synthetic import assert_learns_and_reloads
 
 from slot_repr.modules import BroadcastDecoder, crop_window, position_grid, to_model_input
 from slot_repr.registry import build
-from slot_repr.slot_autoencoder import SlotAttentionConfig
+from slot_repr.slot_autoencoder import SlotAttentionConfig, SlotTraining
 from slot_repr.sprites import SpriteConfig, make_sprites
 
 
 def _config(**kw) -> SlotAttentionConfig:
-    return SlotAttentionConfig(**{"image_size": (16, 32), "num_slots": 3, "channels": 8,
+    return SlotAttentionConfig.of(**{"image_size": (16, 32), "num_slots": 3, "channels": 8,
                                   "slot_dim": 16, "mlp_hidden": 16, "decoder_grid": (4, 8),
                                   "decoder_channels": 8, "train_crop": (8, 8), **kw})
 
@@ -67,67 +67,11 @@ def test_training_mode_reconstructs_crops_around_the_foreground_and_eval_whole_f
         model(image, offset)
 
 
-def test_crop_uniform_places_that_share_of_the_crops_anywhere():
-    frames = np.zeros((400, 16, 32, 3), dtype=np.uint8)
-    frames[:, 2:4, 3:5] = 255  # the same object in every frame, at the top left
-    image = to_model_input(torch.from_numpy(frames))
-    offsets = {}
-    for share in (0.0, 1.0):
-        model = build(_config(crop_uniform=share))
-        model.fit_background(frames[:1] * 0)  # an empty board
-        offsets[share] = model.crop_offsets(image, torch.Generator().manual_seed(0))
-    assert (offsets[0.0] == 0).all()  # every crop holds the object
-    assert (offsets[1.0][:, 1] > 0).float().mean() > 0.6  # most uniform crops do not
-    assert set(offsets[1.0][:, 0].tolist()) == {0, 4, 8}
-
-
-def test_the_background_layer_draws_the_median_frame_behind_the_slots():
-    model = build(_config(background_layer=True))
-    frames = np.full((4, 16, 32, 3), 40, dtype=np.uint8)
-    frames[:, 5:9, 5:9] = 200  # the same square in every frame: part of the median
-    model.fit_background(frames)
-    image = to_model_input(torch.from_numpy(frames))
-    with torch.no_grad():
-        model.background_logit.fill_(50.0)  # the layer wins everywhere
-        out = model.eval()(image)
-    assert out["masks"].shape == (4, 4, 16, 32) and out["slot_rgb"].shape == (4, 4, 3, 16, 32)
-    torch.testing.assert_close(out["recon"], image)  # the median frame itself
-    model.train()
-    _, crops = model.loss(image, torch.Generator().manual_seed(0))
-    offset = model.crop_offsets(image, torch.Generator().manual_seed(0))
-    for i, (top, left) in enumerate(offset.tolist()):  # each crop's own part of the median
-        torch.testing.assert_close(crops["slot_rgb"][i, -1], model.background[:, top:top + 8,
-                                                                              left:left + 8])
-    probe = model.eval().probe_inputs(image)
-    assert probe["centres"].shape == (4, 3, 2)  # the K slots', not the layer's
-
-
-def test_sampled_slots_run_whole_frames_with_frame_slots_and_crops_with_num_slots():
-    model = build(_config(slot_init="sampled", frame_slots=5, background_layer=True))
-    frames = np.random.default_rng(0).integers(0, 256, (2, 16, 32, 3), dtype=np.uint8)
-    model.fit_background(frames)
-    image = to_model_input(torch.from_numpy(frames))
-    model.train()
-    _, crops = model.loss(image, torch.Generator().manual_seed(0))
-    assert crops["slots"].shape == (2, 3, 16) and crops["masks"].shape == (2, 4, 8, 8)
-    model.eval()
-    out = model(image)
-    assert out["slots"].shape == (2, 5, 16) and out["masks"].shape == (2, 6, 16, 32)
-    assert model.probe_inputs(image)["centres"].shape == (2, 5, 2)
-    torch.testing.assert_close(model(image)["masks"], out["masks"])  # a fixed draw in eval
-
-
 def test_bad_crops_are_refused():
     for crop in [(6, 8), (8, 40), (0, 8), (8,)]:
         with pytest.raises(ValueError, match="train_crop"):
             _config(train_crop=crop)
-    assert _config(train_crop=[8, 16]).train_crop == (8, 16)
-    with pytest.raises(ValueError, match="crop_uniform"):
-        _config(crop_uniform=1.5)
-    with pytest.raises(ValueError, match="frame_slots"):
-        _config(frame_slots=5)  # learned fixed slots
-    with pytest.raises(ValueError, match="frame_slots"):
-        _config(slot_init="sampled", frame_slots=5, train_crop=None)
+    assert _config(train_crop=[8, 16]).training.train_crop == (8, 16)
 
 
 def test_a_crop_trained_model_learns_and_runs_on_whole_frames(tmp_path):
@@ -138,7 +82,8 @@ def test_a_crop_trained_model_learns_and_runs_on_whole_frames(tmp_path):
     held_out, ids = make_sprites(32, sprites, seed=1)
     config = SlotAttentionConfig(image_size=(32, 32), num_slots=sprites.num_slots, channels=16,
                                  slot_dim=16, mlp_hidden=32, decoder_grid=(4, 4),
-                                 decoder_channels=16, decoder_stride=2, train_crop=(16, 16))
+                                 decoder_channels=16, decoder_stride=2,
+                                 training=SlotTraining(train_crop=(16, 16)))
     # measured from a seeded init: 0.722 -> 0.479 at 150 steps, 0.499 at 300 (the whole-frame
     # loss of a crop-trained model levels off there; the 0.6x bound of the others passed only
     # from an unseeded init that the tests run before happened to leave at a loss of 1.79)

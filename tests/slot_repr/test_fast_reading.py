@@ -2,7 +2,6 @@
 (inference fast, slot_repr.tiling.read_fast), the crop_context training it matches, and
 fine-tunes from a checkpoint (TrainConfig.init_from)."""
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -19,7 +18,7 @@ from slot_repr.training import TrainConfig, train
 
 
 def _config(**kw) -> SlotAttentionConfig:
-    return SlotAttentionConfig(**{"image_size": (16, 32), "num_slots": 3, "channels": 8,
+    return SlotAttentionConfig.of(**{"image_size": (16, 32), "num_slots": 3, "channels": 8,
                                   "encoder_layers": 2, "encoder_kernel": 3, "slot_dim": 16,
                                   "mlp_hidden": 16, "decoder_grid": (4, 8),
                                   "decoder_channels": 8, "train_crop": (8, 8),
@@ -58,16 +57,16 @@ def test_the_fast_reading_is_the_per_tile_reading_of_the_features_trained_on(cro
     image = _frames(2)
     out = model.read(image)
     c = model.config
-    layout = tile_layout(c.image_size, c.train_crop)
+    layout = tile_layout(c.image_size, c.training.train_crop)
     corners = torch.from_numpy(layout.corners).long().repeat(len(image), 1)
     frames = image.repeat_interleave(len(layout.corners), dim=0)
-    crops = crop_frames(frames, corners, c.train_crop)
+    crops = crop_frames(frames, corners, c.training.train_crop)
     with torch.no_grad():
         features = model.context_features(frames, corners) if crop_context else None
         slots, attn = model.bind(crops, corners, features)
     attn = colour_posterior(attn, crops.flatten(2).transpose(1, 2), 0.3)
-    expected = segments(attn.argmax(dim=1).view(-1, *c.train_crop), slots, layout,
-                        c.num_slots, c.tile_segments, c.tile_merge_iou)
+    expected = segments(attn.argmax(dim=1).view(-1, *c.training.train_crop), slots, layout,
+                        c.num_slots, c.reading.tile_segments, c.reading.tile_merge_iou)
     torch.testing.assert_close(out["masks"], expected["masks"])
     torch.testing.assert_close(out["slots"], expected["slots"])
     assert out["count"].tolist() == expected["count"].tolist()
@@ -90,17 +89,17 @@ def test_a_fast_read_gives_padded_one_hot_segments_and_no_reconstruction():
     frames = np.random.default_rng(0).integers(0, 255, (3, 16, 32, 3), np.uint8)
     scores = binding(model, frames, segmentation, [0, 1])
     assert np.isfinite(scores["masks"]).all() and np.isnan(scores["recon_mse"]).all()
-    bf16 = build(dataclasses.replace(model.config, read_bf16=True))
+    bf16 = build(model.config.with_reading(read_bf16=True))
     bf16.load_state_dict(model.state_dict())
     assert bf16.eval().read(_frames(3))["masks"].shape == masks.shape
-    tiled = build(dataclasses.replace(model.config, inference="tiled", read_bf16=True)).eval()
+    tiled = build(model.config.with_reading(inference="tiled", read_bf16=True)).eval()
     tiled.load_state_dict(model.state_dict())
     read = tiled.read(_frames(3))
     assert read["masks"].shape == masks.shape and read["recon"].dtype == torch.float32
 
 
 def test_fast_reading_and_crop_context_need_crops():
-    with pytest.raises(ValueError, match="need train_crop"):
+    with pytest.raises(ValueError, match="needs train_crop"):
         _config(train_crop=None, crop_context=False)
     with pytest.raises(ValueError, match="crop_context needs train_crop"):
         _config(train_crop=None, inference="whole")
@@ -116,7 +115,7 @@ def test_a_fine_tune_starts_from_the_checkpoints_weights_and_refuses_other_sizes
                                          **settings), tmp_path / "tuned", frames, frames[:4])
     for name, value in first.state_dict().items():  # a step at lr 1e-12 moves nothing
         torch.testing.assert_close(tuned.state_dict()[name], value, msg=name)
-    assert load_model(tmp_path / "tuned")[0].config.crop_context
+    assert load_model(tmp_path / "tuned")[0].config.training.crop_context
     with pytest.raises(ValueError, match="other sizes"):
         train(_config(slot_dim=8), TrainConfig(steps=1, init_from=str(tmp_path / "first"),
                                                **settings), tmp_path / "bad", frames, frames[:4])
@@ -145,8 +144,7 @@ def test_distilling_a_teachers_masks_makes_the_attention_give_them(tmp_path):
         with torch.no_grad():
             loss, out = model.loss(to_model_input(torch.from_numpy(frames)),
                                    torch.Generator().manual_seed(0))
-            masks = teacher.posterior(teacher(out["input"], out["offset"]), out["input"],
-                                      out["offset"])
+            masks = teacher.posterior(teacher(out["input"], out["offset"]), out["input"])
         masks = masks.flatten(2)
         return float((masks * (masks.clamp_min(1e-8).log()
                                - out["attn"].clamp_min(1e-8).log())).sum(1).mean())

@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
 import torch
-import torch.nn.functional as F
 
 from slot_repr.modules import CNNEncoder, to_model_input
 from slot_repr.slot_attention import LearnedSlots, SlotAttention
@@ -116,14 +115,17 @@ def test_bad_configs_raise():
         SlotAttentionConfig(num_slots=0)
     with pytest.raises(ValueError, match="slot_init must be learned or sampled, got 'fixed'"):
         SlotAttentionConfig(slot_init="fixed")
-    with pytest.raises(ValueError, match="slot_noise_steps.*5.*sampled"):
-        SlotAttentionConfig(slot_noise_steps=5, slot_init="sampled")
+    with pytest.raises(ValueError, match="slot_noise_steps needs slot_init learned.*sampled"):
+        SlotAttentionConfig.of(slot_noise_steps=5, slot_init="sampled")
     with pytest.raises(ValueError, match="decoder grid"):
         SlotAttentionAutoEncoder(_tiny(decoder_grid=(3, 8)))
     with pytest.raises(ValueError, match="expected images"):
         SlotAttentionAutoEncoder(_tiny())(torch.zeros(1, 3, 16, 16))
-    with pytest.raises(ValueError, match="foreground_weight must be >= 0.*-1"):
-        SlotAttentionConfig(foreground_weight=-1)
+    with pytest.raises(ValueError, match="foreground_weight=9.0 is a removed option.*"
+                                         "git checkout 7c57b2c"):
+        SlotAttentionConfig.of(foreground_weight=9.0)
+    with pytest.raises(ValueError, match="unknown slot config fields \\['num_slot'\\]"):
+        SlotAttentionConfig.of(num_slot=3)
     with pytest.raises(ValueError, match="encoder_kernel must be odd.*4"):
         SlotAttentionConfig(encoder_kernel=4)
 
@@ -141,28 +143,16 @@ def test_encoder_kernel_sets_the_receptive_field():
         assert (cols.min().item(), cols.max().item()) == (16 - reach, 16 + reach)
 
 
-def test_foreground_weighted_loss_counts_pixels_unlike_the_median_more():
-    config = SlotAttentionConfig(image_size=(8, 16), num_slots=2, channels=8, slot_dim=8,
-                                 mlp_hidden=16, decoder_grid=(4, 8), decoder_channels=8,
-                                 foreground_weight=9.0, foreground_scale=0.5)
+def test_only_crop_trained_models_keep_the_median_frame():
+    config = SlotAttentionConfig.of(image_size=(8, 16), num_slots=2, channels=8, slot_dim=8,
+                                    mlp_hidden=16, decoder_grid=(4, 8), decoder_channels=8,
+                                    train_crop=(4, 8))
     model = SlotAttentionAutoEncoder(config)
     frames = np.full((5, 8, 16, 3), 64, np.uint8)
     frames[0, :2, :2] = 255  # one frame of five differs: the median is the plain board
     model.fit_background(frames)
     assert torch.allclose(model.background, to_model_input(torch.from_numpy(frames[1:2]))[0])
-    image = to_model_input(torch.from_numpy(frames[:1]))
-    loss, out = model.loss(image)
-    # Distance 1.5 > scale: the 4 bright pixels weigh 1 + 9, the other 124 weigh 1.
-    weight = torch.ones(1, 1, 8, 16)
-    weight[..., :2, :2] = 10.0
-    expected = ((out["recon"] - image) ** 2 * weight).sum() / (weight.sum() * 3)
-    assert torch.allclose(loss, expected)
-    assert not torch.allclose(loss, F.mse_loss(out["recon"], image))
-    # On frames equal to the median every weight is 1: the plain MSE.
-    board = to_model_input(torch.from_numpy(frames[1:2]))
-    loss, out = model.loss(board)
-    assert torch.allclose(loss, F.mse_loss(out["recon"], board))
-    # The paper's loss keeps no background (checkpoints of plain models are unchanged).
+    # The paper's whole-frame model keeps no background (its checkpoints are unchanged).
     plain = SlotAttentionAutoEncoder(SlotAttentionConfig(image_size=(8, 16), decoder_grid=(4, 8)))
     assert "background" not in plain.state_dict()
 
@@ -175,15 +165,13 @@ def test_encoder_features_keep_the_input_scale():
     assert 0.3 < features.pow(2).mean().sqrt().item() < 3.0
 
 
-@pytest.mark.parametrize("position_keys", [True, False])
-def test_keys_without_position_attend_by_appearance(position_keys):
-    model = SlotAttentionAutoEncoder(_tiny(encoder_kernel=3, position_keys=position_keys))
+def test_slots_attend_by_position_and_appearance():
+    model = SlotAttentionAutoEncoder(_tiny(encoder_kernel=3))
     with torch.no_grad():
         attn = model(torch.full((1, 3, 16, 32), 0.5))["attn"].reshape(1, -1, 16, 32)
-    # Pixels beyond the receptive field's reach (4) of the border look the same.
+    # On a plain frame the keys differ by position alone, and the attention follows them.
     interior = attn[0, :, 4:12, 4:28].flatten(1)
-    same = torch.allclose(interior, interior[:, :1].expand_as(interior), atol=1e-6)
-    assert same is not position_keys
+    assert not torch.allclose(interior, interior[:, :1].expand_as(interior), atol=1e-6)
     # The values keep the position: a square moved along the board changes the slots.
     left, right = torch.full((2, 3, 16, 32), -0.5), None
     left[0, :, 6:10, 6:10], left[1, :, 6:10, 22:26] = 1.0, 1.0

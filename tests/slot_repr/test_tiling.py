@@ -1,7 +1,6 @@
 """How a Slot Attention model reads whole frames: in tiles (slot_repr.tiling) and through the
 mixture posterior (posterior_sigma)."""
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -15,7 +14,7 @@ from slot_repr.tiling import merge_tiles, tile_corners, tile_layout
 
 
 def _config(**kw) -> SlotAttentionConfig:
-    return SlotAttentionConfig(**{"image_size": (16, 32), "num_slots": 3, "channels": 8,
+    return SlotAttentionConfig.of(**{"image_size": (16, 32), "num_slots": 3, "channels": 8,
                                   "slot_dim": 16, "mlp_hidden": 16, "decoder_grid": (4, 8),
                                   "decoder_channels": 8, "train_crop": (8, 8),
                                   "inference": "tiled", "tile_segments": 24, **kw})
@@ -104,13 +103,13 @@ def test_binding_reads_a_tiled_model_beside_as_many_fixed_regions_as_its_segment
     scores = binding(model, frames, segmentation, [0, 1])
     assert "attention" not in scores  # no whole-frame attention map when tiled
     assert np.isfinite(scores["masks"]).all() and np.isfinite(scores["fixed_regions"]).all()
-    whole = binding(build(dataclasses.replace(_config(), inference="whole")).eval(), frames,
+    whole = binding(build(_config().with_reading(inference="whole")).eval(), frames,
                     segmentation, [0, 1])
     assert "attention" in whole
 
 
 def test_tiled_inference_needs_crops_and_sane_settings():
-    with pytest.raises(ValueError, match="tiled and fast need train_crop"):
+    with pytest.raises(ValueError, match="needs train_crop"):
         _config(train_crop=None)
     with pytest.raises(ValueError, match="inference must be"):
         _config(inference="strips")

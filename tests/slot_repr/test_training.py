@@ -1,5 +1,6 @@
 import json
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from slot_repr.checkpoint import CheckpointError, load_encoder, load_model
 from slot_repr.metrics import best_overlap, fg_ari
 from slot_repr.moco import MoCoConfig
 from slot_repr.modules import to_model_input
-from slot_repr.slot_autoencoder import SlotAttentionConfig
+from slot_repr.slot_autoencoder import SlotAttentionConfig, SlotTraining
 from slot_repr.training import SettingsChangedError, TrainConfig, learning_rate_factor, train
 
 SLOT = SlotAttentionConfig(image_size=(16, 32), num_slots=3, channels=16, slot_dim=16,
@@ -60,9 +61,9 @@ def test_moco_loss_falls_below_chance_and_the_queue_fills(tmp_path, square_frame
     assert int(model.queue_ptr) == (60 * 8) % 64
 
 
-def test_foreground_weighted_training_saves_its_median_frame(tmp_path, square_frames):
+def test_crop_training_saves_its_median_frame(tmp_path, square_frames):
     frames, ids = square_frames
-    config = SlotAttentionConfig(**{**SLOT.__dict__, "foreground_weight": 5.0})
+    config = replace(SLOT, training=SlotTraining(train_crop=(8, 8)))
     train(config, _config(steps=2), tmp_path, frames[:80], frames[80:], ids[80:],
           np.array([1, 2]))
     model, _ = load_model(tmp_path)  # strict load: the buffer is in the checkpoint
@@ -105,16 +106,28 @@ def test_resume_refuses_another_model_config(tmp_path, square_frames):
         train(other, _config(steps=4), tmp_path, frames[:32], frames[32:48], resume=True)
 
 
-def test_a_checkpoint_from_before_a_new_option_resumes_with_it_off(tmp_path, square_frames):
-    """Options added later default to off: a run whose config.json lacks one resumes."""
+def test_a_checkpoint_of_an_older_layout_resumes(tmp_path, square_frames):
+    """A run saved before the config's split (every option at the top level, the removed ones
+    at the only value they keep) or before an option existed (left out: its default)
+    resumes; one trained with a removed option at another value names the commit that
+    loads it."""
     frames, _ = square_frames
     train(SLOT, _config(steps=2), tmp_path, frames[:32], frames[32:48])
     config_file = tmp_path / "step_00000002" / "config.json"
     saved = json.loads(config_file.read_text())
-    del saved["model_config"]["subtract_background"]
-    config_file.write_text(json.dumps(saved))
+    flat = json.loads(json.dumps(SLOT.flat_dict()))
+    del flat["crop_context"]  # an option newer than the run
+    config_file.write_text(json.dumps({**saved, "model_config": flat}))
+    assert load_model(tmp_path)[0].config == SLOT
     train(SLOT, _config(steps=4), tmp_path, frames[:32], frames[32:48], resume=True)
     assert [m["step"] for m in _metrics(tmp_path)] == [2, 4]
+    config_file = tmp_path / "step_00000004" / "config.json"
+    saved = json.loads(config_file.read_text())
+    config_file.write_text(json.dumps({**saved, "model_config": {
+        **flat, "subtract_background": True}}))
+    with pytest.raises(ValueError, match="subtract_background=True is a removed option.*"
+                                         "git checkout 7c57b2c"):
+        load_model(tmp_path)
 
 
 def test_bad_checkpoints_give_clear_errors(tmp_path, square_frames):

@@ -221,7 +221,7 @@ def test_ppo_runs_on_slot_features_of_blockpush(tmp_path):
 
 def _tiled_encoder(tmp_path, inference="fast"):
     torch.manual_seed(0)
-    model = SlotAttentionAutoEncoder(SlotAttentionConfig(
+    model = SlotAttentionAutoEncoder(SlotAttentionConfig.of(
         image_size=SIZE, num_slots=3, channels=8, slot_dim=8, mlp_hidden=8, decoder_grid=(4, 8),
         decoder_channels=8, train_crop=(8, 8), crop_context=True, inference=inference,
         tile_segments=40))
@@ -283,8 +283,8 @@ def test_the_token_wrapper_packs_the_object_reading_in_its_space(tmp_path):
 def test_reading_settings_change_the_reading_not_the_weights(tmp_path):
     encoder = _tiled_encoder(tmp_path, inference="tiled")
     fast = with_reading(encoder, {"inference": "fast", "tile_segments": 12})
-    assert fast.config.inference == "fast" and fast.config.tile_segments == 12
-    assert encoder.config.inference == "tiled"  # the given model is left as it was
+    assert fast.config.reading.inference == "fast" and fast.config.reading.tile_segments == 12
+    assert encoder.config.reading.inference == "tiled"  # the given model is left as it was
     for (name, a), b in zip(encoder.state_dict().items(), fast.state_dict().values(),
                             strict=True):
         torch.testing.assert_close(a, b, msg=name)

@@ -49,7 +49,7 @@ def crop_encoder(tmp_path_factory):
     """A crop-trained Slot Attention model (saved reading tiled, as the committed ones): what
     slot-tokens reads in tiles."""
     torch.manual_seed(0)
-    model = SlotAttentionAutoEncoder(SlotAttentionConfig(
+    model = SlotAttentionAutoEncoder(SlotAttentionConfig.of(
         image_size=(16, 32), num_slots=3, channels=4, slot_dim=4, mlp_hidden=4,
         decoder_grid=(4, 8), decoder_channels=4, train_crop=(8, 8), inference="tiled"))
     path = tmp_path_factory.mktemp("enc") / "crop"

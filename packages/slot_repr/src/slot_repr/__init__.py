@@ -16,6 +16,8 @@ from slot_repr.slot_attention import SlotAttention
 from slot_repr.slot_autoencoder import (
     SlotAttentionAutoEncoder,
     SlotAttentionConfig,
+    SlotReading,
+    SlotTraining,
     with_reading,
 )
 from slot_repr.wrappers import (
@@ -33,6 +35,6 @@ __all__ = [
     "AutoencoderConfig", "AutoencoderFeatureWrapper", "CheckpointError", "ConvAutoencoder",
     "FrozenFeatures", "GTSegmentationWrapper", "MoCo", "MoCoConfig", "MoCoFeatureWrapper",
     "SlotAttention", "SlotAttentionAutoEncoder", "SlotAttentionConfig", "SlotFeatureWrapper",
-    "SlotMaskWrapper", "SlotTokenWrapper", "with_reading",
+    "SlotMaskWrapper", "SlotReading", "SlotTokenWrapper", "SlotTraining", "with_reading",
     "adjusted_rand_index", "fg_ari", "load_encoder", "save_checkpoint", "__version__",
 ]

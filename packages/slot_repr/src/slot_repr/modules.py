@@ -19,6 +19,7 @@ class EncoderSettings:
     channels: int = 64
     """Channels of phi's convolutions."""
     encoder_layers: int = 4
+    """Convolutions of phi (each keeps the image size)."""
     encoder_kernel: int = 5
     """Odd kernel size of phi's convolutions (5, the official). Objects much smaller than the
     receptive field, layers x (kernel - 1) + 1 pixels, blur into the board and do not bind."""
@@ -128,8 +129,7 @@ class BroadcastDecoder(nn.Module):
     """
 
     def __init__(self, latent_dim: int, image_size: tuple[int, int], grid: tuple[int, int],
-                 channels: int = 64, out_channels: int = 4, output_stride: int = 1,
-                 learned_upsample: bool = False):
+                 channels: int = 64, out_channels: int = 4, output_stride: int = 1):
         super().__init__()
         if output_stride < 1 or image_size[0] % output_stride or image_size[1] % output_stride:
             raise ValueError(f"output_stride {output_stride} must divide image size {image_size}")
@@ -150,16 +150,8 @@ class BroadcastDecoder(nn.Module):
             stages += [nn.Upsample(scale_factor=2, mode="nearest"),
                        relu_conv(in_ch, channels, 5), nn.ReLU(inplace=True)]
             in_ch = channels
-        stages += [relu_conv(in_ch, channels, 5), nn.ReLU(inplace=True)]
-        # learned: the last layers run at full resolution on nearest-upsampled features, so
-        # mask edges can fall on any pixel (bilinear output cannot place a small object's
-        # edges finer than a decoded cell); two 3x3 convs cost a fraction of the 5x5 stages
-        self.learned_upsample = learned_upsample and output_stride > 1
-        if self.learned_upsample:
-            stages += [nn.Upsample(scale_factor=output_stride, mode="nearest"),
-                       relu_conv(channels, channels // 2, 3), nn.ReLU(inplace=True)]
-        stages += [nn.Conv2d(channels // 2 if self.learned_upsample else channels,
-                             out_channels, 3, padding=1)]
+        stages += [relu_conv(in_ch, channels, 5), nn.ReLU(inplace=True),
+                   nn.Conv2d(channels, out_channels, 3, padding=1)]
         self.net = nn.Sequential(*stages)
 
     def forward(self, latents: torch.Tensor, offset: torch.Tensor | None = None,
@@ -172,10 +164,8 @@ class BroadcastDecoder(nn.Module):
         gets the position it has in the whole frame's grid.
 
         With ``output_stride`` s > 1 the 5x5 convolutions stop at ``H/s x W/s`` and the output
-        is upsampled bilinearly (or, with ``learned_upsample``, the features are upsampled and
-        two 3x3 convs make the output at full resolution): the full-resolution convolutions,
-        run once per slot, are most of a training step, and this is the knob that makes
-        CPU-sized runs affordable.
+        is upsampled bilinearly: the full-resolution convolutions, run once per slot, are most
+        of a training step, and this is the knob that makes CPU-sized runs affordable.
         """
         size = self.image_size if size is None else tuple(size)
         grid = self.grid_for(size)
@@ -187,7 +177,7 @@ class BroadcastDecoder(nn.Module):
             window = crop_window(offset // self.cell, grid, self.grid)
         x = latents[:, :, None, None].expand(-1, -1, *grid)
         y = self.net(self.pos(x, window))
-        if self.output_stride > 1 and not self.learned_upsample:
+        if self.output_stride > 1:
             y = F.interpolate(y, size=size, mode="bilinear", align_corners=False)
         return y
 

@@ -36,8 +36,8 @@ OBJECT_KEYS = ("slots", "slot_centroids", "slot_areas", "slot_valid")
 
 def num_objects(model: SlotAttentionAutoEncoder) -> int:
     """S: the entries of a frame's object reading."""
-    c = model.config
-    return c.tile_segments if c.inference in ("tiled", "fast") else c.num_slots
+    r = model.config.reading
+    return r.tile_segments if r.inference in ("tiled", "fast") else model.config.num_slots
 
 
 def object_reading(model: SlotAttentionAutoEncoder, x: torch.Tensor) -> dict[str, torch.Tensor]:

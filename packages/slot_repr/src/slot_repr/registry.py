@@ -58,6 +58,8 @@ def config_from_dict(name: str, values: dict[str, Any]) -> EncoderSettings:
     if name not in by_name:
         raise ValueError(f"unknown model {name!r}: expected one of {list(by_name)}")
     config_cls = by_name[name]
+    if hasattr(config_cls, "from_dict"):  # nested settings, older layouts
+        return config_cls.from_dict(values)
     known = {f.name for f in fields(config_cls)}
     unknown = set(values) - known
     if unknown:
@@ -66,4 +68,11 @@ def config_from_dict(name: str, values: dict[str, Any]) -> EncoderSettings:
 
 
 def config_to_dict(config: EncoderSettings) -> dict[str, Any]:
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}
+    """A config as JSON values (nested settings as objects)."""
+    return _json(asdict(config))
+
+
+def _json(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _json(v) for k, v in value.items()}
+    return list(value) if isinstance(value, tuple) else value

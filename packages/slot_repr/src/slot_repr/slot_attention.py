@@ -39,29 +39,25 @@ class SlotAttention(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(slot_dim, mlp_hidden), nn.ReLU(inplace=True),
                                  nn.Linear(mlp_hidden, slot_dim))
 
-    def forward(self, inputs: torch.Tensor, slots_init: torch.Tensor,
-                key_inputs: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, inputs: torch.Tensor, slots_init: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor]:
         """Bind slots to inputs.
 
         Args:
             inputs: ``[B, N, C]``.
             slots_init: ``[B, K, D]``.
-            key_inputs: ``[B, N, C]`` to compute the keys from instead of ``inputs`` (the
-                values always come from ``inputs``).
 
         Returns:
             slots ``[B, K, D]`` and the last iteration's attention ``[B, K, N]`` (softmax over
             slots, so it sums to 1 over K at every input position).
         """
-        return self.iterate(*self.project(inputs, key_inputs), slots_init)
+        return self.iterate(*self.project(inputs), slots_init)
 
-    def project(self, inputs: torch.Tensor, key_inputs: torch.Tensor | None = None
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+    def project(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``keys`` and ``values`` ``[..., N, D]`` of ``inputs`` ``[..., N, C]``: position by
         position, so those of a whole frame's inputs, gathered, are those of its crops."""
         inputs = self.norm_inputs(inputs)
-        keys = self.to_k(inputs if key_inputs is None else self.norm_inputs(key_inputs))
-        return keys, self.to_v(inputs)
+        return self.to_k(inputs), self.to_v(inputs)
 
     def iterate(self, keys: torch.Tensor, values: torch.Tensor, slots_init: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor]:

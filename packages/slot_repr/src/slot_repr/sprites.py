@@ -24,10 +24,13 @@ class SpriteConfig:
     image_size: int = 32
     """Side of the square frames."""
     min_objects: int = 2
+    """Fewest sprites in a frame."""
     max_objects: int = 5
+    """Most sprites in a frame (K = this + 1)."""
     min_size: int = 6
     """Smallest sprite side in pixels."""
     max_size: int = 14
+    """Largest sprite side in pixels."""
     min_visible: float = 0.5
     """Fraction of each sprite's pixels that must stay unoccluded."""
 

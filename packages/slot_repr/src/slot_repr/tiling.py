@@ -127,8 +127,8 @@ def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     (each pixel from its owner tile's reconstruction).
     """
     c = model.config
-    (h, w), crop, k = c.image_size, c.train_crop, c.num_slots
-    layout = tile_layout((h, w), tuple(crop), c.tile_stride)
+    (h, w), crop, k = c.image_size, c.training.train_crop, c.num_slots
+    layout = tile_layout((h, w), tuple(crop), c.reading.tile_stride)
     corners = torch.from_numpy(layout.corners).long().to(image.device)
     frames_per_pass = max(1, CROPS_PER_PASS // len(corners))
     owner, ly, lx = _pixel_maps(layout, image.device)
@@ -139,7 +139,7 @@ def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float,
         crops = crop_frames(chunk.repeat_interleave(len(corners), dim=0), offset, crop)
         with torch.autocast(image.device.type, dtype=torch.bfloat16, enabled=bf16):
             out = model(crops, offset)
-        labels = model.posterior(out, crops, offset)[:, :k].argmax(dim=1)
+        labels = model.posterior(out, crops).argmax(dim=1)
         tile_recon = out["recon"].float().view(len(chunk), len(corners), 3, *crop)
         parts.append({**segments(labels, out["slots"], layout, k, max_segments, merge_iou),
                       "recon": tile_recon[:, owner, :, ly, lx].permute(2, 3, 0, 1)})
@@ -164,8 +164,8 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     faster). Returns :func:`segments`' ``masks``, ``slots`` and ``count``.
     """
     c = model.config
-    (h, w), crop, k = c.image_size, c.train_crop, c.num_slots
-    layout = tile_layout((h, w), tuple(crop), c.tile_stride)
+    (h, w), crop, k = c.image_size, c.training.train_crop, c.num_slots
+    layout = tile_layout((h, w), tuple(crop), c.reading.tile_stride)
     index = torch.from_numpy(tile_positions(layout, w, crop)).to(image.device)
     corners = torch.from_numpy(layout.corners).long().to(image.device)
     frames_per_pass = max(1, CROPS_PER_PASS // len(layout.corners))
@@ -173,7 +173,7 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     for start in range(0, len(image), frames_per_pass):
         chunk = image[start:start + frames_per_pass]
         with torch.autocast(image.device.type, dtype=torch.bfloat16, enabled=bf16):
-            if c.crop_context:
+            if c.training.crop_context:
                 slots, attn = _bind_shared(model, chunk, index)
             else:
                 offset = corners.repeat(len(chunk), 1)
@@ -181,8 +181,7 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
                     chunk.repeat_interleave(len(corners), dim=0), offset, crop), offset)
         attn = attn.float()
         if posterior_sigma > 0:
-            colours = chunk - model.background if c.subtract_background else chunk
-            attn = colour_posterior(attn, per_tile(colours.flatten(2).transpose(1, 2), index),
+            attn = colour_posterior(attn, per_tile(chunk.flatten(2).transpose(1, 2), index),
                                     posterior_sigma)
         labels = attn.max(dim=1).indices.view(-1, *crop)  # 8x argmax's speed over K here
         parts.append(segments(labels, slots, layout, k, max_segments, merge_iou))
@@ -195,9 +194,7 @@ def _bind_shared(model, frames: torch.Tensor, index: torch.Tensor
     position-wise projections computed once per frame: ``slots [B * T, K, D]``, ``attn``."""
     features = model.features(frames)
     x = model.encoder_mlp(model.encoder_pos(features).flatten(2).transpose(1, 2))
-    key_inputs = None if model.config.position_keys else model.encoder_mlp(
-        features.flatten(2).transpose(1, 2))
-    keys, values = (per_tile(v, index) for v in model.slot_attention.project(x, key_inputs))
+    keys, values = (per_tile(v, index) for v in model.slot_attention.project(x))
     return model.slot_attention.iterate(keys, values, model.slots_init(len(keys)))
 
 

@@ -169,8 +169,7 @@ class _Objective(nn.Module):
         if teacher is None:
             return loss, out
         with torch.no_grad():
-            masks = teacher.posterior(teacher(out["input"], out["offset"]), out["input"],
-                                      out["offset"])[:, :self.model.config.num_slots]
+            masks = teacher.posterior(teacher(out["input"], out["offset"]), out["input"])
         attention = out["attn"].float().clamp_min(1e-8).log()
         distill = -(masks.flatten(2).float() * attention).sum(dim=1).mean()
         return loss + self.weight * distill, {**out, "distill": distill}

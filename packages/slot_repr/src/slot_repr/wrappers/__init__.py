@@ -36,6 +36,7 @@ wraps the sub-envs (``SyncVectorEnv([lambda: GTSegmentationWrapper(make()), ...]
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -51,7 +52,7 @@ from slot_repr.device import bf16_kernels
 from slot_repr.encoding import FrozenEncoding, frames_of
 from slot_repr.moco import MoCo
 from slot_repr.objects import FrozenObjects, token_reading
-from slot_repr.slot_autoencoder import READING_FIELDS, SlotAttentionAutoEncoder
+from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder
 
 FeatureSize = tuple[int, int] | Literal["native"] | None
 """``None``: the frame's size; ``(h, w)``: that size; ``"native"``: the encoder's own."""
@@ -176,9 +177,9 @@ class FrozenFeatures:
         if self.output.tokens:
             config = self._encoding.encoder.config
             settings["feature_size"] = None
-            settings["reading"] = {k: getattr(config, k) for k in READING_FIELDS}
+            settings["reading"] = dataclasses.asdict(config.reading)
             # what the values are: bf16 only where it runs (a cache made without it differs)
-            settings["reading"]["read_bf16"] = (config.read_bf16
+            settings["reading"]["read_bf16"] = (config.reading.read_bf16
                                                 and bf16_kernels(self._encoding.device))
         return settings
 

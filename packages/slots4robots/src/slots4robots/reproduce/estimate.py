@@ -50,7 +50,7 @@ def estimate(config: Config) -> list[tuple[str, str, float]]:
     recipe = r.localization_slot  # the Slot Attention models may have their own sizes
     slot_train = recipe.train
     slot_step = SLOT_STEP_S_PER_PIXEL_IMAGE * slot_train.batch_size * _pixels(
-        recipe.train_crop or recipe.size.image_size) * _width(recipe.size)
+        recipe.training.train_crop or recipe.size.image_size) * _width(recipe.size)
     others = len([k for k in r.kinds if k != "slot"])
     repr_s = loc_step * r.localization_train.steps * len(BLOCK_COUNTS) * others
     if "slot" in r.kinds:

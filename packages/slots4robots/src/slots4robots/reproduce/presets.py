@@ -18,6 +18,7 @@ import tyro
 from ibc_policy import SamplerConfig
 from ibc_policy import TrainConfig as PolicyTrainConfig
 from slot_repr.localization import ProbeConfig
+from slot_repr.slot_autoencoder import SlotReading, SlotTraining
 from slot_repr.training import TrainConfig as ReprTrainConfig
 from slots4robots.jobs.train_policy import NetworkOptions
 
@@ -86,23 +87,14 @@ class SlotRecipe:
     """Sizes of these models."""
     train: ReprTrainConfig = field(default_factory=ReprTrainConfig)
     """Their training."""
-    train_crop: tuple[int, int] | None = None
-    """Train on crops of this (h, w) (None: whole frames)."""
-    slot_noise_steps: int = 0
-    """BO-QSA's noise on the learned slots, annealed over this many steps (0: off)."""
     implicit: bool = False
     """Implicit differentiation through the last attention iteration."""
-    inference: Literal["whole", "tiled"] = "whole"
-    """How whole frames are read: one pass, or tiles of the crop size merged into segments."""
-    posterior_sigma: float = 0.0
-    """0: the decoder's masks; > 0: the mixture's posterior given the observed colours."""
-    tile_segments: int = 64
-    """Segments a tiled frame is padded to."""
-
-    def options(self) -> dict[str, Any]:
-        """The SlotAttentionConfig fields this recipe sets."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-                if f.name not in ("size", "train")}
+    training: SlotTraining = field(default_factory=SlotTraining)
+    """What the loss reconstructs (slot_repr.SlotTraining: whole frames or crops, BO-QSA's
+    noise on the learned slots)."""
+    reading: SlotReading = field(default_factory=SlotReading)
+    """How whole frames are read (slot_repr.SlotReading: one pass, or tiles of the crop
+    size merged into segments, the masks or the mixture's posterior)."""
 
 
 @dataclass(frozen=True)
@@ -460,8 +452,8 @@ def cpu() -> Config:
         size=EncoderSize(image_size=(96, 192), channels=32, decoder_grid=(12, 24),
                          decoder_channels=32, decoder_stride=2),
         train=replace(_repr_train(18_000, 16, eval_frames=64), lr=4e-4, warmup_steps=200),
-        train_crop=(32, 32), slot_noise_steps=3000, implicit=True, inference="tiled",
-        posterior_sigma=0.2)
+        implicit=True, training=SlotTraining(train_crop=(32, 32), slot_noise_steps=3000),
+        reading=SlotReading(inference="tiled", posterior_sigma=0.2))
     # ConvMaxpool + goal FiLM, the recipe results/reproduce-cpu was made with (the rerun
     # with the spatial encoder, train_policy's default now, is pending: issue 29)
     training = PolicyTraining(

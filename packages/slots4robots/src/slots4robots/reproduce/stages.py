@@ -139,7 +139,9 @@ def _model(kind: str, size: EncoderSize, slots: int | None, recipe: SlotRecipe |
 
     common = {"image_size": tuple(size.image_size), "channels": size.channels}
     if kind == "slot":
-        options = {} if recipe is None else recipe.options()
+        options = {} if recipe is None else {"implicit": recipe.implicit,
+                                             "training": recipe.training,
+                                             "reading": recipe.reading}
         return SlotAttentionConfig(**common, num_slots=slots, slot_dim=size.slot_dim,
                                    mlp_hidden=size.mlp_hidden,
                                    decoder_grid=tuple(size.decoder_grid),
@@ -168,7 +170,9 @@ def encoder(ctx: Context, role: str, kind: str, slots: int | None = None) -> Ite
     model = _model(kind, size, slots if kind == "slot" else None, recipe)
     data = datasets(ctx)[role]
     spec = {"tool": "train_repr", "data": data.key, "model": kind, "heldout": r.heldout,
-            "model_config": settings(as_dict(model)), "train": settings(as_dict(train)),
+            # a Slot Attention config hashed in its flat layout, as the runs before its split
+            "model_config": settings(as_dict(model.flat_dict() if kind == "slot" else model)),
+            "train": settings(as_dict(train)),
             **ddp_spec(ctx)}
     # named by the data, not the role: the 8-block and the policy dataset may be one item
     name = f"{kind}" + (f"-k{slots}" if kind == "slot" else "") + data.name.removeprefix("data")
