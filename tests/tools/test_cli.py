@@ -14,6 +14,12 @@ SCRIPT = textwrap.dedent('''
     class Args:
         fail: str = "none"
         """What to raise."""
+        size: int = 1
+        """Checked by the config itself."""
+
+        def __post_init__(self):
+            if self.size < 1:
+                raise ValueError(f"size must be >= 1, got {self.size}")
 
     def main(args):
         errors = {"value": ValueError("--x must be > 0, got -1"), "interrupt": KeyboardInterrupt(),
@@ -46,6 +52,12 @@ def test_failures_end_in_one_line_and_a_status(tmp_path, fail, status, line):
     assert result.returncode == status
     assert result.stderr.strip().splitlines() == [line]
     assert "Traceback" not in result.stderr
+
+
+def test_a_value_the_config_refuses_ends_in_one_line_not_tyros_box(tmp_path):
+    result = run(tmp_path, "--size", "0")
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == ["error: size must be >= 1, got 0"]
 
 
 def test_debug_shows_the_traceback(tmp_path):

@@ -129,8 +129,7 @@ class CollectConfig:
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad value (:func:`collect` calls this before it
-        touches the disk). Not done in ``__post_init__``: tyro would report the error as its
-        own usage box instead of the tools' one-line ``error: ...``."""
+        touches the disk)."""
         if self.env not in BLOCK_SETS:
             raise ValueError(f"env must be one of {list(BLOCK_SETS)}, got {self.env!r}")
         _check_image_size(self.image_size)

@@ -4,13 +4,14 @@ A user who passes a wrong path or interrupts a run sees ``error: ...`` and an ex
 (2 for bad input, 130 for an interrupt, 1 for anything unexpected), not a traceback; ``--debug``
 anywhere on the command line shows the traceback instead.
 
-Validate a config in the tool's ``main`` (or a ``validate()`` it calls), not in the dataclass's
-``__post_init__``: tyro catches errors raised while it builds the config and prints its own
-usage box instead of the one-line error.
+A config's own checks (a dataclass's ``__post_init__``) end in that line too: tyro would draw
+its usage box for an error raised while it builds the config, and :func:`run_tool` turns it
+into the tool's one-line error through tyro's parse-error hook.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import signal
 import sys
@@ -77,11 +78,12 @@ def run_tool(main: Callable[[T], object], config_type: type[T], description: str
     logging.basicConfig(level=logging.DEBUG if debug else log_level)
     if description:
         description = f"{description.rstrip()}\n\nAdd --debug to see tracebacks."
-    if parse is None:
-        parsed = tyro.cli(config_type, args=argv, description=description, config=config)
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
-        main(parse(argv) if parse is not None else parsed)
+        with _config_errors_as_exceptions():
+            parsed = parse(argv) if parse is not None else tyro.cli(
+                config_type, args=argv, description=description, config=config)
+        main(parsed)
     except (Exception, KeyboardInterrupt) as error:
         if debug:
             raise
@@ -89,6 +91,22 @@ def run_tool(main: Callable[[T], object], config_type: type[T], description: str
         sys.exit(exit_status(error))
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _config_errors_as_exceptions():
+    """A context in which tyro raises a ValueError for a value a config refuses (its
+    ``__post_init__`` raised while tyro built it) instead of drawing its box and exiting.
+    The hook is tyro's internal one (``tyro._errors.on_parse_error``, tyro 1.0); without it
+    the box stays."""
+    errors = getattr(tyro, "_errors", None)
+    hook = getattr(errors, "on_parse_error", None)
+    if hook is None:
+        return contextlib.nullcontext()
+
+    def refused(event) -> None:
+        if isinstance(event, errors.InstantiationFailure):
+            raise ValueError(event.message)
+    return hook(refused)
 
 
 def _interrupt(signum: int, frame: object) -> None:

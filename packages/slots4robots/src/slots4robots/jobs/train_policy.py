@@ -59,9 +59,6 @@ class NetworkOptions(NetworkConfig):
     """Also feed the goal block's own input, gathered by the target: state, its entries (xy,
     sin and cos of yaw) beside the state vector; rgb+gtseg, its GT mask as one more channel."""
 
-    def __post_init__(self) -> None:
-        pass  # validated by _check, so a bad value is one line (slots4robots.cli), not tyro's box
-
 
 @dataclass(frozen=True)
 class Args:
