@@ -105,7 +105,7 @@ def merge_tiles(labels: np.ndarray, layout: TileLayout, num_slots: int, merge_io
                         minlength=len(layout.overlaps) * k * k).reshape(-1, k, k)
     union = inter.sum(axis=2, keepdims=True) + inter.sum(axis=1, keepdims=True) - inter
     n, s, r = np.nonzero(inter > merge_iou * np.maximum(union, 1))
-    tiles = np.array([(i, j) for i, j, _, _ in layout.overlaps]).reshape(-1, 2)
+    tiles = np.array([(i, j) for i, j, _, _ in layout.overlaps], int).reshape(-1, 2)
     edges = np.stack([tiles[n, 0] * k + s, tiles[n, 1] * k + r], axis=1)
     roots = _components(edges, len(labels) * k)
     owner = layout.owner
