@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -54,9 +54,7 @@ class _Timed:
 
 
 def main(args: Args) -> dict:
-    from dataclasses import replace
-
-    import slots4robots
+    import slots4robots  # here: --help answers before the packages load
 
     if args.episodes < 1 or args.threads < 1:
         raise SystemExit(f"error: need --episodes >= 1 and --threads >= 1, got "
@@ -65,10 +63,9 @@ def main(args: Args) -> dict:
     policy, env = slots4robots.load(args.policy)
     if args.action_gain is not None:
         policy.sampler = replace(policy.sampler, action_gain=args.action_gain)
-    features = getattr(env, "features", None)
-    reading = _Timed(features._encoding.__call__) if features is not None else None
-    if reading is not None:
-        features._encoding = _TimedEncoding(features._encoding, reading)
+    reading = None
+    if getattr(env, "features", None) is not None:  # the wrapper reads each frame with it
+        reading = env.features = _Timed(env.features)
     inner_step = _Timed(env.unwrapped.step)
     env.unwrapped.step = inner_step
     act = _Timed(policy.predict)
@@ -109,19 +106,6 @@ def main(args: Args) -> dict:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(report, indent=1) + "\n")
     return report
-
-
-class _TimedEncoding:
-    """A FrozenEncoding whose calls are timed (the wrapper's reading of each frame)."""
-
-    def __init__(self, encoding, timed: _Timed):
-        self._encoding, self._timed = encoding, timed
-
-    def __call__(self, *args, **kwargs):
-        return self._timed(*args, **kwargs)
-
-    def __getattr__(self, name):
-        return getattr(self._encoding, name)
 
 
 if __name__ == "__main__":

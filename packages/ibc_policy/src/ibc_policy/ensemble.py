@@ -1,10 +1,11 @@
 """Several policies acting as one: the mean of their actions.
 
-Policies trained from different seeds on the same demonstrations make different mistakes
-(on BlockPush8 two seeds of one recipe each solved configurations the other failed), and the
-mean of two regressors has a lower variance than either. Each member keeps its own history,
-so members of different ``history`` lengths can be mixed; they must read the same
-observation keys (one env feeds them all).
+Policies trained from different seeds on the same demonstrations make different mistakes,
+and the mean of two regressors has a lower variance than either; on BlockPush8 two seeds of
+the token policy (49.0% and 51.5% held-out) made an ensemble of 51.5%, no better
+(results/policies-cpu). Each member keeps its own history, so members of different
+``history`` lengths can be mixed; they must read the same observation keys (one env feeds
+them all).
 """
 
 from __future__ import annotations
