@@ -11,10 +11,14 @@ Modes, each on the same held-out frames in one run:
   apart instead of 16 (32 tiles instead of 55 on 96x192 frames);
 - fast-bf16: the same model read without the decoder, every tile in one batch and its
   attention map (sharpened by the colour posterior) as its masks (slot_repr.tiling.read_fast);
+- fast-bf16-memo: fast-bf16 through a TileMemo (slot_repr.tiling): a tile an earlier frame
+  showed is not read again (the same values: checked here);
 - shared-phi-bf16: --fast-run, a crop_context model (phi once on the whole frame), read so.
 
 Speed is the median latency of one frame at a time (a policy's control loop) on
---threads threads; binding is scored on --frames frames against their GT
+--threads threads; for fast-bf16-memo, the mean over every frame of the first
+--timed-episodes episodes read in order, each episode with an empty memo at its start;
+binding is scored on --frames frames against their GT
 segmentation (slot_repr.metrics.binding): FG-ARI over the blocks, rod and effector, and each
 block's best-segment IoU, beside as many fixed regions as each frame has segments. Without
 --data the frames are collected here: --episodes oracle episodes of --env at the
@@ -40,6 +44,7 @@ from slot_repr.checkpoint import load_encoder
 from slot_repr.device import bf16_kernels
 from slot_repr.metrics import binding
 from slot_repr.modules import to_model_input
+from slot_repr.tiling import TileMemo
 
 FAST = {"inference": "fast", "posterior_sigma": 0.4}  # 0.4: the best of 0.1 / 0.2 / 0.4
 MODES = {"tiled": ("tiled", {"inference": "tiled"}),
@@ -47,6 +52,7 @@ MODES = {"tiled": ("tiled", {"inference": "tiled"}),
          "tiled-bf16-stride24": ("tiled", {"inference": "tiled", "read_bf16": True,
                                            "tile_stride": 24}),
          "fast-bf16": ("tiled", {**FAST, "read_bf16": True}),
+         "fast-bf16-memo": ("tiled", {**FAST, "read_bf16": True}),
          "shared-phi-bf16": ("fast", {"inference": "fast", "read_bf16": True})}
 """mode: (which run it reads, the reading settings it sets on that run's own)."""
 NOT_BLOCKS = ("background", "arm", "rod", "effector")
@@ -71,6 +77,8 @@ class Args:
     """Evenly spaced frames scored for binding."""
     timed: int = 12
     """Frames read one at a time for the latency."""
+    timed_episodes: int = 2
+    """Whole episodes read in order for fast-bf16-memo's latency."""
     threads: int = 1
     """torch threads."""
     out: Path | None = None
@@ -90,8 +98,8 @@ def _frames(args: Args, size: tuple[int, int], workdir: Path) -> tuple[np.ndarra
                          f"{tuple(ds.image_size)}")
     frames, ids = ds.frames(), ds.segmentations()
     pick = np.linspace(0, len(frames) - 1, min(args.frames, len(frames))).astype(int)
-    layout = ds.segmentation_ids
-    return frames[pick], ids[pick], layout
+    episodes = [ds.episode(i).rgb for i in range(min(args.timed_episodes, ds.num_episodes))]
+    return frames[pick], ids[pick], ds.segmentation_ids, episodes
 
 
 def _latency(model, frames: np.ndarray, timed: int) -> float:
@@ -107,12 +115,30 @@ def _latency(model, frames: np.ndarray, timed: int) -> float:
     return float(np.median(times))
 
 
+def _episode_latency(model, episodes: list[np.ndarray]) -> float:
+    """Mean seconds a frame of whole episodes read in order through a TileMemo (empty at
+    each episode's start); raises if any reading differs from the memo-less one."""
+    total, count = 0.0, 0
+    for rgb in episodes:
+        memo = TileMemo()
+        for frame in to_model_input(torch.from_numpy(rgb)):
+            start = time.perf_counter()
+            out = model.read(frame[None], memo)
+            total += time.perf_counter() - start
+            count += 1
+            if not torch.equal(out["masks"], model.read(frame[None])["masks"]):
+                raise SystemExit("error: the memo's reading differs from the plain one")
+    return total / count
+
+
 def measure(model, frames: np.ndarray, ids: np.ndarray, layout: dict[str, int],
-            timed: int) -> dict[str, float]:
+            timed: int, episodes: list[np.ndarray] | None = None) -> dict[str, float]:
+    """Speed (of ``episodes`` through a memo when given) and binding of ``model``."""
     names = list(layout)
     scored = [n for n in names if n not in ("background", "arm")]
     blocks = [i for i, n in enumerate(names) if n not in NOT_BLOCKS]
-    seconds = _latency(model, frames, timed)
+    seconds = (_latency(model, frames, timed) if episodes is None
+               else _episode_latency(model, episodes))
     scores = binding(model, frames, ids, list(layout.values()),
                      ari_ids=[layout[n] for n in scored])
     return {"ms_per_frame": seconds * 1e3, "frames_per_s": 1 / seconds,
@@ -140,8 +166,9 @@ def main(args: Args) -> dict:
     report = {"threads": args.threads, "bf16_kernels": bf16,
               "runs": {k: str(v) for k, v in runs.items()}, "modes": {}}
     with tempfile.TemporaryDirectory() as workdir:
-        frames, ids, layout = _frames(args, size, Path(workdir))
+        frames, ids, layout, episodes = _frames(args, size, Path(workdir))
     report["frames"], report["timed"] = len(frames), args.timed
+    report["timed_episode_frames"] = sum(len(rgb) for rgb in episodes)
     print(f"{len(frames)} frames of {size[0]}x{size[1]} ({args.data or args.env}), "
           f"{args.timed} timed one at a time on {args.threads} thread(s); bf16 kernels: "
           f"{'yes' if bf16 else 'no (the -bf16 modes run in float32)'}")
@@ -150,7 +177,8 @@ def main(args: Args) -> dict:
         base = models[role]
         model = type(base)(base.config.with_reading(**settings))
         model.load_state_dict(base.state_dict())
-        figures = measure(model.eval(), frames, ids, layout, args.timed)
+        figures = measure(model.eval(), frames, ids, layout, args.timed,
+                          episodes if mode.endswith("-memo") else None)
         report["modes"][mode] = {"run": str(runs[role]), **settings, **figures}
         print(f"{mode:13s} {figures['ms_per_frame']:8.1f} ms/frame ({figures['frames_per_s']:6.2f}"
               f" frames/s)  FG-ARI {figures['fg_ari']:.3f} (fixed regions "

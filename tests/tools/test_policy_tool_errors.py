@@ -191,6 +191,40 @@ def test_a_moved_evaluation_resumes_and_names_the_weights_it_scored(tmp_path, lo
         _eval(eval_policy, tmp_path / "moved" / "r", tmp_path / "eval2", seed=3)
 
 
+def test_overwrite_keeps_the_old_evaluation_until_a_new_episode_is_in(tmp_path, load_tool,
+                                                                     monkeypatch):
+    """The rule of every results folder here (eval_localization's too): other settings are
+    refused without --overwrite; with it, the old results stay until the first new one is
+    saved, so a run that dies before that leaves them as they were."""
+    eval_policy = load_tool("eval_policy")
+    out = tmp_path / "eval"
+    _eval(eval_policy, "oracle", out, seed=0)
+    before = {name: (out / name).read_text()
+              for name in ("settings.json", "episodes.jsonl", "results.json")}
+
+    class Dies:
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def __enter__(self):
+            raise RuntimeError("killed before its first episode")
+
+        def __exit__(self, *exc):
+            return False
+
+    with monkeypatch.context() as m:
+        m.setattr(eval_policy, "Evaluator", Dies)
+        with pytest.raises(RuntimeError, match="killed"):
+            _eval(eval_policy, "oracle", out, seed=3, overwrite=True)
+    assert {name: (out / name).read_text() for name in before} == before
+    assert _eval(eval_policy, "oracle", out, seed=0)["num_episodes"] == 1  # still resumable
+    replaced = _eval(eval_policy, "oracle", out, seed=3, overwrite=True)
+    assert replaced["settings"]["seed"] == 3
+    records = (out / "episodes.jsonl").read_text().splitlines()
+    assert len(records) == 1 and json.loads(records[0])["seed"] != json.loads(
+        before["episodes.jsonl"].splitlines()[0])["seed"]
+
+
 @pytest.mark.slow
 def test_ctrl_c_of_an_evaluation_with_workers_is_one_line_without_worker_tracebacks(tmp_path):
     import os

@@ -49,3 +49,51 @@ def test_the_spatial_encoder_is_another_item(load_tool, tmp_path):
     new = stages.policy(stages.Context(spatial, tmp_path, None), "rgb", 1000, 0)
     assert new.key != old.key and new.spec["training"]["network"]["image_encoder"] == "spatial"
     assert "image_encoder" not in old.spec["training"]["network"]
+
+
+def _runner(folder, root, env, size, workers):
+    return {}
+
+
+def test_an_items_key_holds_every_argument_its_run_gets_unless_marked(tmp_path):
+    import inspect
+
+    from slots4robots.reproduce import stages
+
+    def item(**kw):
+        args = {"root": stages.Unkeyed(tmp_path), "env": "BlockPush8-v0", "size": (8, 16),
+                "workers": stages.Unkeyed(2), **kw}
+        return stages.call("run", "tool", _runner, **args)
+
+    base = item()
+    assert base.spec == {"tool": "tool", "env": "BlockPush8-v0", "size": [8, 16]}
+    assert base.run.keywords == {"root": tmp_path, "env": "BlockPush8-v0", "size": (8, 16),
+                                 "workers": 2}
+    assert item(workers=stages.Unkeyed(1)).key == base.key  # where it runs: no new item
+    assert item(size=(8, 8)).key != base.key and item(env="BlockPush4-v0").key != base.key
+    keyed = item(size=stages.KeyedAs((8, 16), {"frame": "8x16"}))
+    assert keyed.spec == {"tool": "tool", "env": "BlockPush8-v0", "frame": "8x16"}
+    assert keyed.run.keywords["size"] == (8, 16)
+    unset = [name for name, param in inspect.signature(base.run).parameters.items()
+             if param.default is inspect.Parameter.empty]
+    assert unset == ["folder"]
+
+
+def test_every_stage_item_calls_its_run_with_all_its_arguments(tmp_path):
+    """Each item's run is given every parameter but the folder (nothing falls back to a
+    default that the key does not see)."""
+    import inspect
+
+    from slots4robots.reproduce import stages
+    from slots4robots.reproduce.presets import cpu
+
+    config = replace(cpu(), out=tmp_path / "cpu")
+    ctx = stages.Context(config, tmp_path / "cpu", executor=None)
+    items = [*stages.datasets(ctx).values(), stages.encoder(ctx, "bp4", "slot"),
+             stages.encoder(ctx, "bp4", "ae"), stages.policy(ctx, "slot", 100, 0),
+             stages.policy(ctx, "rgb", 100, 0), stages.reference(ctx, "random"),
+             stages.action(ctx, "state", 1.0, 0)]
+    for item in items:
+        run = item.run
+        params = inspect.signature(run.func).parameters
+        assert set(params) - {"folder"} == set(run.keywords), item.name

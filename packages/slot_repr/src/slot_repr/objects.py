@@ -30,8 +30,11 @@ from gymnasium import spaces
 from slot_repr.encoding import FrozenEncoding, frames_of
 from slot_repr.localization import mask_moments
 from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder
+from slot_repr.tiling import TileMemo
 
 OBJECT_KEYS = ("slots", "slot_centroids", "slot_areas", "slot_valid")
+TILE_MEMO = 4096
+"""Tiles a reader remembers by default: 74 frames of 55 tiles (12 MB)."""
 
 
 def num_objects(model: SlotAttentionAutoEncoder) -> int:
@@ -40,9 +43,21 @@ def num_objects(model: SlotAttentionAutoEncoder) -> int:
     return r.tile_segments if r.inference in ("tiled", "fast") else model.config.num_slots
 
 
-def object_reading(model: SlotAttentionAutoEncoder, x: torch.Tensor) -> dict[str, torch.Tensor]:
-    """The object reading of frames ``x [B, 3, H, W]`` in [-1, 1] (at the model's size)."""
-    out = model.read(x)
+def memo_for(model: SlotAttentionAutoEncoder, capacity: int) -> TileMemo | None:
+    """A memo of ``capacity`` tiles for the model's reading where one applies (inference
+    fast, tiles read from their own crops), else None (and None for ``capacity`` 0)."""
+    if capacity < 0:
+        raise ValueError(f"tile_memo must be >= 0 tiles, got {capacity}")
+    c = model.config
+    applies = c.reading.inference == "fast" and not c.training.crop_context
+    return TileMemo(capacity) if applies and capacity > 0 else None
+
+
+def object_reading(model: SlotAttentionAutoEncoder, x: torch.Tensor,
+                   memo: TileMemo | None = None) -> dict[str, torch.Tensor]:
+    """The object reading of frames ``x [B, 3, H, W]`` in [-1, 1] (at the model's size);
+    ``memo``: tiles seen before are not read again (:func:`memo_for`)."""
+    out = model.read(x, memo)
     slots = out["slots"].float()
     moments = mask_moments(out["masks"][:, :slots.shape[1]])  # not the background layer's
     areas = moments[..., 0]
@@ -50,10 +65,11 @@ def object_reading(model: SlotAttentionAutoEncoder, x: torch.Tensor) -> dict[str
             "slot_valid": (areas > 0).to(torch.uint8)}
 
 
-def token_reading(model: SlotAttentionAutoEncoder, x: torch.Tensor) -> torch.Tensor:
+def token_reading(model: SlotAttentionAutoEncoder, x: torch.Tensor,
+                  memo: TileMemo | None = None) -> torch.Tensor:
     """The object reading of frames ``x [B, 3, H, W]`` as tokens ``[B, S, D + 4]``: slot
     vector, centroid (y, x), area, valid (1 or 0), zeros for padding."""
-    out = object_reading(model, x)
+    out = object_reading(model, x, memo)
     return torch.cat([out["slots"], out["slot_centroids"], out["slot_areas"][..., None],
                       out["slot_valid"][..., None].float()], dim=-1)
 
@@ -66,11 +82,14 @@ class FrozenObjects:
         frame_size: ``(H, W)`` of the frames it is given (area-resized to the model's).
         device: where the encoder runs ("auto": CUDA when present).
         batch_size: frames per encoder call.
+        tile_memo: tiles of a fast reading remembered, so that those an earlier frame
+            showed are not read again (:func:`memo_for`; the values do not change); 0: none.
     """
 
     def __init__(self, encoder: SlotAttentionAutoEncoder, frame_size: tuple[int, int],
-                 device: str = "auto", batch_size: int = 16):
+                 device: str = "auto", batch_size: int = 16, tile_memo: int = TILE_MEMO):
         self._encoding = FrozenEncoding(encoder, SlotAttentionAutoEncoder, device, batch_size)
+        self._memo = memo_for(self._encoding.encoder, tile_memo)
         self.frame_size = (int(frame_size[0]), int(frame_size[1]))
         s, d = num_objects(encoder), encoder.config.slot_dim
         self.spaces = {
@@ -86,5 +105,5 @@ class FrozenObjects:
     def __call__(self, rgb: np.ndarray) -> dict[str, np.ndarray]:
         """uint8 frames ``[N, H, W, 3]`` to the four arrays of the module's table."""
         rgb = frames_of(rgb, self.frame_size)
-        out = self._encoding(rgb, lambda model, x, _: object_reading(model, x))
+        out = self._encoding(rgb, lambda model, x, _: object_reading(model, x, self._memo))
         return {key: out[key].astype(self.spaces[key].dtype, copy=False) for key in OBJECT_KEYS}

@@ -24,7 +24,7 @@ from slot_repr.modules import (
     to_model_input,
 )
 from slot_repr.slot_attention import LearnedSlots, SampledSlots, SlotAttention
-from slot_repr.tiling import read_fast, read_tiled
+from slot_repr.tiling import TileMemo, read_fast, read_tiled
 
 REMOVED_OPTIONS: dict[str, Any] = {
     "decoder_learned_upsample": False, "position_keys": True, "foreground_weight": 0.0,
@@ -345,17 +345,19 @@ class SlotAttentionAutoEncoder(nn.Module):
         recon = (masks.unsqueeze(2) * slot_rgb).sum(dim=1)
         return {"recon": recon, "masks": masks, "slot_rgb": slot_rgb}
 
-    def read(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
+    def read(self, image: torch.Tensor, memo: TileMemo | None = None
+             ) -> dict[str, torch.Tensor]:
         """What a whole frame holds, as ``config.reading`` reads it: ``masks [B, S, H, W]``
         (S = K; tiled and fast: ``tile_segments`` one-hot segments), ``slots [B, S, D]`` and
-        ``recon`` (not fast, which runs no decoder)."""
+        ``recon`` (not fast, which runs no decoder). ``memo``: with inference fast, tiles
+        seen before are not read again (:class:`~slot_repr.tiling.TileMemo`)."""
         r = self.config.reading
         bf16 = r.read_bf16 and bf16_kernels(image.device)
         if r.inference == "tiled":
             return read_tiled(self, image, r.tile_segments, r.tile_merge_iou, bf16)
         if r.inference == "fast":
             return read_fast(self, image, r.tile_segments, r.tile_merge_iou,
-                             r.posterior_sigma, bf16)
+                             r.posterior_sigma, bf16, memo)
         out = self(image)
         return {**out, "masks": self.posterior(out, image)}
 

@@ -13,6 +13,9 @@ ordered by area and padded with empty ones to a fixed count, so that batches sta
 from __future__ import annotations
 
 import functools
+import hashlib
+from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,8 +23,14 @@ import torch
 
 from slot_repr.modules import crop_frames
 
-CROPS_PER_PASS = 512
-"""Tiles per forward pass: bounds the memory of a batch of frames."""
+CROPS_PER_PASS = {"cuda": 512, "cpu": 64}
+"""Tiles per forward pass, by device type: bounds the memory of a batch of frames, and on a
+CPU keeps a pass's activations in its caches (a 96x192 frame's 55 tiles read 1.5x faster
+one frame a pass than 9 frames a pass: 184 against 279 ms a frame on one AVX2 core)."""
+
+
+def frames_per_pass(tiles: int, device: torch.device) -> int:
+    return max(1, CROPS_PER_PASS.get(device.type, CROPS_PER_PASS["cpu"]) // tiles)
 
 
 @dataclass(frozen=True)
@@ -130,11 +139,11 @@ def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     (h, w), crop, k = c.image_size, c.training.train_crop, c.num_slots
     layout = tile_layout((h, w), tuple(crop), c.reading.tile_stride)
     corners = torch.from_numpy(layout.corners).long().to(image.device)
-    frames_per_pass = max(1, CROPS_PER_PASS // len(corners))
+    per_pass = frames_per_pass(len(corners), image.device)
     owner, ly, lx = _pixel_maps(layout, image.device)
     parts = []
-    for start in range(0, len(image), frames_per_pass):
-        chunk = image[start:start + frames_per_pass]
+    for start in range(0, len(image), per_pass):
+        chunk = image[start:start + per_pass]
         offset = corners.repeat(len(chunk), 1)
         crops = crop_frames(chunk.repeat_interleave(len(corners), dim=0), offset, crop)
         with torch.autocast(image.device.type, dtype=torch.bfloat16, enabled=bf16):
@@ -146,9 +155,68 @@ def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
 
 
+ReadTiles = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+"""Tiles ``crops [N, 3, h, w]`` at ``offset [N, 2]`` -> argmax slots ``[N, h, w]`` and slots
+``[N, K, D]``."""
+
+
+class TileMemo:
+    """Tile readings already made, found again by the tile's place and pixels (an LRU of
+    ``capacity`` tiles).
+
+    A tile's reading (its argmax slot map and its slot vectors) depends on nothing but its
+    crop and its place in the frame (learned slot initialisation, no noise at inference), so
+    a tile seen before need not be read again: between consecutive frames of a BlockPush8
+    episode the arm's motion changes about 43% of the 55 tiles, and the others are here. One
+    memo serves one model under one reading (its keys hold neither); readings through it
+    equal those without it.
+    """
+
+    def __init__(self, capacity: int = 4096):
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1, got {capacity}")
+        self.capacity = capacity
+        self._entries: OrderedDict[bytes, tuple[torch.Tensor, torch.Tensor]] = OrderedDict()
+        self.hits = self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def clear(self) -> None:
+        self._entries.clear()
+
+    def read(self, crops: torch.Tensor, offset: torch.Tensor, read_tiles: ReadTiles
+             ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``read_tiles(crops, offset)`` (labels ``[N, h, w]``, slots ``[N, K, D]``) of the
+        tiles not seen before (each distinct one once); the others from the memo."""
+        pixels = crops.detach().float().cpu().numpy()
+        places = offset.detach().cpu().numpy().astype(np.int64)
+        keys = [places[i].tobytes() + hashlib.blake2b(pixels[i].tobytes(),
+                                                      digest_size=16).digest()
+                for i in range(len(crops))]
+        found = {key: self._entries[key] for key in set(keys) if key in self._entries}
+        new = list(dict.fromkeys(key for key in keys if key not in found))
+        if new:
+            first = [keys.index(key) for key in new]
+            labels, slots = read_tiles(crops[first], offset[first])
+            for key, tile_labels, tile_slots in zip(new, labels.to(torch.uint8), slots.float(),
+                                                    strict=True):
+                found[key] = (tile_labels, tile_slots)
+        self.hits += len(keys) - len(new)
+        self.misses += len(new)
+        for key in found:  # the newest last: the least recently used go first
+            self._entries[key] = found[key]
+            self._entries.move_to_end(key)
+        while len(self._entries) > self.capacity:
+            self._entries.popitem(last=False)
+        return (torch.stack([found[key][0] for key in keys]).long(),
+                torch.stack([found[key][1] for key in keys]))
+
+
 @torch.no_grad()
 def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
-              posterior_sigma: float = 0.0, bf16: bool = False) -> dict[str, torch.Tensor]:
+              posterior_sigma: float = 0.0, bf16: bool = False, memo: TileMemo | None = None
+              ) -> dict[str, torch.Tensor]:
     """The tiled reading of :func:`read_tiled` without the decoder: every tile's Slot
     Attention runs in one batch and a tile's masks are its last attention map. phi runs as
     the model was trained: for a ``crop_context`` model once on the whole frame, its
@@ -161,31 +229,53 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     (SlotAttentionAutoEncoder.posterior), with each slot's colour its attention-weighted mean
     colour in place of the decoder's drawing. ``bf16``: phi, the projections and the
     attention under bfloat16 autocast (on CPUs with AVX-512 BF16 or AMX, and GPUs, 2-4x
-    faster). Returns :func:`segments`' ``masks``, ``slots`` and ``count``.
+    faster). ``memo``: tiles seen before are not read again (:class:`TileMemo`; not for a
+    ``crop_context`` model, whose tiles see the frame around them). Returns
+    :func:`segments`' ``masks``, ``slots`` and ``count``.
     """
     c = model.config
     (h, w), crop, k = c.image_size, c.training.train_crop, c.num_slots
+    if memo is not None and c.training.crop_context:
+        raise ValueError("a TileMemo reads tiles by their own pixels; a crop_context model's "
+                         "tiles also see the frame around them")
     layout = tile_layout((h, w), tuple(crop), c.reading.tile_stride)
     index = torch.from_numpy(tile_positions(layout, w, crop)).to(image.device)
     corners = torch.from_numpy(layout.corners).long().to(image.device)
-    frames_per_pass = max(1, CROPS_PER_PASS // len(layout.corners))
+    per_pass = frames_per_pass(len(corners), image.device)
+    read_tiles = functools.partial(_read_crops, model, posterior_sigma=posterior_sigma,
+                                   bf16=bf16)
     parts = []
-    for start in range(0, len(image), frames_per_pass):
-        chunk = image[start:start + frames_per_pass]
-        with torch.autocast(image.device.type, dtype=torch.bfloat16, enabled=bf16):
-            if c.training.crop_context:
+    for start in range(0, len(image), per_pass):
+        chunk = image[start:start + per_pass]
+        if c.training.crop_context:
+            with torch.autocast(image.device.type, dtype=torch.bfloat16, enabled=bf16):
                 slots, attn = _bind_shared(model, chunk, index)
-            else:
-                offset = corners.repeat(len(chunk), 1)
-                slots, attn = model.bind(crop_frames(
-                    chunk.repeat_interleave(len(corners), dim=0), offset, crop), offset)
-        attn = attn.float()
-        if posterior_sigma > 0:
-            attn = colour_posterior(attn, per_tile(chunk.flatten(2).transpose(1, 2), index),
-                                    posterior_sigma)
-        labels = attn.max(dim=1).indices.view(-1, *crop)  # 8x argmax's speed over K here
+            colours = per_tile(chunk.flatten(2).transpose(1, 2), index)
+            labels = _tile_labels(attn.float(), colours, posterior_sigma, crop)
+        else:
+            offset = corners.repeat(len(chunk), 1)
+            crops = crop_frames(chunk.repeat_interleave(len(corners), dim=0), offset, crop)
+            labels, slots = (read_tiles(crops, offset) if memo is None
+                             else memo.read(crops, offset, read_tiles))
         parts.append(segments(labels, slots, layout, k, max_segments, merge_iou))
     return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
+
+
+def _read_crops(model, crops: torch.Tensor, offset: torch.Tensor, posterior_sigma: float,
+                bf16: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """Tiles ``crops [N, 3, h, w]`` at ``offset``: argmax slot ``[N, h, w]``, slots."""
+    with torch.autocast(crops.device.type, dtype=torch.bfloat16, enabled=bf16):
+        slots, attn = model.bind(crops, offset)
+    return _tile_labels(attn.float(), crops.flatten(2).transpose(1, 2), posterior_sigma,
+                        crops.shape[-2:]), slots
+
+
+def _tile_labels(attn: torch.Tensor, colours: torch.Tensor, posterior_sigma: float,
+                 crop) -> torch.Tensor:
+    """Each tile pixel's slot: the attention's argmax (sharpened by the colours)."""
+    if posterior_sigma > 0:
+        attn = colour_posterior(attn, colours, posterior_sigma)
+    return attn.max(dim=1).indices.view(-1, *crop)  # 8x argmax's speed over K here
 
 
 def _bind_shared(model, frames: torch.Tensor, index: torch.Tensor

@@ -51,7 +51,7 @@ from slot_repr.autoencoder import ConvAutoencoder
 from slot_repr.device import bf16_kernels
 from slot_repr.encoding import FrozenEncoding, frames_of
 from slot_repr.moco import MoCo
-from slot_repr.objects import FrozenObjects, token_reading
+from slot_repr.objects import TILE_MEMO, FrozenObjects, memo_for, token_reading
 from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder
 
 FeatureSize = tuple[int, int] | Literal["native"] | None
@@ -142,11 +142,15 @@ class FrozenFeatures:
         batch_size: frames per encoder call.
         dtype: of the values: float32, or float16 (what a feature cache stores, so values
             computed in an env equal the cached ones).
+        tile_memo: for ``slot_tokens`` of a fast reading, tiles remembered so that those an
+            earlier frame showed are not read again (the values do not change:
+            :func:`slot_repr.objects.memo_for`); 0: none.
     """
 
     def __init__(self, output: str, encoder: nn.Module, frame_size: tuple[int, int],
                  feature_size: FeatureSize = None, concat_rgb: bool = False,
-                 device: str = "auto", batch_size: int = 64, dtype: Any = np.float32):
+                 device: str = "auto", batch_size: int = 64, dtype: Any = np.float32,
+                 tile_memo: int = TILE_MEMO):
         if isinstance(output, _EncoderOutput):
             output = output.key
         if output not in OUTPUTS:
@@ -164,6 +168,8 @@ class FrozenFeatures:
         self._size = None if self.output.tokens else _output_size(feature_size,
                                                                   self.frame_size)
         self._encoding = FrozenEncoding(encoder, self.output.required, device, batch_size)
+        self._memo = (memo_for(self._encoding.encoder, tile_memo) if self.output.tokens
+                      else None)
         probe = self(np.zeros((1, *self.frame_size, 3), np.uint8))[0]
         low, high = (0.0, 1.0) if self.output.masks else (-np.inf, np.inf)
         self.space = spaces.Box(low, high, probe.shape, self.dtype)
@@ -184,8 +190,9 @@ class FrozenFeatures:
         return settings
 
     def _read(self, model: nn.Module, x: torch.Tensor, _frame: tuple[int, int]) -> torch.Tensor:
-        out = self.output.read(model, x)
-        return out.float() if self.output.tokens else _resize(out, self._size)
+        if self.output.tokens:
+            return self.output.read(model, x, self._memo).float()
+        return _resize(self.output.read(model, x), self._size)
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         """uint8 frames ``[N, H, W, 3]`` to ``[N, C, h, w]`` of ``dtype``."""

@@ -6,6 +6,7 @@ The tool's help says what it does; this module is its body, importable: the pipe
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -111,8 +112,10 @@ def _changed(old: dict, new: dict) -> list[str]:
     return [k for k in COMPARED if old.get(k) != new[k]]
 
 
-def _prepare(args: Args, settings: dict) -> dict[int, dict]:
-    """The episodes already done in --out (after the settings rule)."""
+def _prepare(args: Args, settings: dict) -> tuple[dict[int, dict], bool]:
+    """The episodes already done in --out (after the settings rule), and whether --out holds
+    an evaluation of other settings that the first new episode replaces (--overwrite: until
+    then it stays as it was, so an evaluation killed before any episode loses nothing)."""
     settings_path = args.out / SETTINGS_FILE
     if settings_path.is_file():
         changed = _changed(read_json_object(settings_path), settings)
@@ -120,9 +123,7 @@ def _prepare(args: Args, settings: dict) -> dict[int, dict]:
             raise ValueError(f"{args.out} holds an evaluation with other settings "
                              f"({', '.join(changed)}); use another --out or --overwrite")
         if changed:
-            for name in (EPISODES_FILE, RESULTS_FILE, SETTINGS_FILE, "videos"):
-                p = args.out / name
-                shutil.rmtree(p) if p.is_dir() else p.unlink(missing_ok=True)
+            return {}, True
     args.out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(settings_path, settings, indent=1)
     done: dict[int, dict] = {}
@@ -134,7 +135,15 @@ def _prepare(args: Args, settings: dict) -> dict[int, dict]:
                 done[record["index"]] = record
             except (json.JSONDecodeError, KeyError, TypeError):
                 continue  # the line a kill cut short: that episode runs again
-    return done
+    return done, False
+
+
+def _replace(out: Path, settings: dict) -> None:
+    """Remove the evaluation of other settings in ``out`` and record this one's."""
+    for name in (EPISODES_FILE, RESULTS_FILE, SETTINGS_FILE, "videos"):
+        p = out / name
+        shutil.rmtree(p) if p.is_dir() else p.unlink(missing_ok=True)
+    write_json_atomic(out / SETTINGS_FILE, settings, indent=1)
 
 
 def _training_seeds(args: Args, policy: str):
@@ -199,14 +208,22 @@ def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tup
               oracle: bool, features: FrozenFeatures | None, seeds: list[int], settings: dict
               ) -> dict:
     """Run the episodes --out does not hold yet, then summarise them all."""
-    done = _prepare(args, settings)
+    done, replacing = _prepare(args, settings)
     todo = [i for i in range(args.num_episodes) if i not in done]
     bar = tqdm(total=args.num_episodes, initial=len(done), desc=f"{args.policy} on {args.env}",
                unit="ep")
-    (args.out / "videos").mkdir(exist_ok=True)
 
-    with open(args.out / EPISODES_FILE, "a") as log:
+    with contextlib.ExitStack() as files:
+        log = None
+
         def finished(result: EpisodeResult) -> None:
+            nonlocal log, replacing
+            if replacing:  # the first new episode is in hand: the old evaluation goes
+                _replace(args.out, settings)
+                replacing = False
+            if log is None:
+                (args.out / "videos").mkdir(exist_ok=True)
+                log = files.enter_context(open(args.out / EPISODES_FILE, "a"))
             index = todo[result.index]
             record = {"index": index, "seed": result.seed, "success": result.success,
                       "length": result.length}

@@ -23,13 +23,15 @@ SUMMARY_KEYS = ("num_episodes", "successes", "success_rate", "success_rate_ci95"
 
 
 def collect(folder: Path, root: Path, env: str, episodes: int, image_size: tuple[int, int],
-            seed: int, noise_std: float, lossless: bool, workers: int) -> dict[str, Any]:
+            seed: int, segmentation: bool, noise_std: float, lossless: bool, workers: int
+            ) -> dict[str, Any]:
     from push_env.collect import CollectConfig
     from slots4robots.jobs import collect_demos
 
     status = collect_demos.main(CollectConfig(
         env=env, num_episodes=episodes, out=folder / "data", image_size=tuple(image_size),
-        workers=workers, seed=seed, segmentation=True, noise_std=noise_std, lossless=lossless))
+        workers=workers, seed=seed, segmentation=segmentation, noise_std=noise_std,
+        lossless=lossless))
     return {"path": relative(folder / "data", root), "env": env, "episodes": status.episodes,
             "attempts": status.attempts, "failures": status.failures,
             "oracle_success_rate": status.success_rate}
@@ -96,15 +98,15 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
             "training_processes": processes}
 
 
-def reference(folder: Path, root: Path, env: str, policy: str, episodes: int,
+def reference(folder: Path, root: Path, env: str, policy: str, episodes: int, seed: int,
               workers: int) -> dict[str, Any]:
-    """A reference policy (random or oracle) on the configurations the policies are scored
-    on (eval_policy.py, evaluation seed 0)."""
+    """A reference policy (random or oracle) on the configurations of evaluation ``seed``
+    (eval_policy.py; the policies are scored on seed 0's)."""
     from slots4robots.jobs import eval_policy
 
     eval_dir = folder / "eval"
     summary = eval_policy.main(eval_policy.Args(
-        policy=policy, env=env, num_episodes=episodes, seed=0, workers=workers, out=eval_dir,
+        policy=policy, env=env, num_episodes=episodes, seed=seed, workers=workers, out=eval_dir,
         videos=0))
     return {"policy": policy, "eval": relative(eval_dir, root),
             **{k: summary[k] for k in SUMMARY_KEYS}}

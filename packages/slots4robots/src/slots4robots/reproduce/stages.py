@@ -53,6 +53,42 @@ def settings(value: Any) -> Any:
     return value
 
 
+@dataclass(frozen=True)
+class Unkeyed:
+    """A run argument that does not change the run's result (where it runs, with how many
+    processes), so it is left out of the item's key."""
+
+    value: Any
+
+
+@dataclass(frozen=True)
+class KeyedAs:
+    """A run argument passed as ``value`` and keyed by the spec ``entries`` (an input item's
+    folder by the item's key, a config by its hashed form)."""
+
+    value: Any
+    entries: dict[str, Any]
+
+
+def call(name: str, tool: str, run: Callable[..., dict], **arguments: Any) -> Item:
+    """The item that calls ``run(folder, **arguments)``, its spec made from the same
+    arguments: each under its own name as :func:`settings` hashes it, unless it is
+    :class:`Unkeyed` or :class:`KeyedAs` (so no argument reaches a run without being in its
+    key or marked as not changing it)."""
+    spec: dict[str, Any] = {"tool": tool}
+    passed = {}
+    for key, value in arguments.items():
+        if isinstance(value, Unkeyed):
+            value = value.value
+        elif isinstance(value, KeyedAs):
+            spec.update(value.entries)
+            value = value.value
+        else:
+            spec[key] = settings(as_dict(value))
+        passed[key] = value
+    return Item(name, spec, functools.partial(run, **passed))
+
+
 @dataclass
 class Context:
     """What a stage reads: the config, the run folder, the executor; it records the status
@@ -74,6 +110,11 @@ class Context:
     def path(self, item: Item, *parts: str) -> Path:
         return item_folder(self.out, item.key).joinpath(*parts)
 
+    def input(self, item: Item | None, part: str, name: str) -> KeyedAs:
+        """An item's output folder ``part`` as a run argument, keyed by the item's key under
+        ``name`` (None: no item)."""
+        return KeyedAs(item and self.path(item, part), {name: item and item.key})
+
 
 # ----------------------------------------------------------------------------- items
 def workers(ctx: Context) -> int:
@@ -93,23 +134,20 @@ def ddp_processes(ctx: Context) -> int:
     return gpus if gpus > 1 else 1
 
 
-def ddp_spec(ctx: Context) -> dict[str, int]:
-    """The spec entry of a training under DDP: its processes each train a batch, so the
-    result differs from one process's (nothing when it runs in one, as before)."""
+def ddp(ctx: Context) -> KeyedAs:
+    """A training's processes: under DDP each trains a batch, so the result differs from one
+    process's and the key says how many (nothing when it runs in one, as before)."""
     n = ddp_processes(ctx)
-    return {"ddp": n} if n > 1 else {}
+    return KeyedAs(n, {"ddp": n} if n > 1 else {})
 
 
 def dataset(ctx: Context, env: str, episodes: int, size: tuple[int, int]) -> Item:
     """Oracle demonstrations of ``env`` by the collect stage's seed, noise and storage."""
     c = ctx.config.collect
-    spec = {"tool": "collect_demos", "env": env, "episodes": episodes,
-            "image_size": list(size), "seed": c.seed, "segmentation": True,
-            "noise_std": c.noise_std, "lossless": c.lossless}
     name = f"data-{env.split('-')[0].lower()}-{size[0]}x{size[1]}-{episodes}"
-    return Item(name, spec, functools.partial(
-        runners.collect, root=ctx.out, env=env, episodes=episodes, image_size=size,
-        seed=c.seed, noise_std=c.noise_std, lossless=c.lossless, workers=workers(ctx)))
+    return call(name, "collect_demos", runners.collect, root=Unkeyed(ctx.out), env=env,
+                episodes=episodes, image_size=tuple(size), seed=c.seed, segmentation=True,
+                noise_std=c.noise_std, lossless=c.lossless, workers=Unkeyed(workers(ctx)))
 
 
 def datasets(ctx: Context) -> dict[str, Item]:
@@ -169,16 +207,14 @@ def encoder(ctx: Context, role: str, kind: str, slots: int | None = None) -> Ite
             r.localization_slots[BLOCK_COUNTS.index(int(role[2:]))]
     model = _model(kind, size, slots if kind == "slot" else None, recipe)
     data = datasets(ctx)[role]
-    spec = {"tool": "train_repr", "data": data.key, "model": kind, "heldout": r.heldout,
-            # a Slot Attention config hashed in its flat layout, as the runs before its split
-            "model_config": settings(as_dict(model.flat_dict() if kind == "slot" else model)),
-            "train": settings(as_dict(train)),
-            **ddp_spec(ctx)}
+    # a Slot Attention config hashed in its flat layout, as the runs before its split
+    hashed = settings(as_dict(model.flat_dict() if kind == "slot" else model))
     # named by the data, not the role: the 8-block and the policy dataset may be one item
     name = f"{kind}" + (f"-k{slots}" if kind == "slot" else "") + data.name.removeprefix("data")
-    return Item(name, spec, functools.partial(
-        runners.train_repr, root=ctx.out, data=ctx.path(data, "data"), model=model,
-        train=train, heldout=r.heldout, device=ctx.config.device, ddp=ddp_processes(ctx)))
+    return call(name, "train_repr", runners.train_repr, root=Unkeyed(ctx.out),
+                data=ctx.input(data, "data", "data"),
+                model=KeyedAs(model, {"model": kind, "model_config": hashed}), train=train,
+                heldout=r.heldout, device=Unkeyed(ctx.config.device), ddp=ddp(ctx))
 
 
 def policy_encoder(ctx: Context, representation: str, slots: int | None = None) -> Item | None:
@@ -208,14 +244,11 @@ def sanity_policy(ctx: Context, representation: str, seed: int) -> Item:
 
 def _policy_item(ctx: Context, name: str, data: Item, env: str, enc: Item | None,
                  representation: str, demos: int, seed: int, training) -> Item:
-    spec = {"tool": "train_policy+eval_policy", "data": data.key, "env": env,
-            "encoder": enc and enc.key, "representation": representation, "episodes": demos,
-            "seed": seed, "training": settings(as_dict(training)), **ddp_spec(ctx)}
-    return Item(name, spec, functools.partial(
-        runners.policy, root=ctx.out, data=ctx.path(data, "data"), env=env,
-        representation=representation, encoder=enc and ctx.path(enc, "run"), episodes=demos,
-        training=training, seed=seed, workers=workers(ctx), device=ctx.config.device,
-        ddp=ddp_processes(ctx)))
+    return call(name, "train_policy+eval_policy", runners.policy, root=Unkeyed(ctx.out),
+                data=ctx.input(data, "data", "data"), env=env,
+                representation=representation, encoder=ctx.input(enc, "run", "encoder"),
+                episodes=demos, training=training, seed=seed, workers=Unkeyed(workers(ctx)),
+                device=Unkeyed(ctx.config.device), ddp=ddp(ctx))
 
 
 def reference(ctx: Context, policy: str, env: str = POLICY_ENV,
@@ -224,14 +257,11 @@ def reference(ctx: Context, policy: str, env: str = POLICY_ENV,
     (by default the policies')."""
     if episodes is None:
         episodes = ctx.config.policy.training.eval_episodes
-    spec = {"tool": "eval_policy", "policy": policy, "env": env, "episodes": episodes,
-            "seed": 0}
     # the policies' env keeps the name of before (and its key): the others name theirs
     name = f"eval-{policy}-{episodes}" if env == POLICY_ENV else \
         f"eval-{env.split('-')[0].lower()}-{policy}-{episodes}"
-    return Item(name, spec, functools.partial(
-        runners.reference, root=ctx.out, env=env, policy=policy, episodes=episodes,
-        workers=workers(ctx)))
+    return call(name, "eval_policy", runners.reference, root=Unkeyed(ctx.out), env=env,
+                policy=policy, episodes=episodes, seed=0, workers=Unkeyed(workers(ctx)))
 
 
 def action(ctx: Context, representation: str, fraction: float, seed: int) -> Item:
@@ -240,19 +270,13 @@ def action(ctx: Context, representation: str, fraction: float, seed: int) -> Ite
     network = a.network
     if representation == "state":  # a reference row: no image options, the goal's entries
         network = replace(network, goal_object=True, goal_film=False, keypoints=False)
-    feature_size = ctx.config.policy.training.feature_size
-    spec = {"tool": "train_policy+mse", "data": data.key, "encoder": enc and enc.key,
-            "representation": representation, "fraction": fraction, "seed": seed,
-            "heldout": a.heldout, "network": settings(as_dict(network)),
-            "train": settings(as_dict(a.train)), "feature_size": as_dict(feature_size),
-            **ddp_spec(ctx)}
     name = f"action-{representation.replace('+', '-')}-f{fraction:g}-s{seed}"
-    return Item(name, spec, functools.partial(
-        action_prediction, root=ctx.out, data=ctx.path(data, "data"),
-        representation=representation, encoder=enc and ctx.path(enc, "run"),
-        fraction=fraction, heldout=a.heldout, network=network, train=a.train,
-        feature_size=feature_size, seed=seed, device=ctx.config.device,
-        ddp=ddp_processes(ctx)))
+    return call(name, "train_policy+mse", action_prediction, root=Unkeyed(ctx.out),
+                data=ctx.input(data, "data", "data"), representation=representation,
+                encoder=ctx.input(enc, "run", "encoder"), fraction=fraction,
+                heldout=a.heldout, network=network, train=a.train,
+                feature_size=ctx.config.policy.training.feature_size, seed=seed,
+                device=Unkeyed(ctx.config.device), ddp=ddp(ctx))
 
 
 # ----------------------------------------------------------------------------- stages
@@ -296,13 +320,14 @@ def localization(ctx: Context) -> dict:
     roles = [f"bp{n}" for n in BLOCK_COUNTS]
     encoders = {kind: [ctx.path(encoder(ctx, role, kind), "run") if kind in c.repr.kinds
                        else None for role in roles] for kind in ("slot", "ae", "moco")}
-    spec = {"tool": "eval_localization", "data": [data[r].key for r in roles],
-            "encoders": {k: [encoder(ctx, r, k).key if k in c.repr.kinds else None
-                             for r in roles] for k in encoders},
-            "stage": settings(as_dict(c.localization))}
-    item = Item("localization", spec, functools.partial(
-        runners.localization, root=ctx.out, data=[ctx.path(data[r], "data") for r in roles],
-        encoders=encoders, stage=c.localization, device=c.device))
+    keys = {k: [encoder(ctx, r, k).key if k in c.repr.kinds else None for r in roles]
+            for k in encoders}
+    item = call("localization", "eval_localization", runners.localization,
+                root=Unkeyed(ctx.out),
+                data=KeyedAs([ctx.path(data[r], "data") for r in roles],
+                             {"data": [data[r].key for r in roles]}),
+                encoders=KeyedAs(encoders, {"encoders": keys}), stage=c.localization,
+                device=Unkeyed(c.device))
     return ctx.run([item])[0]
 
 
