@@ -118,7 +118,7 @@ def test_ids_are_one_hot_encoded():
     assert torch.equal(x.images.sum(1), torch.ones(1, 16, 16))
 
 
-@pytest.mark.parametrize("kind", ["ibc", "mse"])
+@pytest.mark.parametrize("kind", ["ibc", "mse", "mdn"])
 def test_save_load_round_trip(tmp_path, kind):
     config = image_config(kind=kind)
     data = image_data()

@@ -30,6 +30,7 @@ from ibc_policy.evaluation import (
 from ibc_policy.policy import (
     BasePolicy,
     IBCPolicy,
+    MDNPolicy,
     MSEPolicy,
     PolicyFileError,
     load_policy,
@@ -46,7 +47,7 @@ from ibc_policy.training import (
 
 __version__ = "0.1.0"
 __all__ = [
-    "BasePolicy", "IBCPolicy", "ImageInput", "MSEPolicy", "NetworkConfig",
+    "BasePolicy", "IBCPolicy", "ImageInput", "MDNPolicy", "MSEPolicy", "NetworkConfig",
     "ObservationActionPolicy", "PolicyConfig", "PolicyData", "PolicyEnsemble", "PolicyFileError",
     "RandomPolicy", "RunExistsError", "SamplerConfig", "SettingsChangedError", "TokenInput",
     "TrainConfig",

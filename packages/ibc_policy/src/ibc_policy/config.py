@@ -15,7 +15,7 @@ import numpy as np
 ImageLayout = Literal["hwc", "chw", "ids"]
 """How an image key arrives: hwc [H, W, C] (the env's rgb), chw [C, H, W]
 (maps added by wrappers), ids an [H, W] integer map the policy one-hot encodes."""
-PolicyKind = Literal["ibc", "mse"]
+PolicyKind = Literal["ibc", "mse", "mdn"]
 ImageEncoderKind = Literal["convmaxpool", "spatial"]
 MAX_IMAGE_SIDE = 2048
 """The largest image (or feature map) side a policy reads: beyond it a batch of histories
@@ -101,7 +101,11 @@ class NetworkConfig:
     """
 
     kind: PolicyKind = "ibc"
-    """ibc (implicit: energy + sampler) or mse (explicit regression, the baseline)."""
+    """ibc (implicit: energy + sampler), mse (explicit regression, the baseline) or mdn
+    (explicit, a mixture of Gaussians: acts with the mean of its most probable component,
+    so where demonstrations disagree it picks one of them instead of their average)."""
+    mixture_components: int = 5
+    """mdn: Gaussian components of the action distribution."""
     token_width: int = 128
     """tokens: width of each token's embedding (a 2-layer MLP of its values)."""
     use_effector: bool = False
@@ -180,11 +184,11 @@ class NetworkConfig:
 
     def validate(self) -> None:
         """Refuse settings no network can have (a ValueError naming the value)."""
-        _check_choice("kind", self.kind, ("ibc", "mse"))
+        _check_choice("kind", self.kind, ("ibc", "mse", "mdn"))
         _check_choice("action_norm", self.action_norm, ("zscore", "minmax"))
         _check_choice("image_encoder", self.image_encoder, ("convmaxpool", "spatial"))
         _check_positive(self, "history", "head_width", "state_width", "state_layers",
-                        "trunk_width")
+                        "trunk_width", "mixture_components")
         if self.trunk_layers < 0:
             raise ValueError(f"trunk_layers must be >= 0, got {self.trunk_layers}")
         if not self.aux_mse_weight >= 0 or (self.aux_mse_weight and self.kind != "ibc"):

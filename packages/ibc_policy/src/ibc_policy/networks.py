@@ -1,11 +1,14 @@
 """Networks: the image encoders (IBC's ConvMaxpool here, the position-reading one in
-:mod:`ibc_policy.spatial`), the observation embedding and the two heads.
+:mod:`ibc_policy.spatial`), the observation embedding and the heads (energy, regression,
+mixture).
 
 Shapes: ``B`` observations, ``N`` candidate actions per observation, ``A`` action dims,
 ``E`` the observation embedding's width.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
@@ -220,16 +223,53 @@ class RegressionHead(nn.Module):
         return self.out(torch.relu(self.blocks(self.inp(embedding))))
 
 
+class MixtureHead(nn.Module):
+    """The mdn kind's head: ``embedding [B, E] ->`` a mixture of ``components`` Gaussians
+    over the (normalised) action with diagonal covariances: ``logits [B, M]``, ``means
+    [B, M, A]``, ``log_stds [B, M, A]``."""
+
+    LOG_STD_RANGE = (-7.0, 2.0)  # keeps the likelihood finite on repeated actions
+
+    def __init__(self, embed_dim: int, action_dim: int, width: int, blocks: int,
+                 components: int):
+        super().__init__()
+        self.components, self.action_dim = components, action_dim
+        self.body = RegressionHead(embed_dim, components * (1 + 2 * action_dim), width, blocks)
+
+    def forward(self, embedding: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        m, a = self.components, self.action_dim
+        out = self.body(embedding)
+        logits, rest = out[:, :m], out[:, m:].view(-1, m, 2, a)
+        return logits, rest[:, :, 0], rest[:, :, 1].clamp(*self.LOG_STD_RANGE)
+
+    def nll(self, embedding: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Mean negative log-likelihood of ``action [B, A]`` (normalised)."""
+        logits, means, log_stds = (t.float() for t in self(embedding))
+        z = (action[:, None] - means) / log_stds.exp()
+        component = -0.5 * z.pow(2).sum(-1) - log_stds.sum(-1) \
+            - 0.5 * self.action_dim * math.log(2 * math.pi)
+        return -(torch.logsumexp(logits.log_softmax(-1) + component, dim=-1)).mean()
+
+    def mode(self, embedding: torch.Tensor) -> torch.Tensor:
+        """``[B, A]``: the mean of each row's most probable component."""
+        logits, means, _ = self(embedding)
+        return means[torch.arange(len(means)), logits.argmax(-1)]
+
+
 class PolicyNetwork(nn.Module):
-    """The observation encoder and the head of a policy kind (``ibc`` or ``mse``)."""
+    """The observation encoder and the head of a policy kind (``ibc``, ``mse`` or
+    ``mdn``)."""
 
     def __init__(self, config: PolicyConfig):
         super().__init__()
         self.config = config
         self.encoder = ObservationEncoder(config)
-        head = EnergyHead if config.kind == "ibc" else RegressionHead
-        self.head = head(self.encoder.out_dim, config.action_dim, config.head_width,
-                         config.head_blocks)
+        args = (self.encoder.out_dim, config.action_dim, config.head_width, config.head_blocks)
+        if config.kind == "mdn":
+            self.head = MixtureHead(*args, config.mixture_components)
+        else:
+            self.head = (EnergyHead if config.kind == "ibc" else RegressionHead)(*args)
         self.aux_head = None  # trained beside the energy head, never read when acting
         if config.aux_mse_weight:
             self.aux_head = RegressionHead(self.encoder.out_dim, config.action_dim,

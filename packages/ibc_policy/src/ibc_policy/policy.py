@@ -1,8 +1,9 @@
 """Policies with the stable-baselines3 interface: ``predict``, ``save``, ``load``.
 
-:class:`IBCPolicy` (implicit: an energy model and a sampler) and :class:`MSEPolicy` (explicit
-regression on the same encoder, the IBC paper's baseline) share everything but the head and
-how an action is read from it.
+:class:`IBCPolicy` (implicit: an energy model and a sampler), :class:`MSEPolicy` (explicit
+regression on the same encoder, the IBC paper's baseline) and :class:`MDNPolicy` (explicit, a
+mixture of Gaussians acting with its most probable component) share everything but the head
+and how an action is read from it.
 
 A saved policy is a folder: ``policy.safetensors`` (weights and normalisation statistics)
 and ``policy.json`` (format version, kind, configs, the counter-example bounds). Loading
@@ -194,7 +195,18 @@ class MSEPolicy(BasePolicy):
         return self.normalizer.action(self.network.head(self.embed(x)), self.sampler.action_gain)
 
 
-POLICIES: dict[str, type[BasePolicy]] = {"ibc": IBCPolicy, "mse": MSEPolicy}
+class MDNPolicy(BasePolicy):
+    """Explicit BC with a mixture head: acts with its most probable component's mean."""
+
+    kind = "mdn"
+
+    def act(self, x: Inputs) -> torch.Tensor:
+        return self.normalizer.action(self.network.head.mode(self.embed(x)).float(),
+                                      self.sampler.action_gain)
+
+
+POLICIES: dict[str, type[BasePolicy]] = {"ibc": IBCPolicy, "mse": MSEPolicy,
+                                         "mdn": MDNPolicy}
 
 
 def make_policy(config: PolicyConfig, sampler: SamplerConfig | None = None) -> BasePolicy:

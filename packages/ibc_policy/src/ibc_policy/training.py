@@ -107,7 +107,8 @@ def shrinkage_gain(policy: BasePolicy, data: PolicyData, rows: int = 3000, seed:
 def loss_fn(policy: BasePolicy, network: torch.nn.Module, data: PolicyData, rows: np.ndarray,
             config: TrainConfig, sampler: SamplerConfig, generator: torch.Generator,
             device: torch.device) -> tuple[torch.Tensor, dict[str, float]]:
-    """The loss of one batch: InfoNCE over counter-examples (ibc) or action MSE (mse).
+    """The loss of one batch: InfoNCE over counter-examples (ibc), action MSE (mse) or the
+    mixture's negative log-likelihood (mdn).
 
     ``network`` is the policy's network or its DDP wrapper (whose forward is the encoder).
     """
@@ -124,6 +125,9 @@ def loss_fn(policy: BasePolicy, network: torch.nn.Module, data: PolicyData, rows
         if cfg.kind == "mse":
             loss = F.mse_loss(head(emb).float(), target)
             return loss, {"train/mse": loss.item()}
+        if cfg.kind == "mdn":
+            loss = head.nll(emb, target)
+            return loss, {"train/nll": loss.item()}
         low, high = policy.normalizer.sample_low, policy.normalizer.sample_high
         negatives = uniform(len(rows), config.counter_examples, low, high, generator)
 

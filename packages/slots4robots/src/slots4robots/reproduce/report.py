@@ -14,7 +14,7 @@ from slots4robots.reproduce.doc import Doc
 from slots4robots.reproduce.paper import ABLATION, ACTION, NAMES, POLICY, POLICY_NOTES
 
 REFERENCE_NAMES = {"random": "uniform random actions", "oracle": "the scripted oracle"}
-HEAD_NAMES = {"ibc": "IBC", "mse": "MSE head"}
+HEAD_NAMES = {"ibc": "IBC", "mse": "MSE head", "mdn": "mixture head"}
 PAPER_ROWS = ("moco", "ae", "slot")
 """The representations of the paper's Tables I-III (ours has more rows: probes it lacks)."""
 
