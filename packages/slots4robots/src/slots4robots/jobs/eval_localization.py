@@ -28,6 +28,7 @@ from slot_repr.probe_study import (  # noqa: E402
     probe_one,
     representation_inputs,
 )
+from slots4robots.superseded import Superseded  # noqa: E402
 
 
 @dataclass
@@ -106,6 +107,7 @@ def main(args: Args) -> dict:
                          f"choose from {list(REPRESENTATIONS)}")
     encoders, current = _encoders(args), settings(args)
     stored, stale = store.stored_results(args.out, current, args.overwrite)
+    superseded = Superseded(stale)  # the rule of slots4robots.superseded
     for i, data in enumerate(args.data):
         ds = open_demos(data)
         n = len(ds.block_names)
@@ -114,7 +116,7 @@ def main(args: Args) -> dict:
                              "episodes": ds.num_episodes}}
         encoder_of = {r: encoders[e][i] for r, e in ENCODER_OF.items()}
         conflicts = store.conflicts(stored, n, wanted, encoder_of, args.overwrite)
-        stale += [store.result_path(args.out, n, r) for r in conflicts]
+        superseded.add(store.result_path(args.out, n, r) for r in conflicts)
         available = {**encoder_of, "pixels": True, **dict.fromkeys(NEEDS_SEGMENTATION,
                                                                    ds.has_segmentation)}
         todo = [r for r in args.only if available[r] and
@@ -132,11 +134,7 @@ def main(args: Args) -> dict:
                                else args.probe, 0.1 * BOARD_DEPTH)
             record = {"blocks": n, "representation": name, **wanted,
                       "encoder": encoder_of.get(name), "split": probed.split, **record}
-            saved = store.save_result(args.out, record)
-            for path in stale:  # replaced now: the old results of this kind go
-                if path != saved:
-                    path.unlink(missing_ok=True)
-            stale = []
+            superseded.remove(keep=[store.save_result(args.out, record)])
             print(f"  {name:13s} mean PCK {record['pck']['mean']:5.1f}  "
                   + " ".join(f"{k} {v:.1f}" for k, v in record["pck"].items() if k != "mean"),
                   flush=True)

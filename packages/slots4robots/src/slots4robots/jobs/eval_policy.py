@@ -9,7 +9,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import shutil
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -36,6 +35,7 @@ from slots4robots.inputs import (
     load_predictor,
 )
 from slots4robots.run_lock import run_lock
+from slots4robots.superseded import Superseded
 
 if TYPE_CHECKING:
     from slot_repr.wrappers import FrozenFeatures
@@ -112,10 +112,10 @@ def _changed(old: dict, new: dict) -> list[str]:
     return [k for k in COMPARED if old.get(k) != new[k]]
 
 
-def _prepare(args: Args, settings: dict) -> tuple[dict[int, dict], bool]:
-    """The episodes already done in --out (after the settings rule), and whether --out holds
-    an evaluation of other settings that the first new episode replaces (--overwrite: until
-    then it stays as it was, so an evaluation killed before any episode loses nothing)."""
+def _prepare(args: Args, settings: dict) -> tuple[dict[int, dict], Superseded]:
+    """The episodes already done in --out (after the settings rule), and the evaluation of
+    other settings there that the first new episode replaces (--overwrite: slots4robots.
+    superseded)."""
     settings_path = args.out / SETTINGS_FILE
     if settings_path.is_file():
         changed = _changed(read_json_object(settings_path), settings)
@@ -123,7 +123,8 @@ def _prepare(args: Args, settings: dict) -> tuple[dict[int, dict], bool]:
             raise ValueError(f"{args.out} holds an evaluation with other settings "
                              f"({', '.join(changed)}); use another --out or --overwrite")
         if changed:
-            return {}, True
+            return {}, Superseded(args.out / name for name in (
+                EPISODES_FILE, RESULTS_FILE, SETTINGS_FILE, "videos"))
     args.out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(settings_path, settings, indent=1)
     done: dict[int, dict] = {}
@@ -135,15 +136,7 @@ def _prepare(args: Args, settings: dict) -> tuple[dict[int, dict], bool]:
                 done[record["index"]] = record
             except (json.JSONDecodeError, KeyError, TypeError):
                 continue  # the line a kill cut short: that episode runs again
-    return done, False
-
-
-def _replace(out: Path, settings: dict) -> None:
-    """Remove the evaluation of other settings in ``out`` and record this one's."""
-    for name in (EPISODES_FILE, RESULTS_FILE, SETTINGS_FILE, "videos"):
-        p = out / name
-        shutil.rmtree(p) if p.is_dir() else p.unlink(missing_ok=True)
-    write_json_atomic(out / SETTINGS_FILE, settings, indent=1)
+    return done, Superseded()
 
 
 def _training_seeds(args: Args, policy: str):
@@ -208,7 +201,7 @@ def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tup
               oracle: bool, features: FrozenFeatures | None, seeds: list[int], settings: dict
               ) -> dict:
     """Run the episodes --out does not hold yet, then summarise them all."""
-    done, replacing = _prepare(args, settings)
+    done, superseded = _prepare(args, settings)
     todo = [i for i in range(args.num_episodes) if i not in done]
     bar = tqdm(total=args.num_episodes, initial=len(done), desc=f"{args.policy} on {args.env}",
                unit="ep")
@@ -217,10 +210,10 @@ def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tup
         log = None
 
         def finished(result: EpisodeResult) -> None:
-            nonlocal log, replacing
-            if replacing:  # the first new episode is in hand: the old evaluation goes
-                _replace(args.out, settings)
-                replacing = False
+            nonlocal log
+            if superseded:  # the first new episode is in hand: the old evaluation goes
+                superseded.remove()
+                write_json_atomic(args.out / SETTINGS_FILE, settings, indent=1)
             if log is None:
                 (args.out / "videos").mkdir(exist_ok=True)
                 log = files.enter_context(open(args.out / EPISODES_FILE, "a"))
