@@ -132,3 +132,23 @@ def test_an_rgb_gtseg_policy_trains_and_evaluates(demos, tmp_path):
     assert [i["key"] for i in config["images"]] == ["rgb", "segmentation"]
     result = _eval(out, tmp_path / "eval", "--sampler", "dfo", episodes=2, workers=1)
     assert result["num_episodes"] == 2
+
+
+def test_the_shrinkage_gain_tool_measures_a_run_on_its_own_demonstrations(demos, tmp_path):
+    """The tool rebuilds the run's data from run.json: its figure is ibc_policy's on them."""
+    from ibc_policy import load_run_policy, shrinkage_gain
+    from slots4robots.inputs import policy_data
+
+    out = tmp_path / "mse"
+    _run("train_policy", "--data", demos, "--representation", "state", "--out", out,
+         "--network.kind", "mse", "--network.head-width", 16, "--network.history", 1,
+         "--num-episodes", 3, "--train.steps", 20, "--train.batch-size", 16,
+         "--train.eval-every", 0, "--eval-episodes", 0, here=True)
+    done = _run("shrinkage_gain", "--policy", out, "--out", tmp_path / "gain.json", here=True)
+    record = json.loads((tmp_path / "gain.json").read_text())
+    policy = load_run_policy(out)
+    data, _ = policy_data(open_demos(demos).select(first=3), policy.config)
+    assert record["gain"] == pytest.approx(shrinkage_gain(policy, data)) and record["gain"] > 0
+    assert record["episodes"] == 3 and f"{record['gain']:.4f}" in done.stdout
+    refused = _run("shrinkage_gain", "--policy", tmp_path, check=False, here=True)
+    assert refused.returncode == 2 and "is not a training run folder" in refused.stderr
