@@ -57,3 +57,16 @@ def test_mixture_components_must_be_positive():
     with pytest.raises(ValueError, match="mixture_components"):
         PolicyConfig(kind="mdn", mixture_components=0, state_key="s", state_dim=2)
     assert math.isfinite(MixtureHead.LOG_STD_RANGE[0])
+
+
+def test_a_mixture_policy_can_train_beside_an_explicit_head(tmp_path):
+    """aux_mse_weight: the regression head's loss joins the NLL; acting reads the mixture."""
+    import json
+
+    config = state_config(kind="mdn", history=1, state_dim=4, num_targets=1,
+                          mixture_components=2, aux_mse_weight=1.0)
+    policy = train(config, TrainConfig(steps=20, **FAST), _two_ways(), tmp_path / "r")
+    lines = [json.loads(x) for x in (tmp_path / "r" / "metrics.jsonl").read_text().splitlines()]
+    logged = [m for m in lines if "train/aux_mse" in m]
+    assert logged and all(m["train/loss"] > m["train/nll"] for m in logged)
+    assert policy.network.aux_head is not None and isinstance(policy, MDNPolicy)

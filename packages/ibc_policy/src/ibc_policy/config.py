@@ -171,9 +171,9 @@ class NetworkConfig:
     head_blocks: int = 1
     """Residual blocks in the head (IBC's best: 1)."""
     aux_mse_weight: float = 0.0
-    """ibc: also regress the demonstrated action from the same embedding with an explicit
-    head (the mse kind's), its loss added with this weight (0: none). Acting reads the
-    energy head only; the explicit head's gradient teaches the encoder where to look, which
+    """ibc and mdn: also regress the demonstrated action from the same embedding with an
+    explicit head (the mse kind's), its loss added with this weight (0: none). Acting reads
+    the energy (or mixture) head only; the explicit head's gradient teaches the encoder where to look, which
     InfoNCE's alone did slowly (a token policy's goal heads, results/policies-cpu)."""
     action_norm: Literal["zscore", "minmax"] = "zscore"
     """How actions are normalised from dataset statistics."""
@@ -191,9 +191,9 @@ class NetworkConfig:
                         "trunk_width", "mixture_components")
         if self.trunk_layers < 0:
             raise ValueError(f"trunk_layers must be >= 0, got {self.trunk_layers}")
-        if not self.aux_mse_weight >= 0 or (self.aux_mse_weight and self.kind != "ibc"):
-            raise ValueError(f"aux_mse_weight must be >= 0, and only for kind ibc, got "
-                             f"{self.aux_mse_weight} with kind {self.kind!r}")
+        if not self.aux_mse_weight >= 0 or (self.aux_mse_weight and self.kind == "mse"):
+            raise ValueError(f"aux_mse_weight must be >= 0, and only for kinds ibc and mdn, "
+                             f"got {self.aux_mse_weight} with kind {self.kind!r}")
         if self.head_blocks < 0:
             raise ValueError(f"head_blocks must be >= 0, got {self.head_blocks}")
         for name in ("history", "head_blocks", "state_layers", "trunk_layers"):

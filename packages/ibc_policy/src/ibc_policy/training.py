@@ -127,7 +127,8 @@ def loss_fn(policy: BasePolicy, network: torch.nn.Module, data: PolicyData, rows
             return loss, {"train/mse": loss.item()}
         if cfg.kind == "mdn":
             loss = head.nll(emb, target)
-            return loss, {"train/nll": loss.item()}
+            metrics = {"train/nll": loss.item()}
+            return _with_aux(policy, emb, target, loss, metrics)
         low, high = policy.normalizer.sample_low, policy.normalizer.sample_high
         negatives = uniform(len(rows), config.counter_examples, low, high, generator)
 
@@ -141,15 +142,21 @@ def loss_fn(policy: BasePolicy, network: torch.nn.Module, data: PolicyData, rows
         loss = info_nce(logits[:, 0], logits[:, 1:])
         metrics = {"train/info_nce": loss.item(),
                    "train/positive_rank_1": float((logits.argmax(1) == 0).float().mean())}
-        if policy.network.aux_head is not None:
-            aux = F.mse_loss(policy.network.aux_head(emb).float(), target)
-            loss = loss + cfg.aux_mse_weight * aux
-            metrics["train/aux_mse"] = aux.item()
+        loss, metrics = _with_aux(policy, emb, target, loss, metrics)
         if config.langevin_negatives:
             penalty = gradient_penalty(score, negatives)
             loss = loss + config.gradient_penalty * penalty
             metrics["train/gradient_penalty"] = penalty.item()
     return loss, metrics
+
+
+def _with_aux(policy: BasePolicy, emb: torch.Tensor, target: torch.Tensor, loss: torch.Tensor,
+              metrics: dict[str, float]) -> tuple[torch.Tensor, dict[str, float]]:
+    """The loss plus the explicit head's MSE (``aux_mse_weight``), when the policy has one."""
+    if policy.network.aux_head is None:
+        return loss, metrics
+    aux = F.mse_loss(policy.network.aux_head(emb).float(), target)
+    return loss + policy.config.aux_mse_weight * aux, {**metrics, "train/aux_mse": aux.item()}
 
 
 class _Encoder(torch.nn.Module):
