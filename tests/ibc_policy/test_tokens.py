@@ -180,7 +180,7 @@ def test_an_auxiliary_explicit_head_trains_beside_the_energy_head(tmp_path):
     assert again.network.aux_head is not None
     policy.seed(0), again.seed(0)
     np.testing.assert_allclose(again.predict(obs)[0], policy.predict(obs)[0], atol=1e-6)
-    with pytest.raises(ValueError, match="aux_mse_weight must be >= 0, and only for kinds ibc and mdn"):
+    with pytest.raises(ValueError, match="only for kinds ibc and mdn"):
         PolicyConfig(kind="mse", aux_mse_weight=1.0)
 
 

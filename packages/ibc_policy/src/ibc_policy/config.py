@@ -173,8 +173,9 @@ class NetworkConfig:
     aux_mse_weight: float = 0.0
     """ibc and mdn: also regress the demonstrated action from the same embedding with an
     explicit head (the mse kind's), its loss added with this weight (0: none). Acting reads
-    the energy (or mixture) head only; the explicit head's gradient teaches the encoder where to look, which
-    InfoNCE's alone did slowly (a token policy's goal heads, results/policies-cpu)."""
+    the energy (or mixture) head only; the explicit head's gradient teaches the encoder
+    where to look, which InfoNCE's alone did slowly (a token policy's goal heads,
+    results/policies-cpu)."""
     action_norm: Literal["zscore", "minmax"] = "zscore"
     """How actions are normalised from dataset statistics."""
 
