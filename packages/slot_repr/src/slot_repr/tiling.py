@@ -182,9 +182,6 @@ class TileMemo:
     def __len__(self) -> int:
         return len(self._entries)
 
-    def clear(self) -> None:
-        self._entries.clear()
-
     def read(self, crops: torch.Tensor, offset: torch.Tensor, read_tiles: ReadTiles
              ) -> tuple[torch.Tensor, torch.Tensor]:
         """``read_tiles(crops, offset)`` (labels ``[N, h, w]``, slots ``[N, K, D]``) of the
@@ -195,10 +192,14 @@ class TileMemo:
                                                       digest_size=16).digest()
                 for i in range(len(crops))]
         found = {key: self._entries[key] for key in set(keys) if key in self._entries}
-        new = list(dict.fromkeys(key for key in keys if key not in found))
+        first: dict[bytes, int] = {}  # each unseen tile's first position in this batch
+        for i, key in enumerate(keys):
+            if key not in found:
+                first.setdefault(key, i)
+        new = list(first)
         if new:
-            first = [keys.index(key) for key in new]
-            labels, slots = read_tiles(crops[first], offset[first])
+            labels, slots = read_tiles(crops[list(first.values())],
+                                       offset[list(first.values())])
             for key, tile_labels, tile_slots in zip(new, labels.to(torch.uint8), slots.float(),
                                                     strict=True):
                 found[key] = (tile_labels, tile_slots)
