@@ -70,3 +70,32 @@ def test_a_mixture_policy_can_train_beside_an_explicit_head(tmp_path):
     logged = [m for m in lines if "train/aux_mse" in m]
     assert logged and all(m["train/loss"] > m["train/nll"] for m in logged)
     assert policy.network.aux_head is not None and isinstance(policy, MDNPolicy)
+
+
+def test_a_sticky_mixture_keeps_the_way_of_the_step_before(tmp_path):
+    """Where both ways are probable, sticky acts with the component nearest the previous
+    action (what predict keeps in its state); at an episode's start, and as mode, with the
+    most probable one."""
+    from dataclasses import replace
+
+    from ibc_policy.policy import PREVIOUS_ACTION
+
+    torch.manual_seed(0)
+    data = _two_ways()
+    obs = {"state": data.observations["state"][::40], "target": np.zeros(8, int)}
+    config = state_config(kind="mdn", history=1, state_dim=4, num_targets=1,
+                          mixture_components=2)
+    policy = train(config, TrainConfig(steps=150, lr=3e-3, **FAST), data, tmp_path / "r")
+    mode, state = policy.predict(obs)
+    assert np.allclose(state[PREVIOUS_ACTION], mode)
+    flipped = {**state, PREVIOUS_ACTION: -mode}
+    assert np.allclose(policy.predict(obs, flipped)[0], mode)  # mode ignores the past
+    policy.sampler = replace(policy.sampler, mixture_choice="sticky", sticky_ratio=0.05)
+    sticky, _ = policy.predict(obs, flipped)
+    assert np.all(np.sign(sticky[:, 0]) == -np.sign(mode[:, 0]))
+    assert np.all(np.abs(sticky[:, 0]) > 0.06)
+    start = np.array([True] + [False] * 7)
+    restarted, _ = policy.predict(obs, flipped, episode_start=start)
+    assert np.allclose(restarted[0], mode[0]) and np.allclose(restarted[1:], sticky[1:])
+    with pytest.raises(ValueError, match="sticky_ratio"):
+        replace(policy.sampler, sticky_ratio=0.0)

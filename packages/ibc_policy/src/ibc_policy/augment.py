@@ -1,4 +1,4 @@
-"""Image augmentation of training batches.
+"""Augmentation of training batches: images shifted, layouts mirrored.
 
 A policy trained on a few dozen demonstrations memorises where things were in them; shifting
 every training image by a few pixels (DrQ's random shift: replicate-pad, then crop at a
@@ -7,8 +7,12 @@ random offset) makes the encoder read positions relative to what it sees instead
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import torch
 import torch.nn.functional as F
+
+from ibc_policy.inputs import Inputs
 
 
 def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
@@ -35,3 +39,31 @@ def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> 
     batch = torch.arange(b, device=images.device)[:, None, None]
     # advanced indices on dims 0, 2, 3 with a slice between: [B, H, W, C]
     return padded[batch, :, rows[:, :, None], cols[:, None, :]].permute(0, 3, 1, 2)
+
+
+def mirror_board(x: Inputs, actions: torch.Tensor, flip: torch.Tensor
+                 ) -> tuple[Inputs, torch.Tensor]:
+    """The rows ``flip`` ``[B]`` (bool) of a batch mirrored across the board's centre line
+    (y to -y): the tokens' board y, the effector's and set-point's y and the action's y.
+
+    The board, the robot's base and the demonstrator's rules are symmetric about y = 0, and
+    the demonstrator reads positions and sizes, not a block's yaw, so a mirrored demonstration
+    is one it could have given: twice the layouts for the same episodes. The tokens' other
+    values (a segment's appearance) stay as read. Needs unnormalised inputs with tokens on the
+    board (``TokenInput.board_from_image``) and no images or state vector.
+    """
+    if x.images is not None or x.state is not None or x.tokens is None:
+        raise ValueError("mirror_board mirrors board tokens and the effector; this batch has "
+                         "images or a state vector, or no tokens")
+    sign = torch.where(flip, -1.0, 1.0).to(actions)
+    tokens = x.tokens.clone()
+    tokens[..., -3] *= sign[:, None, None]  # (x, y, area, valid) end each token
+    effector = None
+    if x.effector is not None:
+        b = len(x.effector)
+        effector = x.effector.reshape(b, -1, 2).clone()
+        effector[..., 1] *= sign[:, None]  # each xy pair: effector, set-point, frame by frame
+        effector = effector.reshape(b, -1)
+    actions = actions.clone()
+    actions[:, 1] *= sign
+    return replace(x, tokens=tokens, effector=effector), actions

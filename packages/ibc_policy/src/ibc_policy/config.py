@@ -178,6 +178,13 @@ class NetworkConfig:
     results/policies-cpu)."""
     action_norm: Literal["zscore", "minmax"] = "zscore"
     """How actions are normalised from dataset statistics."""
+    action_frame: Literal["setpoint", "effector"] = "setpoint"
+    """What the head predicts: the env's action, a move of the set-point (setpoint), or the
+    effector's next step (effector: the action plus the set-point less the effector, of the
+    observation's last frame; acting adds the lag back, after the gain). The oracle's action
+    is its step toward a waypoint plus a correction of the controller's lag; an action
+    gain that lengthens the whole action also amplifies that correction, and the set-point
+    overshoots and swings back (needs use_setpoint)."""
 
 
     def __post_init__(self) -> None:
@@ -204,6 +211,10 @@ class NetworkConfig:
         if self.use_setpoint and not self.use_effector:
             raise ValueError("use_setpoint reads the set-point beside the effector: set "
                              "use_effector too")
+        _check_choice("action_frame", self.action_frame, ("setpoint", "effector"))
+        if self.action_frame == "effector" and not self.use_setpoint:
+            raise ValueError("action_frame='effector' needs the set-point and the effector "
+                             "(use_setpoint and use_effector)")
         if self.free_heads < 0:
             raise ValueError(f"free_heads must be >= 0, got {self.free_heads}")
         if len(self.spatial_channels) != len(self.spatial_strides) or not self.spatial_channels \
@@ -400,8 +411,21 @@ class SamplerConfig:
     steps, results/policies-cpu); the ratio of the two, measured on the demonstrations
     (ibc_policy.shrinkage_gain), undoes that."""
 
+    mixture_choice: Literal["mode", "sticky"] = "mode"
+    """mdn kind: act with the most probable component's mean (mode), or with the component
+    nearest the previous step's action among those at least sticky_ratio as probable as
+    the most probable (sticky). The mode flips between components from one step to the next
+    where the demonstrations go several ways, and the effector dithers (results/in-progress:
+    the winning component points against the demonstrated step on 21-28% of steps)."""
+    sticky_ratio: float = 0.2
+    """sticky: a component is kept while its probability is at least this fraction of the
+    most probable's (1 is the mode; near 0 keeps any component)."""
+
     def __post_init__(self) -> None:
         _check_choice("method", self.method, ("dfo", "langevin"))
+        _check_choice("mixture_choice", self.mixture_choice, ("mode", "sticky"))
+        if not 0 < self.sticky_ratio <= 1:
+            raise ValueError(f"sticky_ratio must be in (0, 1], got {self.sticky_ratio}")
         if not self.action_gain > 0:
             raise ValueError(f"action_gain must be > 0, got {self.action_gain}")
         _check_positive(self, "samples", "langevin_steps", "langevin_step_start",
@@ -444,6 +468,10 @@ class TrainConfig:
     augment_shift: int = 0
     """Shift each training image by up to this many pixels (random shift, edges repeated;
     0: none). Against memorising the layouts of few demonstrations."""
+    augment_mirror: bool = False
+    """Mirror each training step across the board's centre line with probability 1/2 (token
+    inputs on the board: ibc_policy.augment.mirror_board). The board and the demonstrator are
+    symmetric about y = 0, so every layout is demonstrated twice."""
     seed: int = 0
     """Seeds the weights, the batches and the counter-examples."""
     device: str = "auto"

@@ -82,5 +82,3 @@ class PolicyData:
         return {k: torch.from_numpy(np.ascontiguousarray(self.observations[k][index]))
                 for k in keys}
 
-    def action_tensor(self, rows: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(self.actions[rows])

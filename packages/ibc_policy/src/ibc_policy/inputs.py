@@ -82,6 +82,15 @@ def _on_board(tokens: torch.Tensor, spec: TokenInput, effector: torch.Tensor | N
     return out
 
 
+def action_offset(x: Inputs, config: PolicyConfig) -> torch.Tensor | None:
+    """What an env action adds to the head's (``config.action_frame``): the last frame's
+    effector less its set-point ``[B, 2]`` for the effector frame, None for the set-point's."""
+    if config.action_frame == "setpoint":
+        return None
+    last = x.effector[:, -4:]  # frame by frame: effector xy, set-point xy
+    return last[:, :2] - last[:, 2:]
+
+
 def stack_inputs(history: dict[str, torch.Tensor], config: PolicyConfig) -> Inputs:
     """``{key: [B, T, ...]}`` (the keys of ``config.keys``) to :class:`Inputs`.
 
@@ -224,11 +233,16 @@ class Normalizer(nn.Module):
     def normalise_action(self, action: torch.Tensor) -> torch.Tensor:
         return (action - self.action_mean) / self.action_std
 
-    def action(self, normalised: torch.Tensor, gain: float = 1.0) -> torch.Tensor:
-        """Back to env units, times ``gain``, clipped to the env's action box."""
+    def action(self, normalised: torch.Tensor, gain: float = 1.0,
+               offset: torch.Tensor | None = None) -> torch.Tensor:
+        """Back to env units, times ``gain``, plus ``offset`` (:func:`action_offset`, which
+        broadcasts over the leading dimensions), clipped to the env's action box."""
         low = torch.tensor(self.config.action_low, device=normalised.device)
         high = torch.tensor(self.config.action_high, device=normalised.device)
-        return torch.clamp(gain * (normalised * self.action_std + self.action_mean), low, high)
+        action = gain * (normalised * self.action_std + self.action_mean)
+        if offset is not None:
+            action = action + offset.to(action)
+        return torch.clamp(action, low, high)
 
     def bounds(self) -> dict[str, list[float]]:
         """The counter-example box in env units (logged and saved with the policy)."""

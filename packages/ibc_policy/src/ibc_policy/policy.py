@@ -36,11 +36,14 @@ from ibc_policy.config import (
 )
 from ibc_policy.files import replace_folder, saved_folder, write_json
 from ibc_policy.inference import Generators, sample
-from ibc_policy.inputs import Inputs, Normalizer, as_tensors, stack_inputs
+from ibc_policy.inputs import Inputs, Normalizer, action_offset, as_tensors, stack_inputs
 from ibc_policy.networks import PolicyNetwork, check_network_size
 
 History = dict[str, np.ndarray]
-"""The frames a policy keeps between calls: ``{key: [B, T, ...]}``."""
+"""What a policy keeps between calls: the frames ``{key: [B, T, ...]}`` and its last actions
+``{PREVIOUS_ACTION: [B, A]}`` (env units)."""
+
+PREVIOUS_ACTION = "previous_action"
 
 
 class PolicyFileError(ValueError):
@@ -110,8 +113,19 @@ class BasePolicy(nn.Module):
         x = self.normalizer.inputs(x.to(self.device))
         return self.network.encoder(x.images, x.state, x.effector, x.target, x.tokens)
 
-    def act(self, x: Inputs) -> torch.Tensor:
-        """Actions ``[B, A]`` in env units for a batch of stacked inputs."""
+    def env_action(self, normalised: torch.Tensor, x: Inputs) -> torch.Tensor:
+        """The head's (normalised) actions ``[B, A]`` or ``[B, M, A]`` for inputs ``x``, in
+        env units: times the gain, in the env's frame (``PolicyConfig.action_frame``),
+        clipped to the action box."""
+        offset = action_offset(x, self.config)
+        if offset is not None and normalised.dim() == 3:
+            offset = offset[:, None]
+        return self.normalizer.action(normalised.float(), self.sampler.action_gain, offset)
+
+    def act(self, x: Inputs, previous: torch.Tensor | None = None) -> torch.Tensor:
+        """Actions ``[B, A]`` in env units for a batch of stacked inputs; ``previous``
+        ``[B, A]`` holds each env's action of the step before (NaN at an episode's start),
+        read only by a sticky mixture."""
         raise NotImplementedError
 
     # --------------------------------------------------------------------- the SB3 interface
@@ -135,10 +149,13 @@ class BasePolicy(nn.Module):
         obs = {k: np.asarray(observation[k])[None] if single else np.asarray(observation[k])
                for k in self.config.keys if k in observation}
         history = _update_history(obs, state, episode_start, self.config.history)
+        previous = _previous_action(state, episode_start)
         self.eval()
         with torch.no_grad():
-            action = self.act(stack_inputs(as_tensors(history), self.config))
+            action = self.act(stack_inputs(as_tensors(history), self.config),
+                              None if previous is None else torch.from_numpy(previous))
         action = action.float().cpu().numpy()
+        history[PREVIOUS_ACTION] = action
         return (action[0] if single else action), history
 
     # --------------------------------------------------------------------- files
@@ -177,13 +194,13 @@ class IBCPolicy(BasePolicy):
         """``score(actions [B, N, A]) -> logits [B, N]`` for fixed embeddings ``[B, E]``."""
         return lambda actions: self.network.head(embedding, actions)
 
-    def act(self, x: Inputs) -> torch.Tensor:
+    def act(self, x: Inputs, previous: torch.Tensor | None = None) -> torch.Tensor:
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.sampler.bf16):
             emb = self.embed(x)
             n = self.normalizer
             best = sample(self.score(emb), len(emb), n.sample_low, n.sample_high, self.sampler,
                           self.generators(len(emb)))
-        return n.action(best.float(), self.sampler.action_gain)
+        return self.env_action(best, x)
 
 
 class MSEPolicy(BasePolicy):
@@ -191,18 +208,30 @@ class MSEPolicy(BasePolicy):
 
     kind = "mse"
 
-    def act(self, x: Inputs) -> torch.Tensor:
-        return self.normalizer.action(self.network.head(self.embed(x)), self.sampler.action_gain)
+    def act(self, x: Inputs, previous: torch.Tensor | None = None) -> torch.Tensor:
+        return self.env_action(self.network.head(self.embed(x)), x)
 
 
 class MDNPolicy(BasePolicy):
-    """Explicit BC with a mixture head: acts with its most probable component's mean."""
+    """Explicit BC with a mixture head: acts with a component's mean, the most probable one
+    (``SamplerConfig.mixture_choice="mode"``) or the one nearest the previous action among
+    the probable ones (``"sticky"``)."""
 
     kind = "mdn"
 
-    def act(self, x: Inputs) -> torch.Tensor:
-        return self.normalizer.action(self.network.head.mode(self.embed(x)).float(),
-                                      self.sampler.action_gain)
+    def act(self, x: Inputs, previous: torch.Tensor | None = None) -> torch.Tensor:
+        logits, means, _ = (t.float() for t in self.network.head(self.embed(x)))
+        actions = self.env_action(means, x)  # [B, M, A]
+        pick = logits.argmax(-1)
+        if self.sampler.mixture_choice == "sticky" and previous is not None:
+            previous = previous.to(actions)
+            started = torch.isnan(previous).any(-1)
+            distance = (actions - previous.nan_to_num()[:, None]).norm(dim=-1)
+            probs = logits.softmax(-1)
+            unlikely = probs < self.sampler.sticky_ratio * probs.amax(-1, keepdim=True)
+            near = distance.masked_fill(unlikely, torch.inf).argmin(-1)
+            pick = torch.where(started, pick, near)
+        return actions[torch.arange(len(actions)), pick]
 
 
 POLICIES: dict[str, type[BasePolicy]] = {"ibc": IBCPolicy, "mse": MSEPolicy,
@@ -288,6 +317,18 @@ def _upgrade(meta: dict) -> dict:
             sampler["iterations"] = sampler.get("iterations", 3) + 1
         meta = {**meta, "format_version": 2, "sampler": sampler}
     return meta
+
+
+def _previous_action(state: History | None, episode_start: np.ndarray | None
+                     ) -> np.ndarray | None:
+    """Each env's action of the previous call, NaN where an episode starts (None at the
+    first call)."""
+    if state is None or PREVIOUS_ACTION not in state:
+        return None
+    previous = np.array(state[PREVIOUS_ACTION], np.float32)
+    if episode_start is not None:
+        previous[np.asarray(episode_start, bool).reshape(len(previous))] = np.nan
+    return previous
 
 
 def _update_history(obs: dict[str, np.ndarray], state: History | None,

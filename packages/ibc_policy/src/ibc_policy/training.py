@@ -27,7 +27,7 @@ import torch.distributed as dist
 import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 
-from ibc_policy.augment import random_shift
+from ibc_policy.augment import mirror_board, random_shift
 from ibc_policy.config import PolicyConfig, SamplerConfig, TrainConfig
 from ibc_policy.data import PolicyData
 from ibc_policy.files import (
@@ -38,7 +38,7 @@ from ibc_policy.files import (
     write_json,
 )
 from ibc_policy.inference import langevin, uniform
-from ibc_policy.inputs import stack_inputs
+from ibc_policy.inputs import action_offset, stack_inputs
 from ibc_policy.losses import gradient_penalty, info_nce
 from ibc_policy.policy import BasePolicy, load_policy, make_policy, pick_device
 
@@ -83,7 +83,19 @@ def fit_statistics(policy: BasePolicy, data: PolicyData, margin: float,
     rows = torch.randperm(len(data), generator=generator)[:n].numpy()
     cfg = policy.config
     x = stack_inputs(data.histories(rows, cfg.keys, cfg.history), cfg)
-    policy.normalizer.fit(x, torch.from_numpy(data.actions), margin)
+    policy.normalizer.fit(x, torch.from_numpy(head_actions(data, cfg)), margin)
+
+
+def head_actions(data: PolicyData, config: PolicyConfig, rows: Any = slice(None)
+                 ) -> np.ndarray:
+    """``[len(rows), A]`` float32: the demonstrated actions of ``rows`` in the frame the head
+    predicts (``PolicyConfig.action_frame``; :func:`ibc_policy.inputs.action_offset` of each
+    step's own observation)."""
+    if config.action_frame == "setpoint":
+        return data.actions[rows]
+    obs = data.observations
+    lag = obs["effector_translation"][rows] - obs["effector_target_translation"][rows]
+    return (data.actions[rows] - lag).astype(np.float32)
 
 
 def shrinkage_gain(policy: BasePolicy, data: PolicyData, rows: int = 3000, seed: int = 0
@@ -98,10 +110,12 @@ def shrinkage_gain(policy: BasePolicy, data: PolicyData, rows: int = 3000, seed:
     for chunk in np.array_split(picked, max(1, len(picked) // 256)):
         x = stack_inputs(data.histories(chunk, cfg.keys, cfg.history), cfg)
         with torch.no_grad():
-            predicted.append(policy.act(x).float().cpu().numpy())
+            action, offset = policy.act(x).float(), action_offset(x, cfg)
+        predicted.append((action if offset is None else action - offset).cpu().numpy())
     length = np.linalg.norm(np.concatenate(predicted), axis=1).mean() / \
         policy.sampler.action_gain
-    return float(np.linalg.norm(data.actions[picked], axis=1).mean() / max(length, 1e-12))
+    demonstrated = head_actions(data, cfg, picked)
+    return float(np.linalg.norm(demonstrated, axis=1).mean() / max(length, 1e-12))
 
 
 def loss_fn(policy: BasePolicy, network: torch.nn.Module, data: PolicyData, rows: np.ndarray,
@@ -113,11 +127,15 @@ def loss_fn(policy: BasePolicy, network: torch.nn.Module, data: PolicyData, rows
     ``network`` is the policy's network or its DDP wrapper (whose forward is the encoder).
     """
     cfg = policy.config
-    x = policy.normalizer.inputs(
-        stack_inputs(data.histories(rows, cfg.keys, cfg.history), cfg).to(device))
+    x = stack_inputs(data.histories(rows, cfg.keys, cfg.history), cfg)
+    action = torch.from_numpy(head_actions(data, cfg, rows))
+    if config.augment_mirror:
+        flip = torch.rand(len(rows), generator=generator) < 0.5
+        x, action = mirror_board(x, action, flip)
+    x = policy.normalizer.inputs(x.to(device))
     if x.images is not None and config.augment_shift:
         x = replace(x, images=random_shift(x.images, config.augment_shift, generator))
-    target = policy.normalizer.normalise_action(data.action_tensor(rows).to(device))
+    target = policy.normalizer.normalise_action(action.to(device))
     amp = device.type == "cuda" and config.bf16
     with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
         emb = network(x.images, x.state, x.effector, x.target, x.tokens)
@@ -188,6 +206,11 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
     """
     out = Path(out)
     sampler = sampler or SamplerConfig()
+    if config.augment_mirror and (policy_config.images or policy_config.state_key or
+                                  policy_config.tokens is None or
+                                  policy_config.tokens.board_from_image is None):
+        raise ValueError("augment_mirror mirrors token positions on the board: it needs "
+                         "tokens with board_from_image and no images or state vector")
     rank, world = _distributed()
     device = pick_device(config.device)
     if device.type == "cuda" and world > 1:

@@ -73,6 +73,12 @@ class Args:
     action_gain: float | None = None
     """A factor on a learned policy's actions before the env's box clips them (None: as
     saved, SamplerConfig.action_gain): e.g. ibc_policy.shrinkage_gain of an MSE policy."""
+    mixture_choice: Literal["mode", "sticky"] | None = None
+    """How a mixture (mdn) policy picks its component (None: as saved; see
+    SamplerConfig.mixture_choice)."""
+    sticky_ratio: float | None = None
+    """sticky: the least probability, as a fraction of the most probable component's, of a
+    component kept from the step before (None: as saved)."""
     data: Path | None = None
     """Dataset to check the seeds against (default: the one the policy was trained on)."""
     device: str = "auto"
@@ -82,7 +88,7 @@ class Args:
 
 
 COMPARED = ("policy_sha256", "ensemble_sha256", "env", "num_episodes", "seed", "sampler",
-            "action_gain")
+            "action_gain", "mixture_choice", "sticky_ratio")
 """The settings that decide the results: the policy by what it is, not by the path typed (a
 moved folder or a trailing slash is the same evaluation); workers, threads, device and videos do
 not."""
@@ -99,6 +105,7 @@ def _settings(args: Args) -> dict:
             "ensemble_sha256": [policy_digest(run_weights(m)) for m in args.ensemble] or None,
             "env": args.env, "num_episodes": args.num_episodes, "seed": args.seed,
             "sampler": args.sampler, "action_gain": args.action_gain,
+            "mixture_choice": args.mixture_choice, "sticky_ratio": args.sticky_ratio,
             "data": None if args.data is None else str(args.data)}
 
 
@@ -189,6 +196,13 @@ def main(args: Args) -> dict:
         else:
             raise ValueError(f"--action-gain scales a learned policy's actions, not "
                              f"{args.policy}'s")
+    choice = {k: v for k, v in (("mixture_choice", args.mixture_choice),
+                                ("sticky_ratio", args.sticky_ratio)) if v is not None}
+    if choice:
+        if getattr(predictor, "kind", None) != "mdn":
+            raise ValueError(f"--mixture-choice and --sticky-ratio set how a mixture (mdn) "
+                             f"policy acts; {args.policy} is not one")
+        predictor.sampler = replace(predictor.sampler, **choice)
     seeds = [evaluation_seed(args.seed, i) for i in range(args.num_episodes)]
     for policy in (args.policy, *args.ensemble):
         check_disjoint(seeds, _training_seeds(args, policy))
