@@ -24,17 +24,17 @@ class Corridor(gym.Env):
 
     def __init__(self):
         self.observation_space = spaces.Dict({
-            "rgb": spaces.Box(0, 255, (2, 2, 3), np.uint8), "target": spaces.Discrete(1),
+            "rgb": spaces.Box(0, 255, (2, 2, 3), np.uint8), "target": spaces.Discrete(3),
             "oracle_action": spaces.Box(-1, 1, (1,), np.float32)})
         self.action_space = spaces.Box(-1, 1, (1,), np.float32)
 
     def _obs(self):
         frame = np.full((2, 2, 3), self.t, np.uint8)
-        return {"rgb": frame, "target": 0, "oracle_action": np.ones(1, np.float32)}
+        return {"rgb": frame, "target": self.target, "oracle_action": np.ones(1, np.float32)}
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        self.x, self.t = 0.0, 0
+        self.x, self.t, self.target = 0.0, 0, (seed or 0) % 3
         self.goal = 3.0 if seed is not None and seed % 2 == 0 else 99.0
         return self._obs(), {}
 
@@ -58,6 +58,8 @@ def test_the_perfect_policy_succeeds_exactly_where_it_can(num_envs):
     assert [r.length for r in results] == [3 if s % 2 == 0 else 10 for s in seeds]
     summary = summarise(results)
     assert summary["successes"] == 4 and summary["success_rate"] == 4 / 7
+    assert [r.target for r in results] == [s % 3 for s in seeds]  # read at each reset
+    assert summary["by_target"] == {"0": [1, 2], "1": [2, 3], "2": [1, 2]}
 
 
 def test_a_random_policy_is_scored_by_the_same_loop():

@@ -86,6 +86,8 @@ class EpisodeResult:
     length: int
     frames: list[np.ndarray] = field(default_factory=list, repr=False)
     """The ``rgb`` frames when the episode was recorded, else empty."""
+    target: int | None = None
+    """The episode's goal block (its observation's ``target``; None where not recorded)."""
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -106,8 +108,21 @@ def summarise(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
     return {"num_episodes": n, "successes": wins, "success_rate": wins / n if n else 0.0,
             "success_rate_ci95": [low, high],
             "mean_length": float(np.mean([e.length for e in episodes])) if n else 0.0,
+            "by_target": _by_target(episodes),
             "episodes": [{"index": e.index, "seed": e.seed, "success": e.success,
-                          "length": e.length} for e in sorted(episodes, key=lambda e: e.index)]}
+                          "length": e.length, "target": e.target}
+                         for e in sorted(episodes, key=lambda e: e.index)]}
+
+
+def _by_target(episodes: Sequence[EpisodeResult]) -> dict[str, list[int]]:
+    """``{target: [successes, episodes]}`` over the episodes that recorded their target."""
+    counts: dict[str, list[int]] = {}
+    for e in sorted(episodes, key=lambda e: (e.target is None, e.target)):
+        if e.target is not None:
+            count = counts.setdefault(str(e.target), [0, 0])
+            count[0] += e.success
+            count[1] += 1
+    return counts
 
 
 def across_seeds(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -196,6 +211,7 @@ def _rollouts(policy: Predictor, envs: gym.vector.VectorEnv, seeds: Sequence[int
     results: list[EpisodeResult] = []
     state, obs = None, None
     restart = np.ones(w, bool)  # envs to reset before the next step
+    targets: list[int | None] = [None] * w
     while queue or any(s is not None for s in slot):
         if restart.any():
             # A finished env with no seed left is reset too (and then ignored): a vector
@@ -208,6 +224,8 @@ def _rollouts(policy: Predictor, envs: gym.vector.VectorEnv, seeds: Sequence[int
                 seed_envs(reset_seeds)
             new, _ = envs.reset(seed=reset_seeds, options={"reset_mask": restart})
             obs = new if obs is None else _merge(obs, new, restart)
+            for i in np.flatnonzero(restart):
+                targets[i] = int(obs["target"][i]) if "target" in obs else None
         for i in range(w):
             if slot[i] is not None and slot[i][0] < record:
                 frames[i].append(np.array(obs["rgb"][i]))
@@ -223,7 +241,7 @@ def _rollouts(policy: Predictor, envs: gym.vector.VectorEnv, seeds: Sequence[int
             if slot[i][0] < record:
                 frames[i].append(np.array(obs["rgb"][i]))
             result = EpisodeResult(slot[i][0], int(slot[i][1]), success, int(lengths[i]),
-                                   frames[i])
+                                   frames[i], targets[i])
             results.append(result)
             if on_episode is not None:
                 on_episode(result)

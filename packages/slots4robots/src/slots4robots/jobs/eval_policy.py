@@ -233,7 +233,7 @@ def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tup
                 log = files.enter_context(open(args.out / EPISODES_FILE, "a"))
             index = todo[result.index]
             record = {"index": index, "seed": result.seed, "success": result.success,
-                      "length": result.length}
+                      "length": result.length, "target": result.target}
             if result.frames:
                 imageio.mimsave(args.out / "videos" / f"episode_{index:03d}.mp4",
                                 result.frames, fps=10, macro_block_size=1)
@@ -251,8 +251,8 @@ def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tup
                 evaluator(predictor, [seeds[i] for i in todo], record=record,
                           on_episode=finished)
     bar.close()
-    episodes = [EpisodeResult(r["index"], r["seed"], r["success"], r["length"])
-                for r in done.values()]
+    episodes = [EpisodeResult(r["index"], r["seed"], r["success"], r["length"],
+                              target=r.get("target")) for r in done.values()]
     summary = {**summarise(episodes), "settings": settings}
     write_json_atomic(args.out / RESULTS_FILE, summary, indent=1)
     low, high = summary["success_rate_ci95"]
