@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 from conftest import TOOLS, run_tool_here
@@ -152,3 +153,43 @@ def test_the_shrinkage_gain_tool_measures_a_run_on_its_own_demonstrations(demos,
     assert record["episodes"] == 3 and f"{record['gain']:.4f}" in done.stdout
     refused = _run("shrinkage_gain", "--policy", tmp_path, check=False, here=True)
     assert refused.returncode == 2 and "is not a training run folder" in refused.stderr
+
+
+class _Swing:
+    """Steps 2 cm along x, then back, then along again: every step reverses the last."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        sign = 1.0 if state is None or bool(episode_start[0]) else -state
+        return np.array([0.02 * sign, 0.0], np.float32), sign
+
+
+def test_oracle_agreement_counts_reversals_and_lengths_against_the_oracle():
+    import gymnasium as gym
+
+    from slots4robots.jobs.oracle_agreement import episode_agreement
+
+    env = gym.make("BlockPush1-v0", image_size=(16, 32))
+    e = episode_agreement(_Swing(), env, seed=3)
+    assert not e["success"] and e["length"] == env.spec.max_episode_steps
+    assert e["reversals"] == 1.0  # each step undoes the one before
+    assert 0.2 < e["against"] < 0.8  # half the swings point away from where the oracle goes
+    assert e["target"] == 0
+    env.close()
+
+
+@pytest.mark.slow
+def test_the_oracle_agreement_tool_rolls_out_the_evaluations_episodes(state_run, tmp_path):
+    """Its episodes are eval_policy's (the same configurations, the sampler reseeded by each)."""
+    _run("oracle_agreement", "--policy", state_run, "--num-episodes", 3, "--out",
+         tmp_path / "agreement.json", here=True)
+    record = json.loads((tmp_path / "agreement.json").read_text())
+    scored = _eval(state_run, tmp_path / "eval", episodes=3, workers=1)
+    assert [e["success"] for e in record["episodes"]] == \
+        [e["success"] for e in scored["episodes"]]
+    assert [e["length"] for e in record["episodes"]] == [e["length"] for e in scored["episodes"]]
+    # measured: 3 successes, the median episode's cosine 0.94, against the oracle on 23%
+    assert record["successes"]["episodes"] >= 2
+    assert record["all"]["cosine_median"] > 0.5 and record["all"]["against"] < 0.4
+    refused = _run("oracle_agreement", "--policy", state_run, "--num-episodes", 0,
+                   check=False, here=True)
+    assert refused.returncode == 2 and "--num-episodes >= 1" in refused.stderr
