@@ -468,6 +468,13 @@ class TrainConfig:
     augment_shift: int = 0
     """Shift each training image by up to this many pixels (random shift, edges repeated;
     0: none). Against memorising the layouts of few demonstrations."""
+    init_encoder: str | None = None
+    """A saved policy (its folder, or a run folder: its best/ or final/) whose observation
+    encoder and input statistics start this policy's; the two encoders must have the same
+    shape. With freeze_encoder, a new head (a mixture, an energy head) learns on the
+    embedding that, say, an MSE policy learnt to read."""
+    freeze_encoder: bool = False
+    """Train the head(s) only; the encoder keeps the weights of init_encoder."""
     augment_mirror: bool = False
     """Mirror each training step across the board's centre line with probability 1/2 (token
     inputs on the board: ibc_policy.augment.mirror_board). The board and the demonstrator are
@@ -493,6 +500,8 @@ class TrainConfig:
                              f"{self.eval_every}")
         if self.augment_shift < 0:
             raise ValueError(f"augment_shift must be >= 0 pixels, got {self.augment_shift}")
+        if self.freeze_encoder and self.init_encoder is None:
+            raise ValueError("freeze_encoder keeps the weights of init_encoder: name one")
         if not 0 <= self.ema < 1:
             raise ValueError(f"ema must be in [0, 1), got {self.ema}")
         if self.grad_clip is not None and self.grad_clip <= 0:

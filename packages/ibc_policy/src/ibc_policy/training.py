@@ -86,6 +86,22 @@ def fit_statistics(policy: BasePolicy, data: PolicyData, margin: float,
     policy.normalizer.fit(x, torch.from_numpy(head_actions(data, cfg)), margin)
 
 
+def init_encoder(policy: BasePolicy, path: str | Path) -> None:
+    """Start ``policy``'s observation encoder and input statistics from the saved policy at
+    ``path`` (a run folder: the policy it is scored with; the action statistics and
+    counter-example bounds stay this policy's)."""
+    source = load_run_policy(path)
+    try:
+        policy.network.encoder.load_state_dict(source.network.encoder.state_dict())
+    except RuntimeError as err:
+        first = str(err).strip().splitlines()[-1].strip()
+        raise ValueError(f"init_encoder {path}: its encoder is not of this policy's shape "
+                         f"({first})") from None
+    inputs = {k: v for k, v in source.normalizer.state_dict().items()
+              if not k.startswith(("action_", "sample_"))}
+    policy.normalizer.load_state_dict({**policy.normalizer.state_dict(), **inputs})
+
+
 def head_actions(data: PolicyData, config: PolicyConfig, rows: Any = slice(None)
                  ) -> np.ndarray:
     """``[len(rows), A]`` float32: the demonstrated actions of ``rows`` in the frame the head
@@ -240,8 +256,13 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
     generator = torch.Generator().manual_seed(config.seed * 1000 + rank)
     if start_step == 0:
         fit_statistics(policy, data, config.margin, torch.Generator().manual_seed(config.seed))
+        if config.init_encoder is not None:
+            init_encoder(policy, config.init_encoder)
+    if config.freeze_encoder:
+        policy.network.encoder.requires_grad_(False)
     policy.to(device)
-    optimizer = torch.optim.Adam(policy.network.parameters(), lr=config.lr)
+    optimizer = torch.optim.Adam([p for p in policy.network.parameters() if p.requires_grad],
+                                 lr=config.lr)
     # what is evaluated and saved: the trained weights, or their moving average
     average = copy.deepcopy(policy).eval() if config.ema else None
     if start_step:
