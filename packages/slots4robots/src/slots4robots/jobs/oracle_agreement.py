@@ -12,13 +12,13 @@ set-point swinging back and forth). Episodes are the evaluation configurations o
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from push_env.collect import evaluation_seed
+from push_env.io import write_json_atomic
 from push_env.oracle import PushOracle
 
 REVERSAL_COSINE = -0.5
@@ -130,5 +130,5 @@ def main(args: Args) -> dict:
                   f"{p['length_ratio_median']:.2f}x")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result, indent=1) + "\n")
+        write_json_atomic(args.out, result, indent=1)
     return result
