@@ -12,9 +12,10 @@ resumes where it stopped), OUT/results.json (success rate, its Wilson 95% interv
 episode length, per-episode seed and success, and which weights were scored: a run's best/
 when it evaluated, else its final/) and videos of the first --videos episodes. Each
 episode's policy randomness is seeded by its own seed, so results depend neither on
---workers nor on an interruption. A rerun with other settings (another policy by its
-weights' sha256, env, episodes, seed or sampler) into the same --out is refused unless
---overwrite; one process at a time evaluates into a --out.
+--workers nor on an interruption. A rerun with more --num-episodes extends the evaluation
+(the first ones are kept); with other settings (another policy by its weights' sha256, env,
+fewer episodes, seed or sampler) into the same --out it is refused unless --overwrite; one
+process at a time evaluates into a --out.
 """
 
 from __future__ import annotations

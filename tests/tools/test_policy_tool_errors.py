@@ -189,6 +189,15 @@ def test_a_moved_evaluation_resumes_and_names_the_weights_it_scored(tmp_path, lo
     assert (tmp_path / "eval2" / "episodes.jsonl").read_text() == episodes  # nothing rerun
     with pytest.raises(ValueError, match="other settings \\(seed\\)"):
         _eval(eval_policy, tmp_path / "moved" / "r", tmp_path / "eval2", seed=3)
+    # more episodes extend the evaluation (its first episode kept); fewer are refused
+    more = eval_policy.main(eval_policy.Args(
+        policy=str(tmp_path / "moved" / "r"), env="BlockPush1-v0", num_episodes=2, workers=1,
+        out=tmp_path / "eval2", videos=0, device="cpu"))
+    assert more["num_episodes"] == 2 and more["episodes"][0] == first["episodes"][0]
+    lines = (tmp_path / "eval2" / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 2 and lines[0] == episodes.strip()
+    with pytest.raises(ValueError, match="other settings \\(num_episodes\\)"):
+        _eval(eval_policy, tmp_path / "moved" / "r", tmp_path / "eval2")
 
 
 def test_overwrite_keeps_the_old_evaluation_until_a_new_episode_is_in(tmp_path, load_tool,

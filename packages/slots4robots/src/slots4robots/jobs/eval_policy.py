@@ -125,7 +125,11 @@ def _prepare(args: Args, settings: dict) -> tuple[dict[int, dict], Superseded]:
     superseded)."""
     settings_path = args.out / SETTINGS_FILE
     if settings_path.is_file():
-        changed = _changed(read_json_object(settings_path), settings)
+        old = read_json_object(settings_path)
+        changed = _changed(old, settings)
+        if changed == ["num_episodes"] and isinstance(old.get("num_episodes"), int) and \
+                settings["num_episodes"] > old["num_episodes"]:
+            changed = []  # more episodes: the same evaluation extended (its seeds a prefix)
         if changed and not args.overwrite:
             raise ValueError(f"{args.out} holds an evaluation with other settings "
                              f"({', '.join(changed)}); use another --out or --overwrite")
