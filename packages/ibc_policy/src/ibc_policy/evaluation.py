@@ -117,11 +117,10 @@ def summarise(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
 def _by_target(episodes: Sequence[EpisodeResult]) -> dict[str, list[int]]:
     """``{target: [successes, episodes]}`` over the episodes that recorded their target."""
     counts: dict[str, list[int]] = {}
-    for e in sorted(episodes, key=lambda e: (e.target is None, e.target)):
-        if e.target is not None:
-            count = counts.setdefault(str(e.target), [0, 0])
-            count[0] += e.success
-            count[1] += 1
+    for e in sorted((e for e in episodes if e.target is not None), key=lambda e: e.target):
+        count = counts.setdefault(str(e.target), [0, 0])
+        count[0] += e.success
+        count[1] += 1
     return counts
 
 
