@@ -316,3 +316,19 @@ def test_an_ensemble_evaluation_names_its_members_and_refuses_others(tmp_path, l
         _eval(eval_policy, first, tmp_path / "eval")
     with pytest.raises(ValueError, match="averages learned policies, not oracle"):
         _eval(eval_policy, first, tmp_path / "eval-oracle", ensemble=("oracle",))
+
+
+def test_chunk_settings_act_on_a_chunk_policy_only(tmp_path, load_tool):
+    eval_policy = load_tool("eval_policy")
+    plain = _saved_policy(tmp_path / "plain")
+    with pytest.raises(ValueError, match="--replan-every and --ensemble-decay set how a chunk"):
+        _eval(eval_policy, plain, tmp_path / "e1", replan_every=2)
+    chunks = tmp_path / "chunks"
+    make_policy(_bp1_state_config(kind="mse", action_horizon=4)).save(chunks)
+    with pytest.raises(ValueError, match="--replan-every 5 is longer than .* chunk of 4"):
+        _eval(eval_policy, chunks, tmp_path / "e2", replan_every=5)
+    result = _eval(eval_policy, chunks, tmp_path / "e3", replan_every=4, ensemble_decay=0.1)
+    assert result["settings"]["replan_every"] == 4 and result["num_episodes"] == 1
+    with pytest.raises(ValueError, match="other settings \\(replan_every\\)"):
+        _eval(eval_policy, chunks, tmp_path / "e3", replan_every=2, ensemble_decay=0.1)
+    assert not (tmp_path / "e1").exists() and not (tmp_path / "e2").exists()

@@ -65,5 +65,5 @@ def mirror_board(x: Inputs, actions: torch.Tensor, flip: torch.Tensor
         effector[..., 1] *= sign[:, None]  # each xy pair: effector, set-point, frame by frame
         effector = effector.reshape(b, -1)
     actions = actions.clone()
-    actions[:, 1] *= sign
+    actions[..., 1] *= sign.view(-1, *[1] * (actions.dim() - 2))  # [B, A] or a chunk [B, H, A]
     return replace(x, tokens=tokens, effector=effector), actions

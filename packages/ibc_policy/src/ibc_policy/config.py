@@ -23,6 +23,8 @@ would not fit in memory; a larger value is a typo or a crafted file."""
 MAX_DEPTH = 64
 """The most history frames, head blocks or state layers (the network's size is checked too,
 by ``ibc_policy.networks.check_network_size``)."""
+MAX_HORIZON = 64
+"""Most actions a chunk policy predicts at once."""
 
 
 def _check_choice(name: str, value: Any, choices: tuple) -> None:
@@ -185,7 +187,14 @@ class NetworkConfig:
     is its step toward a waypoint plus a correction of the controller's lag; an action
     gain that lengthens the whole action also amplifies that correction, and the set-point
     overshoots and swings back (needs use_setpoint)."""
-
+    action_horizon: int = 1
+    """mse kind: the head predicts this many consecutive actions of the demonstration (an
+    action chunk, as ACT and Diffusion Policy do; steps past the episode's end are left out
+    of the loss), and acting averages the chunks that cover a step
+    (SamplerConfig.replan_every, ensemble_decay). One action a step regresses to the mean
+    where demonstrations disagree, and the effector reverses its own previous step (30% of
+    a token policy's failed steps, results/policies-cpu); a chunk commits to one way for
+    several steps. Set-point frame only: a later step's lag is not observed."""
 
     def __post_init__(self) -> None:
         self.validate()
@@ -217,6 +226,12 @@ class NetworkConfig:
                              "(use_setpoint and use_effector)")
         if self.free_heads < 0:
             raise ValueError(f"free_heads must be >= 0, got {self.free_heads}")
+        if not 1 <= self.action_horizon <= MAX_HORIZON:
+            raise ValueError(f"action_horizon must be in 1..{MAX_HORIZON}, got "
+                             f"{self.action_horizon}")
+        if self.action_horizon > 1 and (self.kind != "mse" or self.action_frame != "setpoint"):
+            raise ValueError(f"action_horizon > 1 needs kind='mse' and action_frame="
+                             f"'setpoint', got {self.kind!r} / {self.action_frame!r}")
         if len(self.spatial_channels) != len(self.spatial_strides) or not self.spatial_channels \
                 or min(self.spatial_channels + self.spatial_strides) < 1:
             raise ValueError(f"spatial_channels and spatial_strides need one positive entry "
@@ -420,12 +435,23 @@ class SamplerConfig:
     sticky_ratio: float = 0.2
     """sticky: a component is kept while its probability is at least this fraction of the
     most probable's (1 is the mode; near 0 keeps any component)."""
+    replan_every: int = 1
+    """A chunk policy (PolicyConfig.action_horizon H > 1) predicts a chunk every this many
+    steps (1..H); each step's action is the weighted mean of the chunks that cover it
+    (every step and H: temporal ensembling over H chunks; H: each chunk executed open loop)."""
+    ensemble_decay: float = 0.0
+    """The weight of a chunk's k-th action is exp(ensemble_decay * k) (ACT's exp(-m i), i
+    counted from the oldest chunk): 0 averages the chunks alike, more trusts older plans
+    (the committed way) over the newest."""
 
     def __post_init__(self) -> None:
         _check_choice("method", self.method, ("dfo", "langevin"))
         _check_choice("mixture_choice", self.mixture_choice, ("mode", "sticky"))
         if not 0 < self.sticky_ratio <= 1:
             raise ValueError(f"sticky_ratio must be in (0, 1], got {self.sticky_ratio}")
+        if self.replan_every < 1 or not self.ensemble_decay >= 0:
+            raise ValueError(f"need replan_every >= 1 and ensemble_decay >= 0, got "
+                             f"{self.replan_every} / {self.ensemble_decay}")
         if not self.action_gain > 0:
             raise ValueError(f"action_gain must be > 0, got {self.action_gain}")
         _check_positive(self, "samples", "langevin_steps", "langevin_step_start",

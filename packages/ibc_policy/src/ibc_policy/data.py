@@ -71,6 +71,16 @@ class PolicyData:
         offsets = np.arange(-(length - 1), 1)
         return np.maximum(rows[:, None] + offsets, self._first[rows][:, None])
 
+    def future_index(self, rows: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
+        """``([len(rows), length], [len(rows), length])``: the row indices of each row and
+        the ``length - 1`` steps after it, clamped at its episode's last step, and whether
+        each is still in the episode."""
+        rows = np.asarray(rows)
+        last = np.r_[self.episode_starts[1:], len(self)] - 1
+        end = last[np.searchsorted(self.episode_starts, rows, side="right") - 1]
+        index = rows[:, None] + np.arange(length)
+        return np.minimum(index, end[:, None]), index <= end[:, None]
+
     def histories(self, rows: np.ndarray, keys: tuple[str, ...], length: int
                   ) -> dict[str, torch.Tensor]:
         """``{key: [len(rows), length, ...]}`` tensors of the observation histories."""

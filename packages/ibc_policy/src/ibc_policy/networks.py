@@ -266,6 +266,9 @@ class PolicyNetwork(nn.Module):
         self.config = config
         self.encoder = ObservationEncoder(config)
         args = (self.encoder.out_dim, config.action_dim, config.head_width, config.head_blocks)
+        if config.kind == "mse":  # a chunk of action_horizon actions, flattened
+            args = (self.encoder.out_dim, config.action_dim * config.action_horizon,
+                    *args[2:])
         if config.kind == "mdn":
             self.head = MixtureHead(*args, config.mixture_components)
         else:

@@ -40,10 +40,14 @@ from ibc_policy.inputs import Inputs, Normalizer, action_offset, as_tensors, sta
 from ibc_policy.networks import PolicyNetwork, check_network_size
 
 History = dict[str, np.ndarray]
-"""What a policy keeps between calls: the frames ``{key: [B, T, ...]}`` and its last actions
-``{PREVIOUS_ACTION: [B, A]}`` (env units)."""
+"""What a policy keeps between calls: the frames ``{key: [B, T, ...]}``, its last actions
+``{PREVIOUS_ACTION: [B, A]}`` (env units) and, for a chunk policy, the planned steps
+(:data:`CHUNK_SUM`, :data:`CHUNK_WEIGHT`, :data:`CHUNK_AGE`)."""
 
 PREVIOUS_ACTION = "previous_action"
+CHUNK_SUM, CHUNK_WEIGHT, CHUNK_AGE = "chunk_sum", "chunk_weight", "chunk_age"
+"""``[B, H, A]`` the weighted sum of the chunks' actions for the next H steps (slot 0: the
+last call's step), ``[B, H]`` their weights, ``[B]`` calls since each env last planned."""
 
 
 class PolicyFileError(ValueError):
@@ -128,6 +132,11 @@ class BasePolicy(nn.Module):
         read only by a sticky mixture."""
         raise NotImplementedError
 
+    def act_chunk(self, x: Inputs, previous: torch.Tensor | None = None) -> torch.Tensor:
+        """Actions ``[B, H, A]`` for this step and the ``H - 1`` after it
+        (``PolicyConfig.action_horizon``; one step for all kinds but a chunk policy's)."""
+        return self.act(x, previous)[:, None]
+
     # --------------------------------------------------------------------- the SB3 interface
     def predict(self, observation: dict[str, Any], state: History | None = None,
                 episode_start: np.ndarray | None = None, deterministic: bool = True
@@ -152,9 +161,11 @@ class BasePolicy(nn.Module):
         previous = _previous_action(state, episode_start)
         self.eval()
         with torch.no_grad():
-            action = self.act(stack_inputs(as_tensors(history), self.config),
-                              None if previous is None else torch.from_numpy(previous))
-        action = action.float().cpu().numpy()
+            chunk = self.act_chunk(stack_inputs(as_tensors(history), self.config),
+                                   None if previous is None else torch.from_numpy(previous))
+        chunk = chunk.float().cpu().numpy()
+        action = chunk[:, 0] if chunk.shape[1] == 1 else _ensemble(
+            history, state, chunk, episode_start, self.sampler)
         history[PREVIOUS_ACTION] = action
         return (action[0] if single else action), history
 
@@ -209,7 +220,11 @@ class MSEPolicy(BasePolicy):
     kind = "mse"
 
     def act(self, x: Inputs, previous: torch.Tensor | None = None) -> torch.Tensor:
-        return self.env_action(self.network.head(self.embed(x)), x)
+        return self.act_chunk(x)[:, 0]
+
+    def act_chunk(self, x: Inputs, previous: torch.Tensor | None = None) -> torch.Tensor:
+        chunk = self.network.head(self.embed(x))
+        return self.env_action(chunk.view(len(chunk), self.config.action_horizon, -1), x)
 
 
 class MDNPolicy(BasePolicy):
@@ -329,6 +344,34 @@ def _previous_action(state: History | None, episode_start: np.ndarray | None
     if episode_start is not None:
         previous[np.asarray(episode_start, bool).reshape(len(previous))] = np.nan
     return previous
+
+
+def _ensemble(history: History, state: History | None, chunk: np.ndarray,
+              episode_start: np.ndarray | None, sampler: SamplerConfig) -> np.ndarray:
+    """This step's action ``[B, A]`` from the chunks planned so far and ``chunk``
+    ``[B, H, A]`` (used by the envs due to plan: ``sampler.replan_every``); the plans go
+    into ``history``."""
+    b, h, a = chunk.shape
+    if sampler.replan_every > h:
+        raise ValueError(f"replan_every={sampler.replan_every} is longer than the policy's "
+                         f"chunk of {h} actions")
+    if state is None or CHUNK_SUM not in state:
+        total, weight = np.zeros((b, h, a), np.float32), np.zeros((b, h), np.float32)
+        age, restart = np.zeros(b, int), np.ones(b, bool)
+    else:  # one step on: the last call's slot 0 has been executed
+        total = np.concatenate([state[CHUNK_SUM][:, 1:], np.zeros((b, 1, a), np.float32)], 1)
+        weight = np.concatenate([state[CHUNK_WEIGHT][:, 1:], np.zeros((b, 1), np.float32)], 1)
+        age, restart = state[CHUNK_AGE] + 1, np.zeros(b, bool)
+    if episode_start is not None:
+        restart |= np.asarray(episode_start, bool).reshape(b)
+    total[restart], weight[restart] = 0.0, 0.0
+    plan = restart | (age >= sampler.replan_every)
+    w = np.exp(sampler.ensemble_decay * np.arange(h)).astype(np.float32)
+    total[plan] += w[:, None] * chunk[plan]
+    weight[plan] += w
+    age[plan] = 0
+    history[CHUNK_SUM], history[CHUNK_WEIGHT], history[CHUNK_AGE] = total, weight, age
+    return total[:, 0] / weight[:, :1]
 
 
 def _update_history(obs: dict[str, np.ndarray], state: History | None,

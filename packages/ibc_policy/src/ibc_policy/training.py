@@ -144,7 +144,12 @@ def loss_fn(policy: BasePolicy, network: torch.nn.Module, data: PolicyData, rows
     """
     cfg = policy.config
     x = stack_inputs(data.histories(rows, cfg.keys, cfg.history), cfg)
-    action = torch.from_numpy(head_actions(data, cfg, rows))
+    valid = None  # a chunk's steps still in the episode
+    if cfg.action_horizon > 1:  # the set-point frame: the env's actions as they are
+        index, in_episode = data.future_index(rows, cfg.action_horizon)
+        action, valid = torch.from_numpy(data.actions[index]), torch.from_numpy(in_episode)
+    else:
+        action = torch.from_numpy(head_actions(data, cfg, rows))
     if config.augment_mirror:
         flip = torch.rand(len(rows), generator=generator) < 0.5
         x, action = mirror_board(x, action, flip)
@@ -157,8 +162,14 @@ def loss_fn(policy: BasePolicy, network: torch.nn.Module, data: PolicyData, rows
         emb = network(x.images, x.state, x.effector, x.target, x.tokens)
         head = policy.network.head
         if cfg.kind == "mse":
-            loss = F.mse_loss(head(emb).float(), target)
-            return loss, {"train/mse": loss.item()}
+            if valid is None:
+                loss = F.mse_loss(head(emb).float(), target)
+                return loss, {"train/mse": loss.item()}
+            error = (head(emb).float().view(target.shape) - target).square().mean(-1)
+            valid = valid.to(error)
+            loss = (error * valid).sum() / valid.sum()
+            return loss, {"train/mse": loss.item(),
+                          "train/mse_first": error[:, 0].mean().item()}
         if cfg.kind == "mdn":
             loss = head.nll(emb, target)
             metrics = {"train/nll": loss.item()}

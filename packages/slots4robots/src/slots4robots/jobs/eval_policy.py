@@ -79,6 +79,12 @@ class Args:
     sticky_ratio: float | None = None
     """sticky: the least probability, as a fraction of the most probable component's, of a
     component kept from the step before (None: as saved)."""
+    replan_every: int | None = None
+    """A chunk policy (--network.action-horizon H): steps between its plans, 1..H (None: as
+    saved; see SamplerConfig.replan_every)."""
+    ensemble_decay: float | None = None
+    """A chunk policy: the weight of a plan's k-th action is exp(decay * k) (None: as
+    saved)."""
     data: Path | None = None
     """Dataset to check the seeds against (default: the one the policy was trained on)."""
     device: str = "auto"
@@ -88,7 +94,7 @@ class Args:
 
 
 COMPARED = ("policy_sha256", "ensemble_sha256", "env", "num_episodes", "seed", "sampler",
-            "action_gain", "mixture_choice", "sticky_ratio")
+            "action_gain", "mixture_choice", "sticky_ratio", "replan_every", "ensemble_decay")
 """The settings that decide the results: the policy by what it is, not by the path typed (a
 moved folder or a trailing slash is the same evaluation); workers, threads, device and videos do
 not."""
@@ -106,6 +112,7 @@ def _settings(args: Args) -> dict:
             "env": args.env, "num_episodes": args.num_episodes, "seed": args.seed,
             "sampler": args.sampler, "action_gain": args.action_gain,
             "mixture_choice": args.mixture_choice, "sticky_ratio": args.sticky_ratio,
+            "replan_every": args.replan_every, "ensemble_decay": args.ensemble_decay,
             "data": None if args.data is None else str(args.data)}
 
 
@@ -207,6 +214,17 @@ def main(args: Args) -> dict:
             raise ValueError(f"--mixture-choice and --sticky-ratio set how a mixture (mdn) "
                              f"policy acts; {args.policy} is not one")
         predictor.sampler = replace(predictor.sampler, **choice)
+    chunking = {k: v for k, v in (("replan_every", args.replan_every),
+                                  ("ensemble_decay", args.ensemble_decay)) if v is not None}
+    if chunking:
+        horizon = getattr(getattr(predictor, "config", None), "action_horizon", 1)
+        if horizon == 1:
+            raise ValueError(f"--replan-every and --ensemble-decay set how a chunk policy "
+                             f"(action_horizon > 1) acts; {args.policy} is not one")
+        if chunking.get("replan_every", 1) > horizon:
+            raise ValueError(f"--replan-every {chunking['replan_every']} is longer than "
+                             f"{args.policy}'s chunk of {horizon} actions")
+        predictor.sampler = replace(predictor.sampler, **chunking)
     seeds = [evaluation_seed(args.seed, i) for i in range(args.num_episodes)]
     for policy in (args.policy, *args.ensemble):
         check_disjoint(seeds, _training_seeds(args, policy))
