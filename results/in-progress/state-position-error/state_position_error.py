@@ -1,0 +1,95 @@
+"""A GT diagnostic, never a table row: the MSE state recipe when every block's and the rod's
+xy in the state is off by an offset drawn once per episode, or afresh every frame (MODE
+episode / frame; N(0, sigma) per axis, metres), in training and in acting alike. How much of
+the gap between the GT state (83%) and the token reading (49%) can a position error of the
+token reading's size explain?
+
+    uv run python results/in-progress/state-position-error/state_position_error.py SIGMA OUT \
+        [MODE]
+
+Trains 20,000 steps (the settings of ../../policies-cpu/bp8/state-mse-n1000-s0, seed 0), then evaluates
+the 200 held-out configurations of evaluation seed 0 at the run's own shrinkage gain; writes
+OUT/result.json.
+"""
+
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ibc_policy import NetworkConfig, PolicyConfig, PolicyData, TrainConfig, summarise, train
+from ibc_policy.training import shrinkage_gain
+from push_env.collect import evaluation_seed
+from push_env.data import open_demos
+from push_env.observations import BLOCK_WIDTH, BLOCKS_OFFSET, STATE_KEY
+from slots4robots.inputs import Evaluator, policy_data, policy_inputs
+
+
+def positions(num_blocks: int) -> np.ndarray:
+    """Indices of the state's x entries that are positions: each block's, then the rod's."""
+    blocks = BLOCKS_OFFSET + BLOCK_WIDTH * np.arange(num_blocks)
+    return np.r_[blocks, BLOCKS_OFFSET + BLOCK_WIDTH * num_blocks]
+
+
+class Offset:
+    """A predictor whose state observations carry each env's episode offsets."""
+
+    def __init__(self, policy, sigma: float, num_blocks: int, per_frame: bool, seed: int = 0):
+        self.policy, self.sigma, self.x = policy, sigma, positions(num_blocks)
+        self.per_frame = per_frame
+        self.rng, self.offsets = np.random.default_rng(seed), None
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = dict(observation)
+        b = len(obs[STATE_KEY])
+        if self.offsets is None:
+            self.offsets = np.zeros((b, len(self.x), 2), np.float32)
+        new = np.ones(b, bool) if self.per_frame or episode_start is None else episode_start
+        for i in np.flatnonzero(new):
+            self.offsets[i] = self.rng.normal(0, self.sigma, (len(self.x), 2))
+        s = np.array(obs[STATE_KEY], np.float32)
+        s[:, self.x] += self.offsets[..., 0]
+        s[:, self.x + 1] += self.offsets[..., 1]
+        obs[STATE_KEY] = s
+        return self.policy.predict(obs, state, episode_start, deterministic)
+
+
+def main(sigma: float, out: Path, mode: str = "episode") -> None:
+    if mode not in ("episode", "frame"):
+        raise SystemExit(f"error: MODE must be episode or frame, got {mode!r}")
+    torch.set_num_threads(1)
+    ds = open_demos("data/bp8-64x128").select(first=1000)
+    n = len(ds.block_names)
+    network = NetworkConfig(kind="mse", head_width=256, state_width=512, state_layers=3,
+                            history=1)
+    config = PolicyConfig.build(network, **policy_inputs("state", ds))
+    data, _ = policy_data(ds, config)
+    rng, x = np.random.default_rng(1), positions(n)
+    draws = data.num_episodes if mode == "episode" else len(data)
+    offsets = rng.normal(0, sigma, (draws, len(x), 2)).astype(np.float32)
+    row = np.arange(len(data))
+    if mode == "episode":
+        row = np.searchsorted(data.episode_starts, row, side="right") - 1
+    state = data.observations[STATE_KEY].copy()
+    state[:, x] += offsets[row, :, 0]
+    state[:, x + 1] += offsets[row, :, 1]
+    data = PolicyData({**data.observations, STATE_KEY: state}, data.actions, data.episode)
+    train_config = TrainConfig(steps=20000, batch_size=64, checkpoint_every=500, ema=0.999,
+                               seed=0)
+    policy = train(config, train_config, data, out / "run", resume=True)
+    gain = shrinkage_gain(policy, data)
+    policy.sampler = replace(policy.sampler, action_gain=gain)
+    seeds = [evaluation_seed(0, i) for i in range(200)]
+    with Evaluator(ds.env_id, None, config.keys, False, 1) as evaluator:
+        result = summarise(evaluator(Offset(policy, sigma, n, mode == "frame"), seeds))
+    result = {"sigma": sigma, "mode": mode, "shrinkage_gain": gain, **result}
+    result.pop("episodes", None)
+    (out / "result.json").write_text(json.dumps(result, indent=1))
+    print(json.dumps({k: result[k] for k in ("sigma", "shrinkage_gain", "success_rate")}))
+
+
+if __name__ == "__main__":
+    main(float(sys.argv[1]), Path(sys.argv[2]), *sys.argv[3:4])
