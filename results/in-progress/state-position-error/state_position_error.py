@@ -5,11 +5,13 @@ the gap between the GT state (83%) and the token reading (49%) can a position er
 token reading's size explain?
 
     uv run python results/in-progress/state-position-error/state_position_error.py SIGMA OUT \
-        [MODE]
+        [MODE [WHAT]]
 
-Trains 20,000 steps (the settings of ../../policies-cpu/bp8/state-mse-n1000-s0, seed 0), then evaluates
-the 200 held-out configurations of evaluation seed 0 at the run's own shrinkage gain; writes
-OUT/result.json.
+WHAT: all (every block and the rod, the default) or rod (the rod alone).
+
+Trains 20,000 steps (the settings of ../../policies-cpu/bp8/state-mse-n1000-s0, seed 0),
+then evaluates the 200 held-out configurations of evaluation seed 0 at the run's own
+shrinkage gain; writes OUT/result.json.
 """
 
 import json
@@ -28,17 +30,20 @@ from push_env.observations import BLOCK_WIDTH, BLOCKS_OFFSET, STATE_KEY
 from slots4robots.inputs import Evaluator, policy_data, policy_inputs
 
 
-def positions(num_blocks: int) -> np.ndarray:
-    """Indices of the state's x entries that are positions: each block's, then the rod's."""
-    blocks = BLOCKS_OFFSET + BLOCK_WIDTH * np.arange(num_blocks)
-    return np.r_[blocks, BLOCKS_OFFSET + BLOCK_WIDTH * num_blocks]
+def positions(num_blocks: int, what: str = "all") -> np.ndarray:
+    """Indices of the state's x entries that are positions: each block's, then the rod's
+    (``what="rod"``: the rod's alone)."""
+    rod = BLOCKS_OFFSET + BLOCK_WIDTH * num_blocks
+    if what == "rod":
+        return np.array([rod])
+    return np.r_[BLOCKS_OFFSET + BLOCK_WIDTH * np.arange(num_blocks), rod]
 
 
 class Offset:
     """A predictor whose state observations carry each env's episode offsets."""
 
-    def __init__(self, policy, sigma: float, num_blocks: int, per_frame: bool, seed: int = 0):
-        self.policy, self.sigma, self.x = policy, sigma, positions(num_blocks)
+    def __init__(self, policy, sigma: float, x: np.ndarray, per_frame: bool, seed: int = 0):
+        self.policy, self.sigma, self.x = policy, sigma, x
         self.per_frame = per_frame
         self.rng, self.offsets = np.random.default_rng(seed), None
 
@@ -57,9 +62,10 @@ class Offset:
         return self.policy.predict(obs, state, episode_start, deterministic)
 
 
-def main(sigma: float, out: Path, mode: str = "episode") -> None:
-    if mode not in ("episode", "frame"):
-        raise SystemExit(f"error: MODE must be episode or frame, got {mode!r}")
+def main(sigma: float, out: Path, mode: str = "episode", what: str = "all") -> None:
+    if mode not in ("episode", "frame") or what not in ("all", "rod"):
+        raise SystemExit(f"error: MODE must be episode or frame and WHAT all or rod, got "
+                         f"{mode!r} / {what!r}")
     torch.set_num_threads(1)
     ds = open_demos("data/bp8-64x128").select(first=1000)
     n = len(ds.block_names)
@@ -67,7 +73,7 @@ def main(sigma: float, out: Path, mode: str = "episode") -> None:
                             history=1)
     config = PolicyConfig.build(network, **policy_inputs("state", ds))
     data, _ = policy_data(ds, config)
-    rng, x = np.random.default_rng(1), positions(n)
+    rng, x = np.random.default_rng(1), positions(n, what)
     draws = data.num_episodes if mode == "episode" else len(data)
     offsets = rng.normal(0, sigma, (draws, len(x), 2)).astype(np.float32)
     row = np.arange(len(data))
@@ -84,12 +90,12 @@ def main(sigma: float, out: Path, mode: str = "episode") -> None:
     policy.sampler = replace(policy.sampler, action_gain=gain)
     seeds = [evaluation_seed(0, i) for i in range(200)]
     with Evaluator(ds.env_id, None, config.keys, False, 1) as evaluator:
-        result = summarise(evaluator(Offset(policy, sigma, n, mode == "frame"), seeds))
-    result = {"sigma": sigma, "mode": mode, "shrinkage_gain": gain, **result}
+        result = summarise(evaluator(Offset(policy, sigma, x, mode == "frame"), seeds))
+    result = {"sigma": sigma, "mode": mode, "what": what, "shrinkage_gain": gain, **result}
     result.pop("episodes", None)
     (out / "result.json").write_text(json.dumps(result, indent=1))
     print(json.dumps({k: result[k] for k in ("sigma", "shrinkage_gain", "success_rate")}))
 
 
 if __name__ == "__main__":
-    main(float(sys.argv[1]), Path(sys.argv[2]), *sys.argv[3:4])
+    main(float(sys.argv[1]), Path(sys.argv[2]), *sys.argv[3:5])
