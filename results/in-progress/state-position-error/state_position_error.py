@@ -7,7 +7,9 @@ token reading's size explain?
     uv run python results/in-progress/state-position-error/state_position_error.py SIGMA OUT \
         [MODE [WHAT]]
 
-WHAT: all (every block and the rod, the default) or rod (the rod alone).
+WHAT: all (every block and the rod, the default) or rod (the rod alone). MODE swap reads
+SIGMA as a probability: on that share of frames the goal block's xy and another block's
+(drawn at random) trade places, as a goal query that attends to the wrong block would.
 
 Trains 20,000 steps (the settings of ../../policies-cpu/bp8/state-mse-n1000-s0, seed 0),
 then evaluates the 200 held-out configurations of evaluation seed 0 at the run's own
@@ -39,12 +41,29 @@ def positions(num_blocks: int, what: str = "all") -> np.ndarray:
     return np.r_[BLOCKS_OFFSET + BLOCK_WIDTH * np.arange(num_blocks), rod]
 
 
+def swap_goal(state: np.ndarray, target: np.ndarray, share: float,
+              rng: np.random.Generator) -> np.ndarray:
+    """``state [N, D]`` with, on ``share`` of the rows, the goal block's xy traded with a
+    random other block's."""
+    state = state.copy()
+    n = (state.shape[1] - 6) // 5  # state_dim(n) = 6 + 5 n
+    rows = np.flatnonzero(rng.random(len(state)) < share)
+    other = (target[rows] + rng.integers(1, n, len(rows))) % n
+    goal_x = BLOCKS_OFFSET + BLOCK_WIDTH * target[rows]
+    other_x = BLOCKS_OFFSET + BLOCK_WIDTH * other
+    for d in (0, 1):
+        a, b = state[rows, goal_x + d].copy(), state[rows, other_x + d].copy()
+        state[rows, goal_x + d], state[rows, other_x + d] = b, a
+    return state
+
+
 class Offset:
     """A predictor whose state observations carry each env's episode offsets."""
 
-    def __init__(self, policy, sigma: float, x: np.ndarray, per_frame: bool, seed: int = 0):
+    def __init__(self, policy, sigma: float, x: np.ndarray, per_frame: bool, seed: int = 0,
+                 swap: bool = False):
         self.policy, self.sigma, self.x = policy, sigma, x
-        self.per_frame = per_frame
+        self.per_frame, self.swap = per_frame, swap
         self.rng, self.offsets = np.random.default_rng(seed), None
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
@@ -56,6 +75,9 @@ class Offset:
         for i in np.flatnonzero(new):
             self.offsets[i] = self.rng.normal(0, self.sigma, (len(self.x), 2))
         s = np.array(obs[STATE_KEY], np.float32)
+        if self.swap:
+            obs[STATE_KEY] = swap_goal(s, np.asarray(obs["target"]), self.sigma, self.rng)
+            return self.policy.predict(obs, state, episode_start, deterministic)
         s[:, self.x] += self.offsets[..., 0]
         s[:, self.x + 1] += self.offsets[..., 1]
         obs[STATE_KEY] = s
@@ -63,9 +85,9 @@ class Offset:
 
 
 def main(sigma: float, out: Path, mode: str = "episode", what: str = "all") -> None:
-    if mode not in ("episode", "frame") or what not in ("all", "rod"):
-        raise SystemExit(f"error: MODE must be episode or frame and WHAT all or rod, got "
-                         f"{mode!r} / {what!r}")
+    if mode not in ("episode", "frame", "swap") or what not in ("all", "rod"):
+        raise SystemExit(f"error: MODE must be episode, frame or swap and WHAT all or rod, "
+                         f"got {mode!r} / {what!r}")
     torch.set_num_threads(1)
     ds = open_demos("data/bp8-64x128").select(first=1000)
     n = len(ds.block_names)
@@ -80,8 +102,11 @@ def main(sigma: float, out: Path, mode: str = "episode", what: str = "all") -> N
     if mode == "episode":
         row = np.searchsorted(data.episode_starts, row, side="right") - 1
     state = data.observations[STATE_KEY].copy()
-    state[:, x] += offsets[row, :, 0]
-    state[:, x + 1] += offsets[row, :, 1]
+    if mode == "swap":
+        state = swap_goal(state, data.observations["target"], sigma, rng)
+    else:
+        state[:, x] += offsets[row, :, 0]
+        state[:, x + 1] += offsets[row, :, 1]
     data = PolicyData({**data.observations, STATE_KEY: state}, data.actions, data.episode)
     train_config = TrainConfig(steps=20000, batch_size=64, checkpoint_every=500, ema=0.999,
                                seed=0)
@@ -90,7 +115,8 @@ def main(sigma: float, out: Path, mode: str = "episode", what: str = "all") -> N
     policy.sampler = replace(policy.sampler, action_gain=gain)
     seeds = [evaluation_seed(0, i) for i in range(200)]
     with Evaluator(ds.env_id, None, config.keys, False, 1) as evaluator:
-        result = summarise(evaluator(Offset(policy, sigma, x, mode == "frame"), seeds))
+        reader = Offset(policy, sigma, x, mode != "episode", swap=mode == "swap")
+        result = summarise(evaluator(reader, seeds))
     result = {"sigma": sigma, "mode": mode, "what": what, "shrinkage_gain": gain, **result}
     result.pop("episodes", None)
     (out / "result.json").write_text(json.dumps(result, indent=1))
