@@ -58,7 +58,8 @@ def swap_goal(state: np.ndarray, target: np.ndarray, share: float,
 
 
 class Offset:
-    """A predictor whose state observations carry each env's episode offsets."""
+    """A predictor whose state observations are misread as in training: each env's offsets
+    (redrawn at every episode start, or every frame), or the goal block swapped (``swap``)."""
 
     def __init__(self, policy, sigma: float, x: np.ndarray, per_frame: bool, seed: int = 0,
                  swap: bool = False):
@@ -75,7 +76,7 @@ class Offset:
         for i in np.flatnonzero(new):
             self.offsets[i] = self.rng.normal(0, self.sigma, (len(self.x), 2))
         s = np.array(obs[STATE_KEY], np.float32)
-        if self.swap:
+        if self.swap:  # after the (unused) offsets' draws: the committed results' random stream
             obs[STATE_KEY] = swap_goal(s, np.asarray(obs["target"]), self.sigma, self.rng)
             return self.policy.predict(obs, state, episode_start, deterministic)
         s[:, self.x] += self.offsets[..., 0]

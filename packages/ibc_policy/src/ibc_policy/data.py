@@ -45,8 +45,11 @@ class PolicyData:
         self.actions = actions
         self.episode = episode
         self.episode_starts = starts
-        # First row of each row's episode: the history of a row never reaches before it.
-        self._first = np.repeat(starts, np.diff(np.r_[starts, n]))
+        # First and last row of each row's episode: a history never reaches before it, a
+        # chunk of future actions never past it.
+        lengths = np.diff(np.r_[starts, n])
+        self._first = np.repeat(starts, lengths)
+        self._last = np.repeat(np.r_[starts[1:], n] - 1, lengths)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -76,8 +79,7 @@ class PolicyData:
         the ``length - 1`` steps after it, clamped at its episode's last step, and whether
         each is still in the episode."""
         rows = np.asarray(rows)
-        last = np.r_[self.episode_starts[1:], len(self)] - 1
-        end = last[np.searchsorted(self.episode_starts, rows, side="right") - 1]
+        end = self._last[rows]
         index = rows[:, None] + np.arange(length)
         return np.minimum(index, end[:, None]), index <= end[:, None]
 
