@@ -25,6 +25,10 @@ MAX_DEPTH = 64
 by ``ibc_policy.networks.check_network_size``)."""
 MAX_HORIZON = 64
 """Most actions a chunk policy predicts at once."""
+MAX_GLIMPSE = 31
+"""Largest side of a token's frame patch (NetworkConfig.glimpse)."""
+GLIMPSE_KEY = "rgb"
+"""The observation key (``[H, W, 3]`` uint8 frames) token glimpses are cut from."""
 
 
 def _check_choice(name: str, value: Any, choices: tuple) -> None:
@@ -137,6 +141,12 @@ class NetworkConfig:
     free_heads: int = 0
     """tokens: more heads whose query is learnt once for every target (what each episode
     needs whatever the goal, such as the rod), beside the goal_heads."""
+    glimpse: int = 0
+    """tokens: the side (odd, pixels) of the frame's patch at each token's centroid that a
+    small CNN embeds beside the token's values (0: none; the policy then reads the rgb
+    frames too). A slot vector tells one block of eight from another on 89% of segments, a
+    9 x 9 patch of the frame on 95% (results/policies-cpu); the goal query needs the
+    identity."""
     readout_scale: float | None = None
     """spatial: a learnable scale on every keypoint's and goal head's softmax logits, starting
     here (None: none). Unscaled logits of a fresh 1x1 conv spread a softmax over the whole
@@ -226,6 +236,9 @@ class NetworkConfig:
                              "(use_setpoint and use_effector)")
         if self.free_heads < 0:
             raise ValueError(f"free_heads must be >= 0, got {self.free_heads}")
+        if self.glimpse and not (self.glimpse % 2 == 1 and 1 <= self.glimpse <= MAX_GLIMPSE):
+            raise ValueError(f"glimpse must be 0 or odd in 1..{MAX_GLIMPSE} (a patch centred "
+                             f"on a pixel), got {self.glimpse}")
         if not 1 <= self.action_horizon <= MAX_HORIZON:
             raise ValueError(f"action_horizon must be in 1..{MAX_HORIZON}, got "
                              f"{self.action_horizon}")
@@ -296,6 +309,9 @@ class PolicyConfig(NetworkConfig):
                              f"{self.image_size}")
         if not self.images and self.state_key is None and self.tokens is None:
             raise ValueError("a policy needs images, tokens or a state_key to read")
+        if self.glimpse and self.tokens is None:
+            raise ValueError(f"glimpse must be 0 without tokens to cut patches at, got "
+                             f"{self.glimpse}")
         if self.free_heads and self.tokens is None:
             raise ValueError(f"free_heads must be 0 without tokens to attend over, got "
                              f"{self.free_heads}")
@@ -350,6 +366,8 @@ class PolicyConfig(NetworkConfig):
         keys = [i.key for i in self.images] + ["target"]
         if self.tokens is not None:
             keys.append(self.tokens.key)
+        if self.glimpse and GLIMPSE_KEY not in keys:
+            keys.append(GLIMPSE_KEY)
         if self.state_key is not None:
             keys.append(self.state_key)
         if self.use_effector:
@@ -357,6 +375,12 @@ class PolicyConfig(NetworkConfig):
         if self.use_setpoint:
             keys.append("effector_target_translation")
         return tuple(keys)
+
+    @property
+    def token_values(self) -> int:
+        """Values per token the network reads: the observation's, and a glimpse's 3 x P x P
+        before the position (``[..., features, patch, y, x, area, valid]``)."""
+        return self.tokens.width + 3 * self.glimpse ** 2 if self.tokens is not None else 0
 
     @property
     def effector_width(self) -> int:

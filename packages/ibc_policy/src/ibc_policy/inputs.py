@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ibc_policy.config import PolicyConfig, TokenInput
+from ibc_policy.config import GLIMPSE_KEY, PolicyConfig, TokenInput
 
 STD_FLOOR = 1e-2
 """Smallest std a channel is divided by (a constant channel is centred, not blown up)."""
@@ -82,6 +82,31 @@ def _on_board(tokens: torch.Tensor, spec: TokenInput, effector: torch.Tensor | N
     return out
 
 
+def with_glimpses(tokens: torch.Tensor, frames: torch.Tensor, side: int) -> torch.Tensor:
+    """Tokens ``[B, T, S, F]`` with the ``side x side`` patch of ``frames [B, T, H, W, 3]``
+    (uint8) centred on each token's centroid inserted before its position, in [0, 1] channel
+    by channel: ``[B, T, S, F + 3 * side ** 2]``. The frame's edge pixels extend past it;
+    padding tokens get zeros."""
+    b, t, s, _ = tokens.shape
+    h, w = frames.shape[2:4]
+    if tuple(frames.shape[:2]) != (b, t) or frames.shape[-1] != 3:
+        raise ValueError(f"glimpse frames must be [B, T, H, W, 3] of the tokens' [B, T] = "
+                         f"{[b, t]}, got {list(frames.shape)}")
+    half = side // 2
+    # a centroid in [0, 1] of the frame to the index of the pixel it falls in
+    cy = (tokens[..., -4] * h).floor().long().clamp(0, h - 1)
+    cx = (tokens[..., -3] * w).floor().long().clamp(0, w - 1)
+    offsets = torch.arange(-half, half + 1)
+    rows = (cy[..., None, None] + offsets[:, None]).clamp(0, h - 1)  # [B, T, S, P, 1]
+    cols = (cx[..., None, None] + offsets[None, :]).clamp(0, w - 1)  # [B, T, S, 1, P]
+    index = (rows * w + cols).reshape(b * t, s * side * side, 1).expand(-1, -1, 3)
+    flat = frames.reshape(b * t, h * w, 3)
+    patch = flat.gather(1, index).view(b, t, s, side, side, 3).float() / 255.0
+    patch = patch.permute(0, 1, 2, 5, 3, 4).reshape(b, t, s, 3 * side * side)
+    patch = patch * (tokens[..., -1:] > 0.5)
+    return torch.cat([tokens[..., :-4], patch, tokens[..., -4:]], dim=-1)
+
+
 def action_offset(x: Inputs, config: PolicyConfig) -> torch.Tensor | None:
     """What an env action adds to the head's (``config.action_frame``): the last frame's
     effector less its set-point ``[B, 2]`` for the effector frame, None for the set-point's."""
@@ -125,6 +150,8 @@ def stack_inputs(history: dict[str, torch.Tensor], config: PolicyConfig) -> Inpu
         value = history[config.tokens.key]
         _check(config.tokens.key, value, (config.tokens.count, config.tokens.width))
         tokens = value.float()
+        if config.glimpse:
+            tokens = with_glimpses(tokens, history[GLIMPSE_KEY], config.glimpse)
         if config.tokens.board_from_image is not None:
             tokens = _on_board(tokens, config.tokens, history.get("effector_translation"))
     if config.state_key is not None:
@@ -166,8 +193,8 @@ class Normalizer(nn.Module):
             self.register_buffer(f"{name}_mean", torch.zeros(size))
             self.register_buffer(f"{name}_std", torch.ones(size))
         if config.tokens is not None:  # every token value but the valid flag
-            self.register_buffer("token_mean", torch.zeros(config.tokens.width - 1))
-            self.register_buffer("token_std", torch.ones(config.tokens.width - 1))
+            self.register_buffer("token_mean", torch.zeros(config.token_values - 1))
+            self.register_buffer("token_std", torch.ones(config.token_values - 1))
         self.register_buffer("sample_low", -torch.ones(a))
         self.register_buffer("sample_high", torch.ones(a))
 

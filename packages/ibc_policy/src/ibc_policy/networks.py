@@ -98,8 +98,8 @@ class ObservationEncoder(nn.Module):
         t = config.history
         self.image = image_encoder(config) if config.images else None
         self.tokens = None if config.tokens is None else TokenEncoder(
-            config.tokens.width, config.token_width, config.goal_heads, config.num_targets,
-            free_heads=config.free_heads)
+            config.token_values, config.token_width, config.goal_heads, config.num_targets,
+            free_heads=config.free_heads, glimpse=config.glimpse)
         self.state = None
         if config.state_key is not None:
             layers: list[nn.Module] = []

@@ -10,9 +10,15 @@ episode needs whatever the goal (the rod): a per-target query would learn it onc
 from an eighth of the data each. A goal-free max-pool of all token embeddings says what else
 is on the board.
 
+A token may carry a glimpse, the frame's patch at its centroid
+(``ibc_policy.inputs.with_glimpses``): a slot vector tells the blocks apart less well than
+their pixels do, and the goal query is only as good as what tells it which token is which. A
+small CNN shared by all tokens embeds the patch beside the token's other values.
+
 Shapes: tokens ``[B, T, S, F]`` (T frames of S tokens of F values, each ending in y, x, area,
-valid, already normalised by ``ibc_policy.inputs.Normalizer`` but the valid flag), target
-``[B]``; out ``[B, T * frame_dim]``.
+valid, the glimpse's 3 x P x P before them, already normalised by
+``ibc_policy.inputs.Normalizer`` but the valid flag), target ``[B]``; out
+``[B, T * frame_dim]``.
 """
 
 from __future__ import annotations
@@ -27,16 +33,42 @@ MASKED = -1e4
 uniform one over the padding) on a frame with no tokens at all."""
 
 
+GLIMPSE_FEATURES = 32
+"""What the glimpse CNN makes of a token's patch."""
+
+
+class GlimpseCNN(nn.Module):
+    """``[N, 3, P, P] -> [N, GLIMPSE_FEATURES]``: one conv 3x3 of stride 2 (32 channels, no
+    padding; none for P < 3) and a linear layer. A stride-1 conv first told the blocks apart
+    no better on the policy's main tokens and took 4x as long on a CPU."""
+
+    def __init__(self, side: int):
+        super().__init__()
+        size = (side - 3) // 2 + 1 if side >= 3 else side
+        conv = [nn.Conv2d(3, 32, 3, 2), nn.ReLU()] if side >= 3 else []
+        channels = 32 if side >= 3 else 3
+        self.net = nn.Sequential(*conv, nn.Flatten(),
+                                 nn.Linear(channels * size * size, GLIMPSE_FEATURES), nn.ReLU())
+
+    def forward(self, patches: torch.Tensor) -> torch.Tensor:
+        return self.net(patches)
+
+
 class TokenEncoder(nn.Module):
-    """Per-token MLP, goal-query attention (``heads`` heads; ``free_heads`` more with one
-    query for all targets) and a goal-free max-pool."""
+    """Per-token MLP (with a CNN of each token's glimpse when ``glimpse`` > 0), goal-query
+    attention (``heads`` heads; ``free_heads`` more with one query for all targets) and a
+    goal-free max-pool."""
 
     def __init__(self, token_values: int, width: int, heads: int, num_targets: int,
-                 key_dim: int = 32, value_dim: int = 32, free_heads: int = 0):
+                 key_dim: int = 32, value_dim: int = 32, free_heads: int = 0,
+                 glimpse: int = 0):
         super().__init__()
         self.goal_heads, self.key_dim, self.value_dim = heads, key_dim, value_dim
         self.heads = heads + free_heads
-        self.embed = nn.Sequential(nn.Linear(token_values - 1, width), nn.ReLU(),
+        self.glimpse = GlimpseCNN(glimpse) if glimpse else None
+        self.patch_values = 3 * glimpse ** 2
+        embedded = token_values - 1 - self.patch_values + (GLIMPSE_FEATURES if glimpse else 0)
+        self.embed = nn.Sequential(nn.Linear(embedded, width), nn.ReLU(),
                                    nn.Linear(width, width), nn.ReLU())
         self.query = nn.Embedding(num_targets, heads * key_dim)
         self.free_query = nn.Parameter(torch.randn(free_heads, key_dim)) if free_heads else None
@@ -50,7 +82,7 @@ class TokenEncoder(nn.Module):
         embeddings ``[B, T, S, width]`` and the valid mask ``[B, T, S]``."""
         b, t, s, _ = tokens.shape
         valid = tokens[..., -1] > 0.5
-        h = self.embed(tokens[..., :-1])
+        h = self.embed(self._values(tokens))
         q = self.query(target.long()).view(b, self.goal_heads, self.key_dim)
         if self.free_query is not None:
             q = torch.cat([q, self.free_query.expand(b, -1, -1)], dim=1)
@@ -60,6 +92,17 @@ class TokenEncoder(nn.Module):
         logits = logits / math.sqrt(self.key_dim)
         logits = logits.masked_fill(~valid[:, :, None, :], MASKED)
         return logits.softmax(-1).to(h.dtype), h, valid
+
+    def _values(self, tokens: torch.Tensor) -> torch.Tensor:
+        """What the per-token MLP reads: the values but the valid flag, a glimpse's patch
+        replaced by its CNN's features."""
+        if self.glimpse is None:
+            return tokens[..., :-1]
+        p = self.patch_values
+        side = int(math.isqrt(p // 3))
+        patch = tokens[..., -4 - p:-4]
+        seen = self.glimpse(patch.reshape(-1, 3, side, side)).view(*tokens.shape[:-1], -1)
+        return torch.cat([tokens[..., :-4 - p], seen.to(tokens.dtype), tokens[..., -4:-1]], -1)
 
     def forward(self, tokens: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         b, t, s, _ = tokens.shape

@@ -235,9 +235,11 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
     sampler = sampler or SamplerConfig()
     if config.augment_mirror and (policy_config.images or policy_config.state_key or
                                   policy_config.tokens is None or
-                                  policy_config.tokens.board_from_image is None):
+                                  policy_config.tokens.board_from_image is None or
+                                  policy_config.glimpse):
         raise ValueError("augment_mirror mirrors token positions on the board: it needs "
-                         "tokens with board_from_image and no images or state vector")
+                         "tokens with board_from_image and no images, glimpses or state "
+                         "vector")
     rank, world = _distributed()
     device = pick_device(config.device)
     if device.type == "cuda" and world > 1:

@@ -36,7 +36,7 @@ ADDED_FIELDS = {"augment_shift": 0, "ema": 0.0,
                 "action_gain": 1.0, "mixture_components": 5, "action_frame": "setpoint",
                 "mixture_choice": "mode", "sticky_ratio": 0.2, "augment_mirror": False,
                 "init_encoder": None, "freeze_encoder": False, "action_horizon": 1,
-                "replan_every": 1, "ensemble_decay": 0.0,
+                "replan_every": 1, "ensemble_decay": 0.0, "glimpse": 0,
                 # slot_repr: the whole-frame reading and fine-tunes
                 "crop_context": False, "read_bf16": False, "init_from": None,
                 "tile_stride": None, "distill_from": None, "distill_weight": 1.0}
