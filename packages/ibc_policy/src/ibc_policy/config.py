@@ -145,7 +145,7 @@ class NetworkConfig:
     """tokens: the side (odd, pixels) of the frame's patch at each token's centroid that a
     small CNN embeds beside the token's values (0: none; the policy then reads the rgb
     frames too). A slot vector tells one block of eight from another on 89% of segments, a
-    9 x 9 patch of the frame on 95% (results/policies-cpu); the goal query needs the
+    9 x 9 patch of the frame on 94% (results/policies-cpu); the goal query needs the
     identity."""
     readout_scale: float | None = None
     """spatial: a learnable scale on every keypoint's and goal head's softmax logits, starting
