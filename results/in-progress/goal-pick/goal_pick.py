@@ -18,7 +18,7 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
-from ibc_policy.inputs import stack_inputs
+from ibc_policy.inputs import stack_inputs, with_glimpses
 from ibc_policy.tokens import TokenEncoder
 from push_env.data import open_demos
 from slots4robots.inputs import find_encoding, load_predictor, policy_data
@@ -78,6 +78,15 @@ def token_classes(run: str, episodes: int) -> SimpleNamespace:
                            labels=labels, valid=valid, yx=yx, raw=raw, target=target,
                            episode=episode, goal_centroid=goal_centroid, names=names,
                            blocks=blocks, sub=sub, steps=steps, n=n)
+
+
+def patches(t: SimpleNamespace, side: int) -> torch.Tensor:
+    """The frame's ``side x side`` patch at every token ``[n, S, 3, side, side]`` in [0, 1],
+    as ``--network.glimpse`` cuts it (``ibc_policy.inputs.with_glimpses``)."""
+    frames = torch.from_numpy(t.sub.frames()[t.steps])[:, None]
+    cut = with_glimpses(t.raw[:, None], frames, side)[:, 0]
+    width = t.raw.shape[-1] - 4
+    return cut[..., width:width + 3 * side * side].reshape(*cut.shape[:2], 3, side, side)
 
 
 def miss_runs(miss: np.ndarray, episode: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 sys.path.insert(0, str(Path(__file__).parent))
-from goal_pick import token_classes  # noqa: E402
+from goal_pick import patches, token_classes  # noqa: E402
 
 RUN = "results/policies-cpu/bp8/slot-tokens-ego-n1000-s0"  # its reading (the cache); any run
 PATCH = 9
@@ -49,14 +49,7 @@ def main(episodes: int) -> None:
     main_token = np.zeros(len(y), bool)
     main_token[order[np.r_[True, key[order][1:] != key[order][:-1]]]] = True
     slot = torch.from_numpy(t.raw[..., :-4].numpy()[f, s])
-    frames = t.sub.frames()[t.steps]
-    half = PATCH // 2
-    padded = np.pad(frames, ((0, 0), (half, half), (half, half), (0, 0)), mode="edge")
-    cy, cx = (np.clip(np.rint(t.yx[f, s, i]).astype(int), 0, m - 1)
-              for i, m in enumerate(frames.shape[1:3]))
-    o = np.arange(PATCH)
-    patch = padded[f[:, None, None], cy[:, None, None] + o[:, None], cx[:, None, None] + o]
-    patch = torch.from_numpy(patch).permute(0, 3, 1, 2).float() / 255.0
+    patch = patches(t, PATCH)[torch.from_numpy(f), torch.from_numpy(s)]
     colours = len(t.blocks) // 2  # blocks k and k + 4 share a colour (BlockPush8's order)
     probes = {
         "slot vector, linear": (slot, nn.Linear(slot.shape[1], 8)),

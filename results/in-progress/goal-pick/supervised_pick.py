@@ -14,7 +14,7 @@ import torch
 from torch import nn
 
 sys.path.insert(0, str(Path(__file__).parent))
-from goal_pick import token_classes  # noqa: E402
+from goal_pick import patches, token_classes  # noqa: E402
 from identity_probe import PATCH, RUN  # noqa: E402
 
 
@@ -36,7 +36,7 @@ class Query(nn.Module):
 
 
 def main(episodes: int) -> None:
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     t = token_classes(RUN, episodes)
     goal = (t.cls == "goal") & t.valid
     area = np.where(goal, t.raw[..., -2].numpy(), -1.0)
@@ -45,15 +45,7 @@ def main(episodes: int) -> None:
     values = t.raw[..., :-1].clone()
     values = (values - values[torch.from_numpy(t.valid)].mean(0)) / (
         values[torch.from_numpy(t.valid)].std(0) + 1e-3)
-    frames = t.sub.frames()[t.steps]
-    half = PATCH // 2
-    padded = np.pad(frames, ((0, 0), (half, half), (half, half), (0, 0)), mode="edge")
-    cy, cx = (np.clip(np.rint(t.yx[..., i]).astype(int), 0, m - 1)
-              for i, m in enumerate(frames.shape[1:3]))
-    o = np.arange(PATCH)
-    f_index = np.arange(t.n)[:, None, None, None]
-    patches = padded[f_index, cy[..., None, None] + o[:, None], cx[..., None, None] + o]
-    patches = torch.from_numpy(patches).permute(0, 1, 4, 2, 3).float() / 255.0  # [n,S,3,P,P]
+    cut = patches(t, PATCH)
     valid, target = torch.from_numpy(t.valid), torch.from_numpy(t.target)
     held_out = t.episode >= np.quantile(np.unique(t.episode), 0.7)
     train_rows = np.flatnonzero(~held_out & has_goal)
@@ -65,13 +57,13 @@ def main(episodes: int) -> None:
         for _ in range(3000):
             b = rng.choice(train_rows, 64)
             loss = nn.functional.cross_entropy(
-                model(values[b], patches[b], valid[b], target[b]), label[b])
+                model(values[b], cut[b], valid[b], target[b]), label[b])
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
         rows = np.flatnonzero(held_out)
         with torch.no_grad():
-            top = torch.cat([model(values[r], patches[r], valid[r], target[r]).argmax(1)
+            top = torch.cat([model(values[r], cut[r], valid[r], target[r]).argmax(1)
                              for r in np.array_split(rows, max(1, len(rows) // 256))]).numpy()
         picked = t.cls[rows, top]
         print(f"{'slot vector + 9x9 patch' if patch else 'slot vector'}: top token on the goal "

@@ -46,10 +46,10 @@ class GlimpseCNN(nn.Module):
 
     def __init__(self, side: int):
         super().__init__()
-        size = (side - 3) // 2 + 1 if side >= 3 else side
-        conv = [nn.Conv2d(3, 32, 3, 2), nn.ReLU()] if side >= 3 else []
-        channels = 32 if side >= 3 else 3
-        self.net = nn.Sequential(*conv, nn.Flatten(),
+        conv = side >= 3
+        size, channels = ((side - 3) // 2 + 1, 32) if conv else (side, 3)
+        self.net = nn.Sequential(*([nn.Conv2d(3, 32, 3, 2), nn.ReLU()] if conv else []),
+                                 nn.Flatten(),
                                  nn.Linear(channels * size * size, GLIMPSE_FEATURES), nn.ReLU())
 
     def forward(self, patches: torch.Tensor) -> torch.Tensor:
@@ -68,8 +68,8 @@ class TokenEncoder(nn.Module):
         self.goal_heads, self.key_dim, self.value_dim = heads, key_dim, value_dim
         self.heads = heads + free_heads
         self.glimpse = GlimpseCNN(glimpse) if glimpse else None
-        self.patch_values = 3 * glimpse ** 2
-        embedded = token_values - 1 - self.patch_values + (GLIMPSE_FEATURES if glimpse else 0)
+        self.side = glimpse
+        embedded = token_values - 1 - 3 * glimpse ** 2 + (GLIMPSE_FEATURES if glimpse else 0)
         self.embed = nn.Sequential(nn.Linear(embedded, width), nn.ReLU(),
                                    nn.Linear(width, width), nn.ReLU())
         self.query = nn.Embedding(num_targets, heads * key_dim)
@@ -100,10 +100,10 @@ class TokenEncoder(nn.Module):
         replaced by its CNN's features."""
         if self.glimpse is None:
             return tokens[..., :-1]
-        p = self.patch_values
-        side = int(math.isqrt(p // 3))
+        p = 3 * self.side ** 2
         patch = tokens[..., -4 - p:-4]
-        seen = self.glimpse(patch.reshape(-1, 3, side, side)).view(*tokens.shape[:-1], -1)
+        seen = self.glimpse(patch.reshape(-1, 3, self.side, self.side)).view(
+            *tokens.shape[:-1], -1)
         return torch.cat([tokens[..., :-4 - p], seen.to(tokens.dtype), tokens[..., -4:-1]], -1)
 
     def forward(self, tokens: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
