@@ -11,6 +11,9 @@ Modes, each on the same held-out frames in one run:
   apart instead of 16 (32 tiles instead of 55 on 96x192 frames);
 - fast-bf16: the same model read without the decoder, every tile in one batch and its
   attention map (sharpened by the colour posterior) as its masks (slot_repr.tiling.read_fast);
+- fast-bf16-gate15: fast-bf16 with tile slots merged only where their mean colours are within
+  0.15 (SlotReading.tile_merge_colour: no chain of merges through a slot that holds a block
+  and some table);
 - fast-bf16-memo: fast-bf16 through a TileMemo (slot_repr.tiling): a tile an earlier frame
   showed is not read again (the same values: checked here);
 - shared-phi-bf16: --fast-run, a crop_context model (phi once on the whole frame), read so.
@@ -53,6 +56,7 @@ MODES = {"tiled": ("tiled", {"inference": "tiled"}),
                                            "tile_stride": 24}),
          "fast-bf16": ("tiled", {**FAST, "read_bf16": True}),
          "fast-bf16-memo": ("tiled", {**FAST, "read_bf16": True}),
+         "fast-bf16-gate15": ("tiled", {**FAST, "read_bf16": True, "tile_merge_colour": 0.15}),
          "shared-phi-bf16": ("fast", {"inference": "fast", "read_bf16": True})}
 """mode: (which run it reads, the reading settings it sets on that run's own)."""
 NOT_BLOCKS = ("background", "arm", "rod", "effector")
@@ -65,8 +69,7 @@ class Args:
     fast_run: Path = Path("results/slot-cpu/bp8-fast")
     """A crop_context model, read with phi run once on the frame (shared-phi-bf16)."""
     modes: tuple[str, ...] = tuple(MODES)
-    """Reading modes to measure (tiled, tiled-bf16, tiled-bf16-stride24, fast-bf16,
-    shared-phi-bf16)."""
+    """Reading modes to measure (MODES)."""
     data: Path | None = None
     """Dataset with GT segmentation at the models' frame size (default: collect one here)."""
     env: EnvId = "BlockPush8-v0"

@@ -47,13 +47,17 @@ def test_context_features_are_the_whole_frames_features_at_the_crop():
     assert model.receptive_radius == 2
 
 
-@pytest.mark.parametrize("crop_context", [True, False])
-def test_the_fast_reading_is_the_per_tile_reading_of_the_features_trained_on(crop_context):
+@pytest.mark.parametrize(("crop_context", "merge_colour"),
+                         [(True, None), (False, None), (True, 0.3), (False, 0.3)])
+def test_the_fast_reading_is_the_per_tile_reading_of_the_features_trained_on(crop_context,
+                                                                              merge_colour):
     """Batching the tiles (and, with crop_context, gathering the whole frame's projections
     per tile) changes no number: each tile's slots and attention are those of bind on its
-    own crop, with the features the model was trained on."""
+    own crop, with the features the model was trained on (and the colour gate sees each
+    tile's own pixels)."""
     torch.manual_seed(0)
-    model = build(_config(posterior_sigma=0.3, crop_context=crop_context)).eval()
+    model = build(_config(posterior_sigma=0.3, crop_context=crop_context,
+                          tile_merge_colour=merge_colour)).eval()
     image = _frames(2)
     out = model.read(image)
     c = model.config
@@ -66,7 +70,8 @@ def test_the_fast_reading_is_the_per_tile_reading_of_the_features_trained_on(cro
         slots, attn = model.bind(crops, corners, features)
     attn = colour_posterior(attn, crops.flatten(2).transpose(1, 2), 0.3)
     expected = segments(attn.argmax(dim=1).view(-1, *c.training.train_crop), slots, layout,
-                        c.num_slots, c.reading.tile_segments, c.reading.tile_merge_iou)
+                        c.num_slots, c.reading.tile_segments, c.reading.tile_merge_iou,
+                        crops.permute(0, 2, 3, 1), merge_colour)
     torch.testing.assert_close(out["masks"], expected["masks"])
     torch.testing.assert_close(out["slots"], expected["slots"])
     assert out["count"].tolist() == expected["count"].tolist()

@@ -68,6 +68,51 @@ def test_merging_tiles_recovers_a_partition_whatever_the_slot_order_of_each_tile
     assert merge_tiles(noisy, layout, 4, 0.99).max() > 10
 
 
+def _block_on_table(layout, rng):
+    """A red block on a grey table, each tile's slots in its own order, and the top-left
+    tile binding the block and the table into one slot (the failure that chains)."""
+    truth = np.zeros((16, 32), dtype=np.int64)
+    truth[2:7, 3:20] = 1
+    labels = np.stack([rng.permutation(4)[truth[y:y + 8, x:x + 8]] for y, x in layout.corners])
+    labels[0] = 2  # corner (0, 0): one slot over block and table
+    colour = np.array([[0.2, 0.2, 0.2], [1.0, 0.0, 0.0]])[truth]
+    colours = np.stack([colour[y:y + 8, x:x + 8] for y, x in layout.corners])
+    return truth, labels, colours
+
+
+def test_a_colour_gate_stops_a_mixed_slot_from_chaining_a_block_into_the_table():
+    layout = tile_layout((16, 32), (8, 8))
+    truth, labels, colours = _block_on_table(layout, np.random.default_rng(0))
+    plain = merge_tiles(labels, layout, 4, 0.5)
+    # at IoU alone the mixed slot joins the block's neighbours and the table's: one segment
+    assert plain[4, 15] == plain[12, 28]
+    gated = merge_tiles(labels, layout, 4, 0.5, colours, 0.15)
+    assert gated[4, 15] != gated[12, 28]
+    block = gated[truth == 1]
+    mine = np.bincount(block).argmax()
+    assert (gated == mine)[truth == 0].sum() == 0  # the block's segment holds no table
+    assert (block == mine).mean() > 0.8  # all of it but the pixels the mixed tile owns
+    with pytest.raises(ValueError, match="merge_colour needs the tiles' colours"):
+        merge_tiles(labels, layout, 4, 0.5, None, 0.15)
+
+
+def test_a_colour_gate_only_splits_segments():
+    """Gating removes merges, never adds one: each gated segment lies inside one plain one."""
+    layout = tile_layout((16, 32), (8, 8))
+    rng = np.random.default_rng(1)
+    labels = rng.integers(0, 4, (len(layout.corners), 8, 8))
+    labels[:, :, 4:] = labels[:, :, :1]  # some agreement on the overlaps, so that merges happen
+    colours = rng.random((len(layout.corners), 8, 8, 3))
+    plain = merge_tiles(labels, layout, 4, 0.3)
+    for gate in (0.05, 0.3, 10.0):
+        gated = merge_tiles(labels, layout, 4, 0.3, colours, gate)
+        m = plain.max() + 1
+        inside = np.bincount(gated.ravel() * m + plain.ravel(), minlength=(gated.max() + 1) * m)
+        assert (np.count_nonzero(inside.reshape(-1, m), axis=1) == 1).all()
+    np.testing.assert_array_equal(merge_tiles(labels, layout, 4, 0.3, colours, 10.0), plain)
+    assert merge_tiles(labels, layout, 4, 0.3, colours, 0.05).max() > plain.max()
+
+
 def test_a_tiled_model_reads_whole_frames_into_padded_segments_and_probe_inputs():
     torch.manual_seed(0)
     model = build(_config()).eval()
@@ -115,6 +160,8 @@ def test_tiled_inference_needs_crops_and_sane_settings():
         _config(inference="strips")
     with pytest.raises(ValueError, match="tile_merge_iou"):
         _config(tile_merge_iou=1.0)
+    with pytest.raises(ValueError, match="tile_merge_colour must be > 0 .* got 0.0"):
+        _config(tile_merge_colour=0.0)
 
 
 def test_the_posterior_gives_each_pixel_to_the_slot_that_draws_its_colour():

@@ -174,6 +174,10 @@ def test_the_token_reading_can_be_set_and_only_for_tokens(demos, encoder, crop_e
     assert record["reading"] == {**pi.READINGS["slot-tokens"], "tile_segments": 12}
     features = pi.frozen_features(record, "cpu")
     assert features.space.shape == (12, 4 + 4)
+    gated = pi.encoding_record("slot-tokens", crop_encoder, ds, None,
+                               {"tile_segments": 12, "tile_merge_colour": 0.15})
+    assert gated["reading"]["tile_merge_colour"] == 0.15
+    assert pi.frozen_features(gated, "cpu").settings() != features.settings()  # another cache
     with pytest.raises(ValueError, match="--representation slot reads no segments"):
         pi.encoding_record("slot", encoder, ds, None, {"tile_segments": 12})
 

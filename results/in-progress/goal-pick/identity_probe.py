@@ -5,7 +5,8 @@ token's centroid (what ``--network.glimpse 9`` hands the policy). Prints the hel
 accuracy on the block id and on its colour, on all block tokens and on each block's largest
 token of a frame (the one a goal head should pick).
 
-    uv run python results/in-progress/goal-pick/identity_probe.py [EPISODES]
+    uv run python results/in-progress/goal-pick/identity_probe.py [EPISODES [RUN]]   # RUN: whose
+        reading (feature cache) to read; default the ego slot-tokens row
 """
 import sys
 from pathlib import Path
@@ -37,9 +38,9 @@ def fit(net: nn.Module, x: torch.Tensor, y: torch.Tensor, train: np.ndarray,
         return torch.cat([net(x[i:i + 4096]).argmax(1) for i in range(0, len(x), 4096)])
 
 
-def main(episodes: int) -> None:
+def main(episodes: int, run: str = RUN) -> None:
     torch.set_num_threads(1)
-    t = token_classes(RUN, episodes)
+    t = token_classes(run, episodes)
     f, s = np.nonzero(np.isin(t.labels, t.blocks) & t.valid)
     y = torch.from_numpy(t.labels[f, s] - t.blocks[0])
     held_out = t.episode[f] >= np.quantile(np.unique(t.episode), 0.7)
@@ -71,4 +72,4 @@ def main(episodes: int) -> None:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 250)
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 250, *sys.argv[2:3])

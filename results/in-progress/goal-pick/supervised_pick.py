@@ -4,7 +4,8 @@ area, and optionally a CNN of the 9 x 9 patch at the token) trained with a cross
 the GT goal token (the goal block's largest token) of the first 70% of EPISODES episodes;
 scored on the rest: how often the top token is on the goal block, and a wrong block.
 
-    uv run python results/in-progress/goal-pick/supervised_pick.py [EPISODES]
+    uv run python results/in-progress/goal-pick/supervised_pick.py [EPISODES [RUN]]   # RUN: whose
+        reading (feature cache) to read; default the ego slot-tokens row
 """
 import sys
 from pathlib import Path
@@ -35,9 +36,9 @@ class Query(nn.Module):
         return logits.masked_fill(~valid, -1e4)
 
 
-def main(episodes: int) -> None:
+def main(episodes: int, run: str = RUN) -> None:
     torch.set_num_threads(1)
-    t = token_classes(RUN, episodes)
+    t = token_classes(run, episodes)
     goal = (t.cls == "goal") & t.valid
     area = np.where(goal, t.raw[..., -2].numpy(), -1.0)
     has_goal = goal.any(1)
@@ -73,4 +74,4 @@ def main(episodes: int) -> None:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 250)
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 250, *sys.argv[2:3])

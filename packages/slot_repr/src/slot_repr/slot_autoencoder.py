@@ -101,6 +101,12 @@ class SlotReading:
     tile_merge_iou: float = 0.5
     """With inference tiled or fast: two slots of overlapping tiles are one segment when their
     argmax regions on the overlap have an IoU above this."""
+    tile_merge_colour: float | None = None
+    """With inference tiled or fast: two slots of overlapping tiles merge only when also the
+    mean colours of their pixels in their tiles are closer than this (Euclidean, RGB in
+    [0, 1]); None: at any colours. Merging at IoU alone is transitive and chains a slot
+    holding a block and some table into the table's segment: on BlockPush8 frames 0.15
+    lowers the blocks no segment is mostly on from 11% to 7% (results/in-progress/token-set)."""
     tile_stride: int | None = None
     """With inference tiled or fast: pixels between neighbouring tiles (None: half the crop;
     larger: fewer tiles, narrower overlaps to merge on)."""
@@ -119,6 +125,9 @@ class SlotReading:
         if self.tile_segments < 1 or not 0.0 <= self.tile_merge_iou < 1.0:
             raise ValueError(f"tile_segments must be >= 1 and tile_merge_iou in [0, 1), got "
                              f"{self.tile_segments} and {self.tile_merge_iou}")
+        if self.tile_merge_colour is not None and self.tile_merge_colour <= 0:
+            raise ValueError(f"tile_merge_colour must be > 0 (or None: no colour gate), got "
+                             f"{self.tile_merge_colour}")
 
 
 READING_FIELDS = tuple(f.name for f in dataclasses.fields(SlotReading))
@@ -354,10 +363,11 @@ class SlotAttentionAutoEncoder(nn.Module):
         r = self.config.reading
         bf16 = r.read_bf16 and bf16_kernels(image.device)
         if r.inference == "tiled":
-            return read_tiled(self, image, r.tile_segments, r.tile_merge_iou, bf16)
+            return read_tiled(self, image, r.tile_segments, r.tile_merge_iou, bf16,
+                              r.tile_merge_colour)
         if r.inference == "fast":
             return read_fast(self, image, r.tile_segments, r.tile_merge_iou,
-                             r.posterior_sigma, bf16, memo)
+                             r.posterior_sigma, bf16, memo, r.tile_merge_colour)
         out = self(image)
         return {**out, "masks": self.posterior(out, image)}
 

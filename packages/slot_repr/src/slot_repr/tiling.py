@@ -6,8 +6,12 @@ the crop size at half-crop strides (or ``tile_stride``), each at its place in th
 (positions are the frame's, as in training). Every pixel takes the argmax slot (of the masks as
 ``posterior_sigma`` reads them) of the tile whose centre is nearest; two slots of
 overlapping tiles are one segment when their argmax regions agree on the overlap (IoU above
-``merge_iou``), transitively. A frame so gets a number of segments of its own; they are
-ordered by area and padded with empty ones to a fixed count, so that batches stack.
+``merge_iou``) and, with ``merge_colour``, their mean colours on their tiles are close,
+transitively. (Transitive merging at IoU alone chains a slot that holds a block and some table
+to the table's: on BlockPush8 that hides 11% of the visible blocks in another object's
+segment, about 4 points of it in the table's; the colour gate stops the chain.) A frame so
+gets a number of segments of its own; they are ordered by area and padded with empty ones to
+a fixed count, so that batches stack.
 """
 
 from __future__ import annotations
@@ -102,11 +106,14 @@ def _components(edges: np.ndarray, nodes: int) -> np.ndarray:
         root = new
 
 
-def merge_tiles(labels: np.ndarray, layout: TileLayout, num_slots: int, merge_iou: float
+def merge_tiles(labels: np.ndarray, layout: TileLayout, num_slots: int, merge_iou: float,
+                colours: np.ndarray | None = None, merge_colour: float | None = None
                 ) -> np.ndarray:
     """``[H, W]`` segment ids (0 = the largest segment) of one frame from its tiles' argmax
     slots ``labels [T, h, w]``; segments of equal area are ordered by their first tile
-    slot."""
+    slot. ``merge_colour``: two tile slots merge only when also the mean colours of their
+    pixels in ``colours [T, h, w, 3]`` (the tiles' RGB in [0, 1]) are closer than it
+    (Euclidean)."""
     k = num_slots
     first, second, pair = layout.overlap_pixels
     flat = labels.reshape(-1)
@@ -116,6 +123,12 @@ def merge_tiles(labels: np.ndarray, layout: TileLayout, num_slots: int, merge_io
     n, s, r = np.nonzero(inter > merge_iou * np.maximum(union, 1))
     tiles = np.array([(i, j) for i, j, _, _ in layout.overlaps], int).reshape(-1, 2)
     edges = np.stack([tiles[n, 0] * k + s, tiles[n, 1] * k + r], axis=1)
+    if merge_colour is not None:
+        if colours is None:
+            raise ValueError("merge_colour needs the tiles' colours")
+        mean = slot_colours(labels, colours, k)
+        edges = edges[np.linalg.norm(mean[edges[:, 0]] - mean[edges[:, 1]], axis=1)
+                      < merge_colour]
     roots = _components(edges, len(labels) * k)
     owner = layout.owner
     pixel = owner * k + labels[owner, layout.local[0], layout.local[1]]  # the owner's slot
@@ -125,12 +138,24 @@ def merge_tiles(labels: np.ndarray, layout: TileLayout, num_slots: int, merge_io
     return rank[segment].reshape(pixel.shape)
 
 
+def slot_colours(labels: np.ndarray, colours: np.ndarray, num_slots: int) -> np.ndarray:
+    """``[T * K, 3]`` the mean colour of each tile slot's argmax pixels (``labels [T, h, w]``,
+    ``colours [T, h, w, 3]``); zeros for a slot with none."""
+    index = (np.arange(len(labels))[:, None, None] * num_slots + labels).ravel()
+    size = len(labels) * num_slots
+    total = np.stack([np.bincount(index, colours[..., c].ravel(), size) for c in range(3)],
+                     axis=1)
+    return total / np.maximum(np.bincount(index, minlength=size), 1)[:, None]
+
+
 @torch.no_grad()
 def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float,
-               bf16: bool = False) -> dict[str, torch.Tensor]:
+               bf16: bool = False, merge_colour: float | None = None
+               ) -> dict[str, torch.Tensor]:
     """Whole frames ``[B, 3, H, W]`` read tile by tile by a crop-trained ``model``: each tile
     through the whole model (phi on the crop, Slot Attention, the decoder), its masks as
-    ``posterior_sigma`` reads them; ``bf16``: the model under bfloat16 autocast.
+    ``posterior_sigma`` reads them; ``bf16``: the model under bfloat16 autocast;
+    ``merge_colour``: as in :func:`merge_tiles`.
 
     Returns :func:`segments`' ``masks``, ``slots`` and ``count``, and ``recon [B, 3, H, W]``
     (each pixel from its owner tile's reconstruction).
@@ -150,7 +175,8 @@ def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float,
             out = model(crops, offset)
         labels = model.posterior(out, crops).argmax(dim=1)
         tile_recon = out["recon"].float().view(len(chunk), len(corners), 3, *crop)
-        parts.append({**segments(labels, out["slots"], layout, k, max_segments, merge_iou),
+        parts.append({**segments(labels, out["slots"], layout, k, max_segments, merge_iou,
+                                 _pixels(crops), merge_colour),
                       "recon": tile_recon[:, owner, :, ly, lx].permute(2, 3, 0, 1)})
     return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
 
@@ -216,8 +242,8 @@ class TileMemo:
 
 @torch.no_grad()
 def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
-              posterior_sigma: float = 0.0, bf16: bool = False, memo: TileMemo | None = None
-              ) -> dict[str, torch.Tensor]:
+              posterior_sigma: float = 0.0, bf16: bool = False, memo: TileMemo | None = None,
+              merge_colour: float | None = None) -> dict[str, torch.Tensor]:
     """The tiled reading of :func:`read_tiled` without the decoder: every tile's Slot
     Attention runs in one batch and a tile's masks are its last attention map. phi runs as
     the model was trained: for a ``crop_context`` model once on the whole frame, its
@@ -231,8 +257,8 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     colour in place of the decoder's drawing. ``bf16``: phi, the projections and the
     attention under bfloat16 autocast (on CPUs with AVX-512 BF16 or AMX, and GPUs, 2-4x
     faster). ``memo``: tiles seen before are not read again (:class:`TileMemo`; not for a
-    ``crop_context`` model, whose tiles see the frame around them). Returns
-    :func:`segments`' ``masks``, ``slots`` and ``count``.
+    ``crop_context`` model, whose tiles see the frame around them). ``merge_colour``: as in
+    :func:`merge_tiles`. Returns :func:`segments`' ``masks``, ``slots`` and ``count``.
     """
     c = model.config
     (h, w), crop, k = c.image_size, c.training.train_crop, c.num_slots
@@ -253,12 +279,15 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
                 slots, attn = _bind_shared(model, chunk, index)
             colours = per_tile(chunk.flatten(2).transpose(1, 2), index)
             labels = _tile_labels(attn.float(), colours, posterior_sigma, crop)
+            pixels = colours.view(len(colours), *crop, 3)
         else:
             offset = corners.repeat(len(chunk), 1)
             crops = crop_frames(chunk.repeat_interleave(len(corners), dim=0), offset, crop)
             labels, slots = (read_tiles(crops, offset) if memo is None
                              else memo.read(crops, offset, read_tiles))
-        parts.append(segments(labels, slots, layout, k, max_segments, merge_iou))
+            pixels = _pixels(crops)
+        parts.append(segments(labels, slots, layout, k, max_segments, merge_iou, pixels,
+                              merge_colour))
     return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
 
 
@@ -322,10 +351,19 @@ def _pixel_maps(layout: TileLayout, device) -> tuple[torch.Tensor, ...]:
     return tuple(torch.from_numpy(a).to(device) for a in (layout.owner, *layout.local))
 
 
+def _pixels(crops: torch.Tensor) -> torch.Tensor:
+    """Tiles ``[N, 3, h, w]`` as their pixels' colours ``[N, h, w, 3]``."""
+    return crops.permute(0, 2, 3, 1)
+
+
 def segments(labels: torch.Tensor, tile_slots: torch.Tensor, layout: TileLayout,
-             num_slots: int, max_segments: int, merge_iou: float) -> dict[str, torch.Tensor]:
+             num_slots: int, max_segments: int, merge_iou: float,
+             colours: torch.Tensor | None = None, merge_colour: float | None = None
+             ) -> dict[str, torch.Tensor]:
     """Frames' segments from their tiles' argmax slots ``labels [B * T, h, w]`` and slot
-    vectors ``tile_slots [B * T, K, D]`` (T tiles a frame, in the layout's order).
+    vectors ``tile_slots [B * T, K, D]`` (T tiles a frame, in the layout's order);
+    ``merge_colour`` gates the merges by the tiles' ``colours [B * T, h, w, 3]`` (model
+    input, in [-1, 1]) as in :func:`merge_tiles`.
 
     Returns ``masks [B, S, H, W]`` (one-hot segments ordered by area, S = ``max_segments``;
     beyond it the smallest segments are one: the last), ``slots [B, S, D]`` (each segment's
@@ -342,9 +380,13 @@ def segments(labels: torch.Tensor, tile_slots: torch.Tensor, layout: TileLayout,
     slots = torch.zeros(len(labels), max_segments, tile_slots.shape[-1], device=device)
     counts = torch.zeros(len(labels), dtype=torch.long)
     ids = torch.arange(max_segments, device=device)[:, None, None]
+    if merge_colour is not None:  # [0, 1] RGB, as merge_colour is measured in
+        colours = ((colours.float().view(len(labels), t, *labels.shape[-2:], 3) + 1) / 2
+                   ).cpu().numpy()
     for b in range(len(labels)):
-        segment = torch.from_numpy(merge_tiles(labels[b].cpu().numpy(), layout, k,
-                                               merge_iou)).to(device)
+        frame_colours = colours[b] if merge_colour is not None else None
+        segment = torch.from_numpy(merge_tiles(labels[b].cpu().numpy(), layout, k, merge_iou,
+                                               frame_colours, merge_colour)).to(device)
         counts[b] = int(segment.max()) + 1
         segment = segment.clamp(max=max_segments - 1)
         masks[b] = (segment[None] == ids).float()

@@ -78,6 +78,10 @@ class Args:
     tile_segments: int | None = None
     """slot-tokens: tokens a frame is read into (the largest segments; the smallest beyond
     are merged into one), instead of the representation's default."""
+    tile_merge_colour: float | None = None
+    """slot-tokens: tile slots merge into one segment only when also their mean colours are
+    closer than this (RGB in [0, 1]; slot_repr's SlotReading.tile_merge_colour); default:
+    the representation's (no colour gate)."""
     token_frame: TokenFrame = "image"
     """slot-tokens: where each token's position is read: in the frame (image), on the board in
     metres (board, through the fixed camera's calibration) or on the board from the effector
@@ -130,6 +134,8 @@ def _check(args: Args, main_rank: bool) -> list[int]:
     args.network.validate()
     if args.tile_segments is not None and args.tile_segments < 1:
         raise ValueError(f"--tile-segments must be >= 1, got {args.tile_segments}")
+    if args.tile_merge_colour is not None and args.tile_merge_colour <= 0:
+        raise ValueError(f"--tile-merge-colour must be > 0, got {args.tile_merge_colour}")
     if args.token_frame != "image" and args.representation != "slot-tokens":
         raise ValueError(f"--token-frame {args.token_frame} is for --representation "
                          f"slot-tokens, got {args.representation}")
@@ -165,7 +171,9 @@ def main(args: Args) -> None:
             raise ValueError(f"--num-episodes must be in 1..{ds.num_episodes} ({args.data} "
                              f"holds {ds.num_episodes}), got {args.num_episodes}")
         ds = ds.select(first=args.num_episodes)
-    reading = {"tile_segments": args.tile_segments} if args.tile_segments is not None else None
+    reading = {key: value for key, value in (("tile_segments", args.tile_segments),
+                                             ("tile_merge_colour", args.tile_merge_colour))
+               if value is not None} or None
     encoding = encoding_record(args.representation, args.encoder, ds,
                                None if args.feature_size == "frame" else args.feature_size,
                                reading)
