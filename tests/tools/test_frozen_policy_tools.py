@@ -177,7 +177,9 @@ def test_the_token_reading_can_be_set_and_only_for_tokens(demos, encoder, crop_e
     gated = pi.encoding_record("slot-tokens", crop_encoder, ds, None,
                                {"tile_segments": 12, "tile_merge_colour": 0.15})
     assert gated["reading"]["tile_merge_colour"] == 0.15
-    assert pi.frozen_features(gated, "cpu").settings() != features.settings()  # another cache
+    # another cache entry; without the gate the settings (so the cache keys) are as before it
+    assert pi.frozen_features(gated, "cpu").settings()["reading"]["tile_merge_colour"] == 0.15
+    assert "tile_merge_colour" not in features.settings()["reading"]
     with pytest.raises(ValueError, match="--representation slot reads no segments"):
         pi.encoding_record("slot", encoder, ds, None, {"tile_segments": 12})
 

@@ -91,6 +91,11 @@ def _resize(maps: torch.Tensor, size: tuple[int, int] | None) -> torch.Tensor:
     return maps.float()
 
 
+READING_ADDED: dict[str, Any] = {"tile_merge_colour": None}
+"""Reading settings added after feature caches were made, at the value the entries before
+them effectively had: left out of the settings there, so those entries keep their keys."""
+
+
 @dataclass(frozen=True)
 class _EncoderOutput:
     """What a wrapper adds: under ``key``, ``read(encoder, x)`` ``[B, C, h, w]`` of an
@@ -183,7 +188,8 @@ class FrozenFeatures:
         if self.output.tokens:
             config = self._encoding.encoder.config
             settings["feature_size"] = None
-            settings["reading"] = dataclasses.asdict(config.reading)
+            settings["reading"] = {k: v for k, v in dataclasses.asdict(config.reading).items()
+                                   if not (k in READING_ADDED and v == READING_ADDED[k])}
             # what the values are: bf16 only where it runs (a cache made without it differs)
             settings["reading"]["read_bf16"] = (config.reading.read_bf16
                                                 and bf16_kernels(self._encoding.device))
