@@ -3,7 +3,8 @@
 On the demonstration steps of the first EPISODES episodes of data/bp8-64x128 (the tokens of
 its feature cache, as the policy trained on them), each token is labelled by the GT segment
 id under its centroid (the majority of the 3x3 pixels around it that are not background when
-the centre pixel is). Per head: the attention mass on the goal block's tokens, on its
+the centre pixel is: slots4robots.goal_labels.token_ids, the rule the --goal-pick-labels gt
+row trains on). Per head: the attention mass on the goal block's tokens, on its
 same-colour sibling's, other blocks', the rod's, the effector's (and arm's) and the
 background's; the same for the head's top token; the attention-weighted centroid's distance
 to the goal block's GT mask centroid (px) and the lengths of the runs of frames where it is
@@ -21,6 +22,7 @@ import torch
 from ibc_policy.inputs import stack_inputs, with_glimpses
 from ibc_policy.tokens import TokenEncoder
 from push_env.data import open_demos
+from slots4robots.goal_labels import token_ids
 from slots4robots.inputs import find_encoding, load_predictor, policy_data
 
 DATA = "data/bp8-64x128"
@@ -50,15 +52,7 @@ def token_classes(run: str, episodes: int) -> SimpleNamespace:
     target = x.target.numpy()
     yx = raw[..., -4:-2].numpy() * np.array([h, w]) - 0.5  # pixel indices
     valid = raw[..., -1].numpy() > 0.5
-    labels = np.zeros(valid.shape, int)
-    for f, s in zip(*np.nonzero(valid), strict=True):
-        y, x_ = (min(max(int(round(v)), 0), m - 1) for v, m in zip(yx[f, s], (h, w), strict=True))
-        label = segs[f, y, x_]
-        if label == 0:
-            patch = segs[f, max(y - 1, 0):y + 2, max(x_ - 1, 0):x_ + 2].ravel()
-            patch = patch[patch > 0]
-            label = np.bincount(patch).argmax() if len(patch) else 0
-        labels[f, s] = label
+    labels = np.maximum(token_ids(raw.numpy(), segs), 0)  # padding: 0, masked as "pad" below
     ids, names = ds.segmentation_ids, ds.block_names
     colour = [name.split("_")[0] for name in names]
     goal = np.array([ids[names[t]] for t in target])

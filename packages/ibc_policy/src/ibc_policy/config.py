@@ -529,6 +529,11 @@ class TrainConfig:
     """Mirror each training step across the board's centre line with probability 1/2 (token
     inputs on the board: ibc_policy.augment.mirror_board). The board and the demonstrator are
     symmetric about y = 0, so every layout is demonstrated twice."""
+    goal_pick_weight: float = 0.0
+    """Weight of an auxiliary loss on the token encoder's goal heads: each head's
+    -log(attention mass on the goal block's tokens of the last frame), the label the data
+    carries (PolicyData.goal_tokens); 0: off. Behaviour cloning alone leaves the heads on a
+    wrong block on 6-12% of steps (results/in-progress, goal-pick)."""
     seed: int = 0
     """Seeds the weights, the batches and the counter-examples."""
     device: str = "auto"
@@ -554,6 +559,8 @@ class TrainConfig:
             raise ValueError("freeze_encoder keeps the weights of init_encoder: name one")
         if not 0 <= self.ema < 1:
             raise ValueError(f"ema must be in [0, 1), got {self.ema}")
+        if self.goal_pick_weight < 0:
+            raise ValueError(f"goal_pick_weight must be >= 0, got {self.goal_pick_weight}")
         if self.grad_clip is not None and self.grad_clip <= 0:
             raise ValueError(f"grad_clip must be > 0 or None, got {self.grad_clip}")
 

@@ -22,10 +22,13 @@ class PolicyData:
         actions: ``[N, A]`` the demonstrated actions.
         episode: ``[N]`` which episode each step belongs to; an episode's steps are
             contiguous and in order.
+        goal_tokens: ``[N, S]`` bool, optional: which of each step's S tokens (its last
+            frame's) are the goal block, the label of an auxiliary loss on the goal heads'
+            attention (``TrainConfig.goal_pick_weight``); a row with none is not scored.
     """
 
     def __init__(self, observations: Mapping[str, np.ndarray], actions: np.ndarray,
-                 episode: np.ndarray):
+                 episode: np.ndarray, goal_tokens: np.ndarray | None = None):
         actions = np.asarray(actions, dtype=np.float32)
         episode = np.asarray(episode)
         n = len(actions)
@@ -38,12 +41,18 @@ class PolicyData:
         for key, value in observations.items():
             if len(value) != n:
                 raise ValueError(f"observation {key!r} has {len(value)} rows, actions {n}")
+        if goal_tokens is not None:
+            goal_tokens = np.asarray(goal_tokens)
+            if goal_tokens.dtype != bool or goal_tokens.ndim != 2 or len(goal_tokens) != n:
+                raise ValueError(f"goal_tokens must be a bool [{n}, S] array, got "
+                                 f"{goal_tokens.dtype} {list(goal_tokens.shape)}")
         starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
         if len(np.unique(episode)) != len(starts):
             raise ValueError("each episode's steps must be contiguous")
         self.observations = dict(observations)
         self.actions = actions
         self.episode = episode
+        self.goal_tokens = goal_tokens
         self.episode_starts = starts
         # First and last row of each row's episode: a history never reaches before it, a
         # chunk of future actions never past it.
@@ -65,7 +74,8 @@ class PolicyData:
             raise ValueError(f"count must be in 1..{self.num_episodes}, got {count}")
         end = self.episode_starts[count] if count < self.num_episodes else len(self)
         return PolicyData({k: v[:end] for k, v in self.observations.items()},
-                          self.actions[:end], self.episode[:end])
+                          self.actions[:end], self.episode[:end],
+                          None if self.goal_tokens is None else self.goal_tokens[:end])
 
     def history_index(self, rows: np.ndarray, length: int) -> np.ndarray:
         """``[len(rows), length]`` row indices, oldest first, clamped at each episode's start

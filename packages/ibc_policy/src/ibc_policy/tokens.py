@@ -77,6 +77,9 @@ class TokenEncoder(nn.Module):
         self.key = nn.Linear(width, self.heads * key_dim)
         self.value = nn.Linear(width, self.heads * value_dim)
         self.frame_dim = self.heads * (2 + value_dim) + width
+        self.goal_weights: torch.Tensor | None = None
+        """The goal heads' weights ``[B, heads, S]`` on the last frame of the last forward
+        (what TrainConfig.goal_pick_weight supervises; read inside the same step's graph)."""
 
     def attention(self, tokens: torch.Tensor, target: torch.Tensor
                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -109,6 +112,7 @@ class TokenEncoder(nn.Module):
     def forward(self, tokens: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         b, t, s, _ = tokens.shape
         weights, h, valid = self.attention(tokens, target)
+        self.goal_weights = weights[:, -1, :self.goal_heads]
         v = self.value(h).view(b, t, s, self.heads, self.value_dim)
         what = torch.einsum("bths,btshd->bthd", weights, v)
         where = torch.einsum("bths,btsc->bthc", weights, tokens[..., -4:-2].to(h.dtype))

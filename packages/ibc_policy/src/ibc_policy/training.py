@@ -138,10 +138,38 @@ def loss_fn(policy: BasePolicy, network: torch.nn.Module, data: PolicyData, rows
             config: TrainConfig, sampler: SamplerConfig, generator: torch.Generator,
             device: torch.device) -> tuple[torch.Tensor, dict[str, float]]:
     """The loss of one batch: InfoNCE over counter-examples (ibc), action MSE (mse) or the
-    mixture's negative log-likelihood (mdn).
+    mixture's negative log-likelihood (mdn), plus ``goal_pick_weight`` times
+    :func:`goal_pick_loss`.
 
     ``network`` is the policy's network or its DDP wrapper (whose forward is the encoder).
     """
+    loss, metrics = _action_loss(policy, network, data, rows, config, sampler, generator,
+                                 device)
+    if config.goal_pick_weight > 0:
+        pick = goal_pick_loss(policy, data.goal_tokens[rows], device)
+        loss = loss + config.goal_pick_weight * pick
+        metrics["train/goal_pick"] = pick.item()
+    return loss, metrics
+
+
+def goal_pick_loss(policy: BasePolicy, goal_tokens: np.ndarray, device: torch.device
+                   ) -> torch.Tensor:
+    """Each goal head's -log(attention mass on the labelled tokens ``goal_tokens [B, S]``) in
+    the last forward of the policy's token encoder, averaged over the heads and the rows with
+    a label (0 when none has one)."""
+    weights = policy.network.encoder.tokens.goal_weights.float()  # [B, heads, S]
+    label = torch.from_numpy(goal_tokens).to(device)
+    mass = (weights * label[:, None, :]).sum(-1).clamp_min(1e-6)
+    scored = label.any(-1)
+    if not scored.any():
+        return weights.sum() * 0.0  # keeps the graph: DDP expects every step's gradients
+    return -mass.log()[scored].mean()
+
+
+def _action_loss(policy: BasePolicy, network: torch.nn.Module, data: PolicyData,
+                 rows: np.ndarray, config: TrainConfig, sampler: SamplerConfig,
+                 generator: torch.Generator, device: torch.device
+                 ) -> tuple[torch.Tensor, dict[str, float]]:
     cfg = policy.config
     x = stack_inputs(data.histories(rows, cfg.keys, cfg.history), cfg)
     valid = None  # a chunk's steps still in the episode
@@ -240,6 +268,8 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
         raise ValueError("augment_mirror mirrors token positions on the board: it needs "
                          "tokens with board_from_image and no images, glimpses or state "
                          "vector")
+    if config.goal_pick_weight > 0:
+        _check_goal_labels(policy_config, data)
     rank, world = _distributed()
     device = pick_device(config.device)
     if device.type == "cuda" and world > 1:
@@ -326,6 +356,20 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
 
 
 @torch.no_grad()
+def _check_goal_labels(policy_config: PolicyConfig, data: PolicyData) -> None:
+    """goal_pick_weight needs the goal heads of a token input and a label per token of every
+    row."""
+    tokens = policy_config.tokens
+    if tokens is None:
+        raise ValueError("goal_pick_weight supervises the goal heads of a token input: the "
+                         "policy has none")
+    if data.goal_tokens is None:
+        raise ValueError("goal_pick_weight needs the data's goal_tokens labels (PolicyData)")
+    if data.goal_tokens.shape[1] != tokens.count:
+        raise ValueError(f"goal_tokens label {data.goal_tokens.shape[1]} tokens a step, the "
+                         f"policy reads {tokens.count}")
+
+
 def _update_average(average: BasePolicy, policy: BasePolicy, decay: float) -> None:
     """average <- decay * average + (1 - decay) * policy; buffers (statistics) copied."""
     torch._foreach_lerp_(list(average.parameters()), list(policy.parameters()), 1 - decay)

@@ -18,6 +18,7 @@ from tqdm import tqdm
 from ibc_policy import (
     NetworkConfig,
     PolicyConfig,
+    PolicyData,
     RunExistsError,
     SamplerConfig,
     SettingsChangedError,
@@ -31,6 +32,7 @@ from ibc_policy.training import check_run_folder
 from push_env.collect import evaluation_seed
 from push_env.data import DemoDataset, open_demos
 from slots4robots.envs import env_record
+from slots4robots.goal_labels import GoalLabels, gt_goal_tokens
 from slots4robots.inputs import (
     Evaluator,
     Representation,
@@ -82,6 +84,9 @@ class Args:
     """slot-tokens: tile slots merge into one segment only when also their mean colours are
     closer than this (RGB in [0, 1]; slot_repr's SlotReading.tile_merge_colour); default:
     the representation's (no colour gate)."""
+    goal_pick_labels: GoalLabels = "none"
+    """slot-tokens with --train.goal-pick-weight: where the goal heads' labels come from (gt:
+    the GT segmentation under each token, a privileged row; slots4robots.goal_labels)."""
     token_frame: TokenFrame = "image"
     """slot-tokens: where each token's position is read: in the frame (image), on the board in
     metres (board, through the fixed camera's calibration) or on the board from the effector
@@ -134,6 +139,13 @@ def _check(args: Args, main_rank: bool) -> list[int]:
     args.network.validate()
     if args.tile_segments is not None and args.tile_segments < 1:
         raise ValueError(f"--tile-segments must be >= 1, got {args.tile_segments}")
+    labelled = args.goal_pick_labels != "none"
+    if labelled != (args.train.goal_pick_weight > 0):
+        raise ValueError(f"--train.goal-pick-weight > 0 and --goal-pick-labels go together, "
+                         f"got {args.train.goal_pick_weight} and {args.goal_pick_labels}")
+    if labelled and args.representation != "slot-tokens":
+        raise ValueError(f"--goal-pick-labels labels slot tokens, got --representation "
+                         f"{args.representation}")
     if args.tile_merge_colour is not None and args.tile_merge_colour <= 0:
         raise ValueError(f"--tile-merge-colour must be > 0, got {args.tile_merge_colour}")
     if args.token_frame != "image" and args.representation != "slot-tokens":
@@ -171,6 +183,9 @@ def main(args: Args) -> None:
             raise ValueError(f"--num-episodes must be in 1..{ds.num_episodes} ({args.data} "
                              f"holds {ds.num_episodes}), got {args.num_episodes}")
         ds = ds.select(first=args.num_episodes)
+    if args.goal_pick_labels == "gt" and not ds.has_segmentation:
+        raise ValueError(f"--goal-pick-labels gt reads the GT segmentation: {args.data} has "
+                         f"no GT segmentation (collect it with --segmentation)")
     reading = {key: value for key, value in (("tile_segments", args.tile_segments),
                                              ("tile_merge_colour", args.tile_merge_colour))
                if value is not None} or None
@@ -194,8 +209,13 @@ def _train(args: Args, ds: DemoDataset, config: PolicyConfig, features: FrozenFe
     with tqdm(desc="encoding", unit="frame", disable=not features) as b:
         data, key = policy_data(ds, config, features, encoding, args.cache, b.update,
                                 args.encode_workers)
+    if args.goal_pick_labels == "gt":
+        data = PolicyData(data.observations, data.actions, data.episode, gt_goal_tokens(
+            ds, data.observations[features.key], data.observations["target"]))
     dataset = {"path": str(args.data), "env_id": ds.env_id, "episodes": ds.num_episodes,
-               "representation": args.representation}
+               "representation": args.representation,
+               **({"goal_pick_labels": args.goal_pick_labels} if data.goal_tokens is not None
+                  else {})}
     extra = {"dataset": dataset, **({"encoding": {**encoding, "cache_key": key}}
                                     if encoding else {})}
 

@@ -1,0 +1,72 @@
+"""An auxiliary loss on the goal heads' attention (TrainConfig.goal_pick_weight): the heads
+learn to attend to the labelled tokens, which behaviour cloning alone need not teach them."""
+
+import numpy as np
+import pytest
+import torch
+
+from ibc_policy import PolicyConfig, PolicyData, TokenInput, TrainConfig, train
+
+S, F = 3, 7  # F: a one-hot kind, y, x, area, valid
+
+
+def _kinds(n: int, seed: int) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """Three tokens a step, one of each kind, in no order; the goal is the target's kind.
+    The actions are noise: nothing but the label says which token is the goal."""
+    rng = np.random.default_rng(seed)
+    tokens = np.zeros((n, S, F), np.float32)
+    kind = np.stack([rng.permutation(S) for _ in range(n)])
+    tokens[np.arange(n)[:, None], np.arange(S), kind] = 1.0
+    tokens[..., 3:5] = rng.random((n, S, 2))
+    tokens[..., 5:] = [0.05, 1.0]
+    target = rng.integers(0, S, size=n)
+    goal = kind == target[:, None]
+    return ({"slot_tokens": tokens, "target": target}, rng.normal(0, 0.3, (n, 2)).astype(
+        np.float32), goal)
+
+
+def _config(**kw) -> PolicyConfig:
+    return PolicyConfig(kind="mse", images=(), image_size=None, num_targets=S,
+                        tokens=TokenInput("slot_tokens", S, F), history=1, head_width=32,
+                        token_width=32, action_low=(-1, -1), action_high=(1, 1),
+                        **{"goal_heads": 2, **kw})
+
+
+@pytest.mark.parametrize("weight", [0.0, 1.0])
+def test_the_pick_loss_puts_the_goal_heads_on_the_labelled_token(tmp_path, weight):
+    obs, actions, goal = _kinds(600, seed=0)
+    data = PolicyData(obs, actions, np.arange(600) // 6, goal_tokens=goal)
+    torch.manual_seed(0)
+    policy = train(_config(), TrainConfig(steps=300, batch_size=64, log_every=300, device="cpu",
+                                          seed=0, goal_pick_weight=weight), data,
+                   tmp_path / "run")
+    test_obs, _, test_goal = _kinds(200, seed=1)
+    policy.predict(test_obs)
+    weights = policy.network.encoder.tokens.goal_weights.float().numpy()  # [200, heads, S]
+    mass = (weights * test_goal[:, None]).sum(-1).mean()
+    if weight:
+        assert mass > 0.9, mass
+    else:
+        assert mass < 0.6, mass
+
+
+def test_goal_labels_are_checked(tmp_path):
+    obs, actions, goal = _kinds(60, seed=0)
+    episode = np.arange(60) // 6
+    with pytest.raises(ValueError, match=r"goal_tokens must be a bool \[60, S\] array, got "
+                                         r"float64 \[60, 3\]"):
+        PolicyData(obs, actions, episode, goal_tokens=goal.astype(float))
+    assert PolicyData(obs, actions, episode, goal).first_episodes(2).goal_tokens.shape == (12, 3)
+    with pytest.raises(ValueError, match="goal_pick_weight must be >= 0, got -1"):
+        TrainConfig(goal_pick_weight=-1)
+    pick = TrainConfig(steps=2, device="cpu", goal_pick_weight=1.0)
+    with pytest.raises(ValueError, match="needs the data's goal_tokens"):
+        train(_config(), pick, PolicyData(obs, actions, episode), tmp_path / "a")
+    with pytest.raises(ValueError, match="goal_tokens label 2 tokens a step, the policy reads 3"):
+        train(_config(), pick, PolicyData(obs, actions, episode, goal[:, :2]), tmp_path / "b")
+    with pytest.raises(ValueError, match="supervises the goal heads of a token input"):
+        state = PolicyConfig(kind="mse", images=(), image_size=None, state_key="state",
+                             state_dim=2, num_targets=S)
+        train(state, pick, PolicyData({**obs, "state": actions}, actions, episode, goal),
+              tmp_path / "c")
+    assert not any((tmp_path / name).exists() for name in "abc")
