@@ -10,7 +10,7 @@ from test_policy_tools import _run
 
 from push_env.collect import CollectConfig, collect
 from slot_repr import SlotAttentionAutoEncoder, SlotAttentionConfig, save_checkpoint
-from slots4robots.goal_labels import Hindsight, hindsight_goal_tokens, token_ids
+from slots4robots.goal_labels import token_ids
 
 
 def _token(y: int, x: int, h: int = 8, w: int = 8, valid: float = 1.0) -> list[float]:
@@ -27,47 +27,6 @@ def test_a_token_takes_the_id_under_its_centroid_or_the_vote_around_it():
                       np.float32)
     # centre on 3; background centre, 7 outvotes 2 around it; background all round; padding
     assert token_ids(tokens, seg).tolist() == [[3, 7, 0, -1]]
-
-
-def _pushing_episode(steps: int = 8):
-    """Board positions of one episode: the effector (token 0) comes from (0, -0.2) to block A
-    (token 1, a fragment of it token 2) at (0.1, 0) and pushes it on along x from step 4;
-    block B (token 3) stays at (-0.1, 0.1); token 4 is padding."""
-    effector = np.stack([np.linspace(0.0, 0.06, steps), np.linspace(-0.2, 0.0, steps)], 1)
-    a = np.tile([0.1, 0.0], (steps, 1))
-    a[4:, 0] += 0.01 * np.arange(1, steps - 3)
-    board = np.zeros((steps, 5, 2))
-    board[:, 0], board[:, 1], board[:, 2] = effector, a, a + [0.0, 0.01]
-    board[:, 3] = [-0.1, 0.1]
-    valid = np.tile([True, True, True, True, False], (steps, 1))
-    return board, valid, effector
-
-
-def test_hindsight_labels_follow_the_block_the_demonstration_moves():
-    board, valid, effector = _pushing_episode()
-    label = hindsight_goal_tokens(board, valid, effector, np.zeros(len(board), int))
-    assert label[:, 1:3].all() and not label[:, [0, 3, 4]].any()
-
-
-def test_hindsight_labels_skip_the_effector_lost_steps_and_still_scenes():
-    board, valid, effector = _pushing_episode()
-    board[5, 1:3] = board[5, 0]  # the block merged into the effector's token at step 5
-    still = board.copy()
-    still[:, 1:3] = still[0, 1:3]  # nothing moved: no label
-    label = hindsight_goal_tokens(np.concatenate([board, still]), np.concatenate([valid] * 2),
-                                  np.concatenate([effector] * 2), np.repeat([0, 1], len(board)))
-    assert label[:5, 1:3].all() and not label[5].any() and label[6:8, 1:3].all()
-    assert not label[8:].any()
-
-
-def test_of_two_moved_tokens_the_one_the_effector_passes_closest_is_the_goal():
-    board, valid, effector = _pushing_episode()
-    board[-1, 3] = [-0.1, 0.2]  # B's token leaves its spot too (a re-tiled segment), far off
-    label = hindsight_goal_tokens(board, valid, effector, np.zeros(len(board), int))
-    assert label[:, 1].all() and not label[:, 3].any()
-    loose = Hindsight(vacated=0.5)  # no token counts as moved
-    assert not hindsight_goal_tokens(board, valid, effector, np.zeros(len(board), int),
-                                     loose).any()
 
 
 @pytest.fixture(scope="module")
@@ -90,13 +49,12 @@ TINY = ("--representation", "slot-tokens", "--network.head-width", 8,
         "--train.batch-size", 4, "--train.device", "cpu")
 
 
-@pytest.mark.parametrize(("labels", "data"), [("gt", "seg"), ("hindsight", "plain")])
-def test_a_labelled_pick_row_trains_and_says_what_it_read(labelled, tmp_path, labels, data):
+def test_a_gt_labelled_pick_row_trains_and_says_it_read_gt(labelled, tmp_path):
     out = tmp_path / "pick"
-    _run("train_policy", "--data", labelled / data, "--encoder", labelled / "crop", "--out",
-         out, "--goal-pick-labels", labels, "--train.goal-pick-weight", 1.0,
-         "--train.log-every", 1, *TINY, here=True)
-    assert json.loads((out / "run.json").read_text())["dataset"]["goal_pick_labels"] == labels
+    _run("train_policy", "--data", labelled / "seg", "--encoder", labelled / "crop", "--out",
+         out, "--goal-pick-labels", "gt", "--train.goal-pick-weight", 1.0, "--train.log-every",
+         1, *TINY, here=True)
+    assert json.loads((out / "run.json").read_text())["dataset"]["goal_pick_labels"] == "gt"
     lines = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert all(np.isfinite(line["train/goal_pick"]) for line in lines if "train/mse" in line)
 

@@ -32,7 +32,7 @@ from ibc_policy.training import check_run_folder
 from push_env.collect import evaluation_seed
 from push_env.data import DemoDataset, open_demos
 from slots4robots.envs import env_record
-from slots4robots.goal_labels import GoalLabels, demo_hindsight_tokens, gt_goal_tokens
+from slots4robots.goal_labels import GoalLabels, gt_goal_tokens
 from slots4robots.inputs import (
     Evaluator,
     Representation,
@@ -86,9 +86,7 @@ class Args:
     the representation's (no colour gate)."""
     goal_pick_labels: GoalLabels = "none"
     """slot-tokens with --train.goal-pick-weight: where the goal heads' labels come from (gt:
-    the GT segmentation under each token, a privileged row; hindsight: the token the
-    demonstration moves, followed step by step, from the tokens and the effector's
-    proprioception alone; slots4robots.goal_labels)."""
+    the GT segmentation under each token, a privileged row; slots4robots.goal_labels)."""
     token_frame: TokenFrame = "image"
     """slot-tokens: where each token's position is read: in the frame (image), on the board in
     metres (board, through the fixed camera's calibration) or on the board from the effector
@@ -211,11 +209,9 @@ def _train(args: Args, ds: DemoDataset, config: PolicyConfig, features: FrozenFe
     with tqdm(desc="encoding", unit="frame", disable=not features) as b:
         data, key = policy_data(ds, config, features, encoding, args.cache, b.update,
                                 args.encode_workers)
-    if args.goal_pick_labels != "none":
-        tokens = data.observations[features.key]
-        labels = (gt_goal_tokens(ds, tokens, data.observations["target"])
-                  if args.goal_pick_labels == "gt" else demo_hindsight_tokens(ds, tokens))
-        data = PolicyData(data.observations, data.actions, data.episode, labels)
+    if args.goal_pick_labels == "gt":
+        data = PolicyData(data.observations, data.actions, data.episode, gt_goal_tokens(
+            ds, data.observations[features.key], data.observations["target"]))
     dataset = {"path": str(args.data), "env_id": ds.env_id, "episodes": ds.num_episodes,
                "representation": args.representation,
                **({"goal_pick_labels": args.goal_pick_labels} if data.goal_tokens is not None
