@@ -2,6 +2,7 @@
 supervises the goal heads with them (--goal-pick-labels gt --train.goal-pick-weight W)."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -9,8 +10,10 @@ import torch
 from test_policy_tools import _run
 
 from push_env.collect import CollectConfig, collect
+from push_env.data import open_demos
 from slot_repr import SlotAttentionAutoEncoder, SlotAttentionConfig, save_checkpoint
-from slots4robots.goal_labels import token_ids
+from slots4robots.goal_labels import read_goal_labels, token_ids
+from slots4robots.inputs import encoding_record, frozen_features
 
 
 def _token(y: int, x: int, h: int = 8, w: int = 8, valid: float = 1.0) -> list[float]:
@@ -79,3 +82,47 @@ def test_gt_labels_need_the_segmentation(labelled, tmp_path):
                 "--train.goal-pick-weight", 1.0, check=False, here=True)
     assert done.returncode == 2 and "has no GT segmentation" in done.stderr, done.stderr
     assert not (tmp_path / "x").exists()
+
+
+def _label_shape(folder) -> tuple[int, int]:
+    ds = open_demos(folder / "plain")
+    features = frozen_features(encoding_record("slot-tokens", folder / "crop", ds, None), "cpu")
+    return ds.num_steps, features.space.shape[0]
+
+
+def test_a_file_labelled_pick_row_trains_and_records_the_file(labelled, tmp_path):
+    steps, tokens = _label_shape(labelled)
+    labels = np.zeros((steps, tokens), bool)
+    labels[::2, 0] = True
+    np.save(tmp_path / "labels.npy", labels)
+    out = tmp_path / "pick"
+    _run("train_policy", "--data", labelled / "plain", "--encoder", labelled / "crop", "--out",
+         out, "--goal-pick-labels", "file", "--goal-pick-file", tmp_path / "labels.npy",
+         "--train.goal-pick-weight", 1.0, *TINY, here=True)
+    dataset = json.loads((out / "run.json").read_text())["dataset"]
+    assert dataset["goal_pick_labels"] == "file" and len(dataset["goal_pick_sha256"]) == 64
+
+
+@pytest.mark.parametrize(("labels", "message"), [
+    (np.zeros((3, 2), bool), "must hold bool [4, 2] (steps, tokens of the training data), got "
+                             "bool [3, 2]"),
+    (np.zeros((4, 2), np.float32), "got float32 [4, 2]"),
+])
+def test_a_labels_file_of_another_shape_or_type_is_refused(tmp_path, labels, message):
+    np.save(tmp_path / "x.npy", labels)
+    with pytest.raises(ValueError, match=re.escape(message)):
+        read_goal_labels(tmp_path / "x.npy", (4, 2))
+    (tmp_path / "y.npy").write_text("not an array")
+    with pytest.raises(ValueError, match="is not a .npy array"):
+        read_goal_labels(tmp_path / "y.npy", (4, 2))
+
+
+def test_a_labels_file_goes_with_the_file_source(labelled, tmp_path):
+    for flags, message in ((("--goal-pick-labels", "file"), "go together, got None and file"),
+                           (("--goal-pick-labels", "file", "--goal-pick-file", tmp_path / "no"),
+                            "is not a file")):
+        done = _run("train_policy", "--data", labelled / "plain", "--encoder",
+                    labelled / "crop", "--out", tmp_path / "x", *TINY, *flags,
+                    "--train.goal-pick-weight", 1.0, check=False, here=True)
+        assert done.returncode == 2 and message in done.stderr, done.stderr
+        assert not (tmp_path / "x").exists()

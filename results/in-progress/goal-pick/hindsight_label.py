@@ -19,7 +19,10 @@ off the effector. Rules, each scored on the episodes' first steps:
   before the effector comes within 6 cm of the picked spot, the tokens of its colour within
   1.5 cm of it; after, the block tokens within 7 cm of the effector of probability > 0.5.
 
-    uv run python results/in-progress/goal-pick/hindsight_label.py [EPISODES]
+    uv run python results/in-progress/goal-pick/hindsight_label.py [EPISODES [OUT.npy]]
+
+OUT.npy: the classifier rule's per-step labels, bool [steps, tokens], what
+``train_policy.py --goal-pick-labels file --goal-pick-file OUT.npy`` reads (no GT in them).
 """
 import sys
 from pathlib import Path
@@ -88,7 +91,7 @@ def static_tokens(rows, board, block, rgb, effector, token):
     return near, until
 
 
-def main(episodes: int) -> None:
+def main(episodes: int, out: str | None) -> None:
     ds = open_demos(DATA).select(first=episodes)
     reading = {"tile_segments": 64, "tile_merge_colour": 0.15}
     encoding = encoding_record("slot-tokens", ENCODER, ds, None, reading)
@@ -146,6 +149,8 @@ def main(episodes: int) -> None:
         later = rows[until:]
         label[later] = block[later] & (p[later] > 0.5) & \
             (np.linalg.norm(board[later] - effector[later][:, None], axis=-1) < 0.07)
+    if out is not None:
+        np.save(out, label)
     labelled = label.any(1)
     print(f"  steps labelled {labelled.mean():.3f}; of the labelled tokens on the goal block "
           f"{(label & gt).sum() / label.sum():.3f}, on another block "
@@ -155,4 +160,5 @@ def main(episodes: int) -> None:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 1000)
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 1000,
+         sys.argv[2] if len(sys.argv) > 2 else None)

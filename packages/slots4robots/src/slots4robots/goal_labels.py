@@ -4,10 +4,16 @@
 must say so): a token is the goal block's when the GT id under its centroid is the goal
 block's, or, where the centroid falls on the background (a thin or hollow segment), when
 the goal block's id is the most common other id of the 3 x 3 pixels around it.
+
+``file`` reads labels another program made (a ``.npy`` of bool ``[steps, tokens]``): the
+run records the file's sha256, and what made it decides whether the row is privileged.
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -15,7 +21,7 @@ import numpy as np
 from push_env.data import DemoDataset
 from slots4robots.frames import dataset_frames
 
-GoalLabels = Literal["none", "gt"]
+GoalLabels = Literal["none", "gt", "file"]
 BATCH = 4096
 
 
@@ -53,3 +59,18 @@ def gt_goal_tokens(ds: DemoDataset, tokens: np.ndarray, target: np.ndarray) -> n
         out[rows] = token_ids(np.asarray(tokens[rows]), np.asarray(segmentation[rows])) == \
             goal_id[rows, None]
     return out
+
+
+def read_goal_labels(path: Path, shape: tuple[int, int]) -> tuple[np.ndarray, str]:
+    """The bool labels ``shape`` ``[steps, tokens]`` of the ``.npy`` at ``path`` and its
+    sha256; a clear error for another file."""
+    raw = Path(path).read_bytes()
+    try:
+        labels = np.load(io.BytesIO(raw), allow_pickle=False)
+    except (ValueError, OSError) as e:
+        raise ValueError(f"--goal-pick-file {path} is not a .npy array: {e}") from e
+    if labels.dtype != np.bool_ or labels.shape != tuple(shape):
+        raise ValueError(f"--goal-pick-file {path} must hold bool {list(shape)} (steps, "
+                         f"tokens of the training data), got {labels.dtype} "
+                         f"{list(labels.shape)}")
+    return labels, hashlib.sha256(raw).hexdigest()

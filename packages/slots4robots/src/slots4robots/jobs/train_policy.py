@@ -32,7 +32,7 @@ from ibc_policy.training import check_run_folder
 from push_env.collect import evaluation_seed
 from push_env.data import DemoDataset, open_demos
 from slots4robots.envs import env_record
-from slots4robots.goal_labels import GoalLabels, gt_goal_tokens
+from slots4robots.goal_labels import GoalLabels, gt_goal_tokens, read_goal_labels
 from slots4robots.inputs import (
     Evaluator,
     Representation,
@@ -86,7 +86,11 @@ class Args:
     the representation's (no colour gate)."""
     goal_pick_labels: GoalLabels = "none"
     """slot-tokens with --train.goal-pick-weight: where the goal heads' labels come from (gt:
-    the GT segmentation under each token, a privileged row; slots4robots.goal_labels)."""
+    the GT segmentation under each token, a privileged row; file: --goal-pick-file;
+    slots4robots.goal_labels)."""
+    goal_pick_file: Path | None = None
+    """With --goal-pick-labels file: a .npy of bool ``[steps, tokens]``, one row per step of
+    the training episodes (what made it decides what the row may be called)."""
     token_frame: TokenFrame = "image"
     """slot-tokens: where each token's position is read: in the frame (image), on the board in
     metres (board, through the fixed camera's calibration) or on the board from the effector
@@ -146,6 +150,11 @@ def _check(args: Args, main_rank: bool) -> list[int]:
     if labelled and args.representation != "slot-tokens":
         raise ValueError(f"--goal-pick-labels labels slot tokens, got --representation "
                          f"{args.representation}")
+    if (args.goal_pick_labels == "file") != (args.goal_pick_file is not None):
+        raise ValueError(f"--goal-pick-file and --goal-pick-labels file go together, got "
+                         f"{args.goal_pick_file} and {args.goal_pick_labels}")
+    if args.goal_pick_file is not None and not args.goal_pick_file.is_file():
+        raise ValueError(f"--goal-pick-file {args.goal_pick_file} is not a file")
     if args.tile_merge_colour is not None and args.tile_merge_colour <= 0:
         raise ValueError(f"--tile-merge-colour must be > 0, got {args.tile_merge_colour}")
     if args.token_frame != "image" and args.representation != "slot-tokens":
@@ -209,13 +218,18 @@ def _train(args: Args, ds: DemoDataset, config: PolicyConfig, features: FrozenFe
     with tqdm(desc="encoding", unit="frame", disable=not features) as b:
         data, key = policy_data(ds, config, features, encoding, args.cache, b.update,
                                 args.encode_workers)
-    if args.goal_pick_labels == "gt":
-        data = PolicyData(data.observations, data.actions, data.episode, gt_goal_tokens(
-            ds, data.observations[features.key], data.observations["target"]))
+    labels: dict = {}
+    if args.goal_pick_labels != "none":
+        tokens = data.observations[features.key]
+        if args.goal_pick_labels == "gt":
+            goal = gt_goal_tokens(ds, tokens, data.observations["target"])
+        else:
+            goal, digest = read_goal_labels(args.goal_pick_file, tokens.shape[:2])
+            labels = {"goal_pick_file": str(args.goal_pick_file), "goal_pick_sha256": digest}
+        data = PolicyData(data.observations, data.actions, data.episode, goal)
+        labels = {"goal_pick_labels": args.goal_pick_labels, **labels}
     dataset = {"path": str(args.data), "env_id": ds.env_id, "episodes": ds.num_episodes,
-               "representation": args.representation,
-               **({"goal_pick_labels": args.goal_pick_labels} if data.goal_tokens is not None
-                  else {})}
+               "representation": args.representation, **labels}
     extra = {"dataset": dataset, **({"encoding": {**encoding, "cache_key": key}}
                                     if encoding else {})}
 
