@@ -1,11 +1,14 @@
 """An auxiliary loss on the goal heads' attention (TrainConfig.goal_pick_weight): the heads
 learn to attend to the labelled tokens, which behaviour cloning alone need not teach them."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
 
-from ibc_policy import PolicyConfig, PolicyData, TokenInput, TrainConfig, train
+from ibc_policy import PolicyConfig, PolicyData, SamplerConfig, TokenInput, TrainConfig, train
+from ibc_policy.policy import GOAL_WHERE
 
 S, F = 3, 7  # F: a one-hot kind, y, x, area, valid
 
@@ -70,3 +73,29 @@ def test_goal_labels_are_checked(tmp_path):
         train(state, pick, PolicyData({**obs, "state": actions}, actions, episode, goal),
               tmp_path / "c")
     assert not any((tmp_path / name).exists() for name in "abc")
+
+
+def test_a_goal_track_keeps_each_goal_head_near_what_it_attended_the_step_before(tmp_path):
+    obs, actions, goal = _kinds(120, seed=0)
+    policy = train(_config(), TrainConfig(steps=5, batch_size=16, device="cpu", seed=0),
+                   PolicyData(obs, actions, np.arange(120) // 6), tmp_path / "run")
+    one = {k: v[:4] for k, v in obs.items()}
+    encoder = policy.network.encoder.tokens
+    _, state = policy.predict(one)
+    assert GOAL_WHERE not in state  # no track: each frame on its own
+    untracked = encoder.goal_weights.float().numpy()
+    policy.sampler = replace(policy.sampler, goal_track=1e-3)
+    _, state = policy.predict(one)
+    where = state[GOAL_WHERE]  # [4, heads, 2]: the weighted centroids (y, x) of this frame
+    np.testing.assert_allclose(encoder.goal_weights.float().numpy(), untracked, atol=1e-6)
+    np.testing.assert_allclose(where, np.einsum("bhs,bsc->bhc", untracked,
+                                                one["slot_tokens"][..., 3:5]), atol=1e-5)
+    _, again = policy.predict(one, state)  # now each head all but only on the nearest token
+    weights = encoder.goal_weights.float().numpy()
+    gap = ((one["slot_tokens"][:, None, :, 3:5] - where[:, :, None]) ** 2).sum(-1)
+    np.testing.assert_array_equal(weights.argmax(-1), gap.argmin(-1))
+    assert weights.max(-1).min() > 0.99
+    policy.predict(one, again, episode_start=np.ones(4, bool))  # a new episode: no prior
+    np.testing.assert_allclose(encoder.goal_weights.float().numpy(), untracked, atol=1e-6)
+    with pytest.raises(ValueError, match="goal_track must be > 0"):
+        SamplerConfig(goal_track=0.0)

@@ -468,8 +468,17 @@ class SamplerConfig:
     counted from the oldest chunk): 0 averages the chunks alike, more trusts older plans
     (the committed way) over the newest."""
 
+    goal_track: float | None = None
+    """A token policy's goal heads follow what they attended at the step before: each head's
+    logits less |token - its last attended position|^2 / (2 goal_track^2), in the tokens'
+    position units (m for the board and effector frames, which are compared on the board);
+    None: each frame on its own. A wrong block's token wins a frame where its score edges
+    past the goal's for a step or two (results/in-progress/goal-pick/track_prior.py)."""
+
     def __post_init__(self) -> None:
         _check_choice("method", self.method, ("dfo", "langevin"))
+        if self.goal_track is not None and not self.goal_track > 0:
+            raise ValueError(f"goal_track must be > 0 (or None), got {self.goal_track}")
         _check_choice("mixture_choice", self.mixture_choice, ("mode", "sticky"))
         if not 0 < self.sticky_ratio <= 1:
             raise ValueError(f"sticky_ratio must be in (0, 1], got {self.sticky_ratio}")

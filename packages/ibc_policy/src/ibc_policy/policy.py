@@ -12,6 +12,7 @@ rebuilds the networks from the JSON and loads the weights strictly; nothing is u
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -42,9 +43,13 @@ from ibc_policy.networks import PolicyNetwork, check_network_size
 History = dict[str, np.ndarray]
 """What a policy keeps between calls: the frames ``{key: [B, T, ...]}``, its last actions
 ``{PREVIOUS_ACTION: [B, A]}`` (env units) and, for a chunk policy, the planned steps
-(:data:`CHUNK_SUM`, :data:`CHUNK_WEIGHT`, :data:`CHUNK_AGE`)."""
+(:data:`CHUNK_SUM`, :data:`CHUNK_WEIGHT`, :data:`CHUNK_AGE`) and, with a goal track, where
+its goal heads attended (:data:`GOAL_WHERE`)."""
 
 PREVIOUS_ACTION = "previous_action"
+GOAL_WHERE = "goal_where"
+"""``[B, heads, 2]`` each goal head's attended token position at the last call
+(SamplerConfig.goal_track; NaN where an episode starts)."""
 CHUNK_SUM, CHUNK_WEIGHT, CHUNK_AGE = "chunk_sum", "chunk_weight", "chunk_age"
 """``[B, H, A]`` the weighted sum of the chunks' actions for the next H steps (slot 0: the
 last call's step), ``[B, H]`` their weights, ``[B]`` calls since each env last planned."""
@@ -160,9 +165,9 @@ class BasePolicy(nn.Module):
         history = _update_history(obs, state, episode_start, self.config.history)
         previous = _previous_action(state, episode_start)
         self.eval()
-        with torch.no_grad():
-            chunk = self.act_chunk(stack_inputs(as_tensors(history), self.config),
-                                   None if previous is None else torch.from_numpy(previous))
+        x = stack_inputs(as_tensors(history), self.config)
+        with torch.no_grad(), _goal_track(self, x, history, state, episode_start):
+            chunk = self.act_chunk(x, None if previous is None else torch.from_numpy(previous))
         chunk = chunk.float().cpu().numpy()
         action = chunk[:, 0] if chunk.shape[1] == 1 else _ensemble(
             history, state, chunk, episode_start, self.sampler)
@@ -372,6 +377,36 @@ def _ensemble(history: History, state: History | None, chunk: np.ndarray,
     age[plan] = 0
     history[CHUNK_SUM], history[CHUNK_WEIGHT], history[CHUNK_AGE] = total, weight, age
     return total[:, 0] / weight[:, :1]
+
+
+@contextlib.contextmanager
+def _goal_track(policy: BasePolicy, x: Inputs, history: History, state: History | None,
+                episode_start: np.ndarray | None):
+    """Around one forward of a token policy with ``sampler.goal_track``: its goal heads'
+    logits less the squared distance of each token to where the head attended at the last
+    call; after it, where they attend now (``history[GOAL_WHERE]``)."""
+    sigma, spec = policy.sampler.goal_track, policy.config.tokens
+    if sigma is None or spec is None:
+        yield
+        return
+    encoder = policy.network.encoder.tokens
+    places = x.tokens[:, -1, :, -4:-2].double().numpy()  # [B, S, 2]
+    if spec.egocentric:  # compared on the board: the effector moves between calls
+        places = places + history["effector_translation"][:, -1, None, :]
+    b = len(places)
+    last = np.full((b, encoder.goal_heads, 2), np.nan)
+    if state is not None and GOAL_WHERE in state:
+        last = np.array(state[GOAL_WHERE], np.float64)
+    if episode_start is not None:
+        last[np.asarray(episode_start, bool).reshape(b)] = np.nan
+    gap = ((places[:, None] - last[:, :, None]) ** 2).sum(-1)  # [B, heads, S]
+    encoder.goal_prior = torch.from_numpy(np.nan_to_num(-gap / (2 * sigma ** 2), nan=0.0))
+    try:
+        yield
+    finally:
+        encoder.goal_prior = None
+    weights = encoder.goal_weights.double().cpu().numpy()  # [B, heads, S]
+    history[GOAL_WHERE] = np.einsum("bhs,bsc->bhc", weights, places)
 
 
 def _update_history(obs: dict[str, np.ndarray], state: History | None,

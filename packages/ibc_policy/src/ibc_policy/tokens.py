@@ -80,6 +80,9 @@ class TokenEncoder(nn.Module):
         self.goal_weights: torch.Tensor | None = None
         """The goal heads' weights ``[B, heads, S]`` on the last frame of the last forward
         (what TrainConfig.goal_pick_weight supervises; read inside the same step's graph)."""
+        self.goal_prior: torch.Tensor | None = None
+        """Logits ``[B, heads, S]`` added to the goal heads' on the last frame while set
+        (SamplerConfig.goal_track, set by the policy around one forward)."""
 
     def attention(self, tokens: torch.Tensor, target: torch.Tensor
                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -95,6 +98,8 @@ class TokenEncoder(nn.Module):
         k = self.key(h).view(b, t, s, self.heads, self.key_dim)
         logits = torch.einsum("bhd,btshd->bths", q, k).float()
         logits = logits / math.sqrt(self.key_dim)
+        if self.goal_prior is not None:
+            logits[:, -1, :self.goal_heads] += self.goal_prior.to(logits)
         logits = logits.masked_fill(~valid[:, :, None, :], MASKED)
         return logits.softmax(-1).to(h.dtype), h, valid
 

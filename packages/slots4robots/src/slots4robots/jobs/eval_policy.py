@@ -85,6 +85,10 @@ class Args:
     ensemble_decay: float | None = None
     """A chunk policy: the weight of a plan's k-th action is exp(decay * k) (None: as
     saved)."""
+    goal_track: float | None = None
+    """A token policy's goal heads follow what they attended the step before (the spread of
+    the prior, in the tokens' position units: m on the board; SamplerConfig.goal_track;
+    None: as saved)."""
     data: Path | None = None
     """Dataset to check the seeds against (default: the one the policy was trained on)."""
     device: str = "auto"
@@ -94,7 +98,8 @@ class Args:
 
 
 COMPARED = ("policy_sha256", "ensemble_sha256", "env", "num_episodes", "seed", "sampler",
-            "action_gain", "mixture_choice", "sticky_ratio", "replan_every", "ensemble_decay")
+            "action_gain", "mixture_choice", "sticky_ratio", "replan_every", "ensemble_decay",
+            "goal_track")
 """The settings that decide the results: the policy by what it is, not by the path typed (a
 moved folder or a trailing slash is the same evaluation); workers, threads, device and videos do
 not."""
@@ -113,7 +118,7 @@ def _settings(args: Args) -> dict:
             "sampler": args.sampler, "action_gain": args.action_gain,
             "mixture_choice": args.mixture_choice, "sticky_ratio": args.sticky_ratio,
             "replan_every": args.replan_every, "ensemble_decay": args.ensemble_decay,
-            "data": None if args.data is None else str(args.data)}
+            "goal_track": args.goal_track, "data": None if args.data is None else str(args.data)}
 
 
 def _changed(old: dict, new: dict) -> list[str]:
@@ -180,6 +185,8 @@ def _own_env(policy: str) -> str:
 def main(args: Args) -> dict:
     if args.action_gain is not None and not args.action_gain > 0:
         raise ValueError(f"--action-gain must be > 0, got {args.action_gain}")
+    if args.goal_track is not None and not args.goal_track > 0:
+        raise ValueError(f"--goal-track must be > 0, got {args.goal_track}")
     if args.num_episodes < 1 or args.workers < 1 or args.videos < 0 or args.threads < 1:
         raise ValueError(f"need --num-episodes >= 1, --workers >= 1, --videos >= 0, "
                          f"--threads >= 1; got {args.num_episodes}, {args.workers}, "
@@ -225,6 +232,11 @@ def main(args: Args) -> dict:
             raise ValueError(f"--replan-every {chunking['replan_every']} is longer than "
                              f"{args.policy}'s chunk of {horizon} actions")
         predictor.sampler = replace(predictor.sampler, **chunking)
+    if args.goal_track is not None:
+        if getattr(getattr(predictor, "config", None), "tokens", None) is None:
+            raise ValueError(f"--goal-track sets how a token policy's goal heads follow the "
+                             f"goal; {args.policy} reads no tokens")
+        predictor.sampler = replace(predictor.sampler, goal_track=args.goal_track)
     seeds = [evaluation_seed(args.seed, i) for i in range(args.num_episodes)]
     for policy in (args.policy, *args.ensemble):
         check_disjoint(seeds, _training_seeds(args, policy))

@@ -40,7 +40,7 @@ ADDED_FIELDS = {"augment_shift": 0, "ema": 0.0,
                 # slot_repr: the whole-frame reading and fine-tunes
                 "crop_context": False, "read_bf16": False, "init_from": None,
                 "tile_stride": None, "distill_from": None, "distill_weight": 1.0,
-                "tile_merge_colour": None, "goal_pick_weight": 0.0}
+                "tile_merge_colour": None, "goal_pick_weight": 0.0, "goal_track": None}
 """Config fields added after runs were cached, and the values the runs made before they
 existed effectively had: a spec leaves a field out at that value, so those runs keep their
 keys."""
