@@ -89,7 +89,7 @@ class Args:
     the GT segmentation under each token, a privileged row; file: --goal-pick-file;
     slots4robots.goal_labels)."""
     goal_pick_file: Path | None = None
-    """With --goal-pick-labels file: a .npy of bool ``[steps, tokens]``, one row per step of
+    """With --goal-pick-labels file: a .npy of bool [steps, tokens], one row per step of
     the training episodes (what made it decides what the row may be called)."""
     token_frame: TokenFrame = "image"
     """slot-tokens: where each token's position is read: in the frame (image), on the board in
