@@ -29,10 +29,9 @@ def _kinds(n: int, seed: int) -> tuple[dict[str, np.ndarray], np.ndarray, np.nda
 
 
 def _config(**kw) -> PolicyConfig:
-    return PolicyConfig(kind="mse", images=(), image_size=None, num_targets=S,
-                        tokens=TokenInput("slot_tokens", S, F), history=1, head_width=32,
-                        token_width=32, action_low=(-1, -1), action_high=(1, 1),
-                        **{"goal_heads": 2, **kw})
+    return PolicyConfig(kind="mse", images=(), image_size=None, num_targets=S, history=1,
+                        head_width=32, token_width=32, action_low=(-1, -1), action_high=(1, 1),
+                        **{"goal_heads": 2, "tokens": TokenInput("slot_tokens", S, F), **kw})
 
 
 @pytest.mark.parametrize("weight", [0.0, 1.0])
@@ -99,3 +98,27 @@ def test_a_goal_track_keeps_each_goal_head_near_what_it_attended_the_step_before
     np.testing.assert_allclose(encoder.goal_weights.float().numpy(), untracked, atol=1e-6)
     with pytest.raises(ValueError, match="goal_track must be > 0"):
         SamplerConfig(goal_track=0.0)
+
+
+def test_the_goal_track_of_egocentric_tokens_compares_places_on_the_board(tmp_path):
+    obs, actions, _ = _kinds(120, seed=0)
+    obs["effector_translation"] = np.zeros((120, 2), np.float32)
+    identity = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)  # board (x, y) = frame (y, x)
+    config = _config(tokens=TokenInput("slot_tokens", S, F, identity, egocentric=True),
+                     use_effector=True)
+    policy = train(config, TrainConfig(steps=5, batch_size=16, device="cpu", seed=0),
+                   PolicyData(obs, actions, np.arange(120) // 6), tmp_path / "run")
+    policy.sampler = replace(policy.sampler, goal_track=1e-3)
+    one = {k: v[:4] for k, v in obs.items()}
+    _, state = policy.predict(one)
+    board = one["slot_tokens"][..., 3:5]  # the tokens' board places (static scene)
+    np.testing.assert_allclose(state[GOAL_WHERE], np.einsum(
+        "bhs,bsc->bhc", policy.network.encoder.tokens.goal_weights.float().numpy(), board),
+        atol=1e-5)
+    moved = {**one, "effector_translation": one["effector_translation"] + 0.3}
+    _, after = policy.predict(moved, state)  # the effector moved; the blocks did not
+    gap = ((board[:, None] - state[GOAL_WHERE][:, :, None]) ** 2).sum(-1)
+    weights = policy.network.encoder.tokens.goal_weights.float().numpy()
+    np.testing.assert_array_equal(weights.argmax(-1), gap.argmin(-1))
+    np.testing.assert_allclose(after[GOAL_WHERE], np.einsum("bhs,bsc->bhc", weights, board),
+                               atol=1e-4)
