@@ -91,8 +91,26 @@ def static_tokens(rows, board, block, rgb, effector, token):
     return near, until
 
 
+def gt_moves(ds) -> str:
+    """How the blocks move in the demonstrations, by GT (the premise of the rules above)."""
+    most, other_far, others = 0, 0, []
+    for ep in ds.episodes():
+        xy = ep.ground_truth["block_translations"]
+        moved = np.linalg.norm(xy[-1] - xy[0], axis=-1)
+        rest = np.delete(moved, ep.target)
+        most += int(moved.argmax() == ep.target)
+        other_far += int((rest > 0.05).any())
+        others.append(rest)
+    others = np.concatenate(others)
+    return (f"GT: the goal block moves most in {most / ds.num_episodes:.3f} of episodes; "
+            f"another block moves > 5 cm in {other_far / ds.num_episodes:.3f} of episodes "
+            f"({(others > 0.05).mean():.3f} of the other blocks, > 1 cm "
+            f"{(others > 0.01).mean():.3f})")
+
+
 def main(episodes: int, out: str | None) -> None:
     ds = open_demos(DATA).select(first=episodes)
+    print(gt_moves(ds))
     reading = {"tile_segments": 64, "tile_merge_colour": 0.15}
     encoding = encoding_record("slot-tokens", ENCODER, ds, None, reading)
     entry = dataset_features(ds, frozen_features(encoding, "cpu"), encoding)

@@ -370,7 +370,7 @@ def _check_goal_labels(policy_config: PolicyConfig, data: PolicyData) -> None:
                          f"policy reads {tokens.count}")
 
 
-@torch.no_grad()  # in-place on leaves that require grad (torch >= 2.15 refuses it outside)
+@torch.no_grad()  # in-place on leaves that require grad: autograd may refuse it outside
 def _update_average(average: BasePolicy, policy: BasePolicy, decay: float) -> None:
     """average <- decay * average + (1 - decay) * policy; buffers (statistics) copied."""
     torch._foreach_lerp_(list(average.parameters()), list(policy.parameters()), 1 - decay)
