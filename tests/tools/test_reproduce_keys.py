@@ -26,8 +26,11 @@ def test_the_cpu_preset_finds_its_committed_runs(load_tool, tmp_path):
     items += [stages.policy(ctx, c.ablation.representation, c.ablation.demos, s, slots=k)
               for k in c.ablation.slots for s in c.ablation.seeds]
     committed = {p.name for p in COMMITTED.iterdir()}
-    missing = sorted({i.key for i in items} - committed)
+    keys = {i.key for i in items}
+    # the slot-tokens rows came after that run: every other item is one it made
+    missing = sorted(k for k in keys - committed if "slot-tokens" not in k)
     assert not missing, missing
+    assert sum("slot-tokens" in k for k in keys) == 2 + len(c.action.fractions)
     # the ConvMaxpool + goal FiLM recipe those runs were made with, not the spatial default
     assert config.policy.training.network.image_encoder == "convmaxpool"
     assert config.action.network.image_encoder == "convmaxpool"

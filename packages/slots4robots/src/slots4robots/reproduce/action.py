@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from slots4robots.reproduce.cache import relative
-from slots4robots.reproduce.runners import call_tool
+from slots4robots.reproduce.presets import TokenReading
+from slots4robots.reproduce.runners import call_tool, token_reading_args
 
 SQUARED_CM = 1e4  # m^2 -> cm^2
 BATCH = 256
@@ -24,7 +25,8 @@ BATCH = 256
 
 def action_prediction(folder: Path, root: Path, data: Path, representation: str,
                       encoder: Path | None, fraction: float, heldout: float, network, train,
-                      feature_size, seed: int, device: str, ddp: int = 1) -> dict[str, Any]:
+                      feature_size, seed: int, device: str, ddp: int = 1,
+                      token_reading: TokenReading | None = None) -> dict[str, Any]:
     from ibc_policy import load_run_policy
     from push_env.data import open_demos
     from slots4robots.inputs import find_encoding, frozen_features, policy_data
@@ -36,7 +38,8 @@ def action_prediction(folder: Path, root: Path, data: Path, representation: str,
     call_tool("train_policy", train_policy.Args(
         data=data, out=run, representation=representation, encoder=encoder,
         feature_size=feature_size, num_episodes=episodes, network=network,
-        train=replace(train, seed=seed, device=device, eval_every=0), resume=True), ddp)
+        train=replace(train, seed=seed, device=device, eval_every=0), resume=True,
+        **token_reading_args(token_reading or TokenReading())), ddp)
     policy = load_run_policy(run, device=device)
     encoding = find_encoding(str(run))
     features = frozen_features(encoding, device) if encoding else None

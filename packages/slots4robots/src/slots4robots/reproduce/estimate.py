@@ -22,6 +22,9 @@ STEPS_PER_EPISODE = 100  # a rough mean of a policy's episode (200 when it fails
 FRAMES_PER_DEMO = {1: 30, 4: 35, 8: 48}  # the oracle's episodes, measured on data/
 DATASET_BYTES_PER_PIXEL = 0.3  # JPEG frames and GT ids on disk, measured on data/
 FEATURE_BYTES = 2  # float16 feature caches
+TOKEN_STEP_S = 0.05  # a slot-tokens MSE step at batch 64 on one thread (results/policies-cpu)
+TOKEN_READ_S = 0.034  # a frame read into tokens on one core: 46,559 frames in 13 min on 2
+TOKEN_WIDTH = 68  # a token's float16 entries (the 64-d slot, centroid, area, mask; measured)
 
 
 def _pixels(size) -> int:
@@ -66,7 +69,16 @@ def estimate(config: Config) -> list[tuple[str, str, float]]:
     runs = len(p.representations) * len(p.demos) * len(p.seeds)
     ablation_runs = len(config.ablation.slots) * len(config.ablation.seeds)
     rollout_s = t.eval_episodes * STEPS_PER_EPISODE / ROLLOUT_STEPS_PER_S
-    policy_s = runs * (ibc_step * t.train.steps + rollout_s)
+    policy_s = 0.0
+    for representation in p.representations:
+        rt = p.training_of(representation)
+        step = ibc_step if representation != "slot-tokens" else \
+            TOKEN_STEP_S * rt.train.batch_size / 64
+        policy_s += len(p.demos) * len(p.seeds) * (
+            step * rt.train.steps + rt.eval_episodes * STEPS_PER_EPISODE / ROLLOUT_STEPS_PER_S)
+    if "slot-tokens" in (*p.representations, *config.action.representations):
+        # the dataset read into tokens once (the feature cache), and every rollout frame
+        policy_s += c.policy_episodes * FRAMES_PER_DEMO[8] * TOKEN_READ_S
     s = p.sanity  # sanity checks: their dataset, trainings and rollouts (references too)
     if s.representations:
         collect_s += s.episodes * _episode_s(1, s.image_size)
@@ -82,8 +94,8 @@ def estimate(config: Config) -> list[tuple[str, str, float]]:
          collect_s / 3600),
         ("repr", f"a step {slot_step:.2g} s (Slot Attention), {loc_step:.2g} s (others); "
          f"{slot_train.steps} and {r.localization_train.steps} steps a model", repr_s / 3600),
-        ("policy", f"{runs} IBC runs of {t.train.steps} steps ({ibc_step:.1f} s a step) + "
-         f"{t.eval_episodes} rollouts each", policy_s / 3600),
+        ("policy", f"{runs} IBC runs (pixel rows: {t.train.steps} steps, {ibc_step:.1f} s a "
+         f"step) + {t.eval_episodes} rollouts each", policy_s / 3600),
         ("action", f"{action_runs} MSE runs", action_runs * ibc_step * config.action.train.steps
          / 3600),
         ("ablation", f"{ablation_runs} IBC runs", ablation_runs * (ibc_step * t.train.steps +
@@ -107,13 +119,17 @@ def disk(config: Config) -> list[tuple[str, str, float]]:
         size = c.policy_image_size
     elif size == "native":
         size = r.policy_model.decoder_grid  # a lower bound: the encoder's map is larger
-    frozen = [x for x in p.representations if x not in ("rgb", "rgb+gtseg")]
+    frozen = [x for x in p.representations if x not in ("rgb", "rgb+gtseg", "slot-tokens")]
     features = len(frozen) * policy_frames * _pixels(size) * r.policy_model.channels * \
         FEATURE_BYTES
+    reading = p.token_training.token_reading
+    tokens = policy_frames * (reading.tile_segments or 32) * TOKEN_WIDTH * FEATURE_BYTES \
+        if "slot-tokens" in p.representations else 0
     return [
         ("datasets", f"{loc_frames + policy_frames:,} frames as JPEG", datasets / 1e9),
         ("frame files", "the frames representation training reads, raw", frame_files / 1e9),
         ("features", f"{len(frozen)} float16 caches of {size[0]}x{size[1]} maps", features / 1e9),
+        *([("tokens", "the slot-tokens cache", tokens / 1e9)] if tokens else []),
     ]
 
 

@@ -20,6 +20,7 @@ from ibc_policy import TrainConfig as PolicyTrainConfig
 from slot_repr.localization import ProbeConfig
 from slot_repr.slot_autoencoder import SlotReading, SlotTraining
 from slot_repr.training import TrainConfig as ReprTrainConfig
+from slots4robots.inputs import TokenFrame
 from slots4robots.jobs.train_policy import NetworkOptions
 
 PresetName = Literal["smoke", "cpu", "paper", "test"]
@@ -149,6 +150,21 @@ class LocalizationStage:
 
 
 @dataclass(frozen=True)
+class TokenReading:
+    """How a slot-tokens policy reads a frame into object tokens (train_policy.py's options
+    of these names; at the defaults, the representation's own reading)."""
+
+    tile_segments: int | None = None
+    """Tokens a frame is read into (the largest segments; the smallest beyond are merged)."""
+    tile_merge_colour: float | None = None
+    """Tile slots merge into one segment only when their mean colours are also closer than
+    this (RGB in [0, 1]; None: no colour gate)."""
+    token_frame: TokenFrame = "image"
+    """Where a token's position is read: image, board (metres) or effector (metres, from the
+    effector)."""
+
+
+@dataclass(frozen=True)
 class PolicyTraining:
     """How every IBC policy of stages 4 and 6 is trained and evaluated."""
 
@@ -167,6 +183,12 @@ class PolicyTraining:
     """Held-out configurations of the final evaluation (paper: 200)."""
     videos: int = 1
     """Rollout videos kept per final evaluation (the first episodes)."""
+    token_reading: TokenReading = field(default_factory=TokenReading)
+    """slot-tokens rows: how frames become tokens."""
+    measure_gain: bool = False
+    """Score the policy with its steps lengthened by the gain measured on its own training
+    demonstrations (tools/shrinkage_gain.py: an MSE head regresses to shorter steps than the
+    demonstrator's); no evaluation episode enters it."""
 
 
 SanityRepresentation = Literal["state", "rgb", "rgb+gtseg"]
@@ -220,12 +242,20 @@ class PolicyStage:
     seeds: tuple[int, ...] = (0, 1)
     """Training seeds (mean and std over them)."""
     training: PolicyTraining = field(default_factory=PolicyTraining)
-    """Training and evaluation of each policy."""
+    """Training and evaluation of each policy but the slot-tokens rows."""
+    token_training: PolicyTraining = field(default_factory=PolicyTraining)
+    """Training and evaluation of the slot-tokens rows (object tokens take their own recipe;
+    their eval_episodes should be training's, so the references score the same
+    configurations)."""
     references: tuple[Literal["random", "oracle"], ...] = ("random", "oracle")
     """Reference policies scored on the same held-out configurations: uniform random actions
     (the trivial baseline) and the scripted demonstrator."""
     sanity: SanityChecks = field(default_factory=SanityChecks)
     """Sanity-check rows on an easier task (off unless it names representations)."""
+
+    def training_of(self, representation: str) -> PolicyTraining:
+        """The recipe of one row."""
+        return self.token_training if representation == "slot-tokens" else self.training
 
 
 @dataclass(frozen=True)
@@ -356,7 +386,7 @@ def test() -> Config:
         localization=LocalizationStage(frame_stride=4, val_fraction=0.25, test_fraction=0.25,
                                        pixel_size=(16, 32), probe=probe, pixel_probe=probe),
         policy=PolicyStage(representations=("rgb", "slot"), demos=(4,), seeds=(0, 1),
-                           training=training,
+                           training=training, token_training=training,
                            sanity=SanityChecks(representations=("state", "rgb"), episodes=4,
                                                image_size=(16, 32), demos=4,
                                                training=training, state_training=training)),
@@ -428,7 +458,7 @@ def smoke() -> Config:
                                        pixel_probe=replace(probe, batch_size=32)),
         policy=PolicyStage(representations=("rgb", "rgb+gtseg", "slot", "rgb+slot"),
                            demos=(10, 30), seeds=(0,), training=training,
-                           sanity=sanity),
+                           token_training=training, sanity=sanity),
         action=ActionStage(network=NetworkOptions(kind="mse", history=1, head_width=128,
                                                   encoder_channels=(16, 32, 32),
                                                   spatial_channels=(16, 32, 32)),
@@ -444,7 +474,9 @@ def cpu() -> Config:
     and MoCo at 48x96 (2000 steps of batch 16); policies by the BlockPush8 pixel recipe of
     results/ibc-cpu (64x128 frames, 1000 demonstrations, 2 seeds, 4000 steps of batch 32,
     head 256, goal FiLM, the goal block's GT mask for rgb+gtseg, 50 held-out
-    configurations) reading the 8-block localization encoders, as results/ibc-cpu does.
+    configurations) reading the 8-block localization encoders, as results/ibc-cpu does;
+    the slot-tokens rows (Tables IV and V) by the token recipe of results/policies-cpu
+    (20,000 steps of batch 64, the MSE head with its measured gain, the goal track).
     Two runs side by side (--jobs 2): two 1-thread Slot Attention trainings made 3.3-3.9
     steps/s each against 6.7 for one on 2 threads (1.0-1.2x); the gain is in what one process
     cannot spread over 2 cores (rollouts, tiled reading) and in independent stages at once."""
@@ -462,6 +494,19 @@ def cpu() -> Config:
         train=PolicyTrainConfig(steps=4000, batch_size=32, counter_examples=64,
                                 checkpoint_every=250, eval_every=2000),
         periodic_eval_episodes=10, eval_episodes=50)
+    # slot tokens by the recipe of results/policies-cpu (69.0% over 2 seeds x 200 held-out
+    # configurations there): the tiles read into 64 segments under the colour gate, positions
+    # from the effector, 4 goal-query heads and 2 free ones, a 9x9 glimpse of the frame, the
+    # MSE head with its measured gain, and the goal track at inference
+    tokens = PolicyTraining(
+        network=NetworkOptions(kind="mse", head_width=256, use_effector=True,
+                               use_setpoint=True, history=1, goal_heads=4, free_heads=2,
+                               token_width=128, glimpse=9),
+        train=PolicyTrainConfig(steps=20_000, batch_size=64, ema=0.999, checkpoint_every=500,
+                                eval_every=10_000),
+        sampler=SamplerConfig(goal_track=0.04), periodic_eval_episodes=10, eval_episodes=50,
+        token_reading=TokenReading(tile_segments=64, tile_merge_colour=0.15,
+                                   token_frame="effector"), measure_gain=True)
     return Config(preset="cpu", jobs=2,
                   collect=CollectStage(localization_episodes=400,
                                        localization_image_size=(96, 192)),
@@ -469,9 +514,13 @@ def cpu() -> Config:
                                  localization_train=_repr_train(2000, 16, eval_frames=64),
                                  localization_slot=recipe, policy_encoders="bp8"),
                   localization=LocalizationStage(frame_stride=12),
-                  policy=PolicyStage(representations=("rgb", "rgb+gtseg", "slot"),
-                                     demos=(1000,), seeds=(0, 1), training=training),
-                  action=ActionStage(network=NetworkOptions(
+                  policy=PolicyStage(representations=("rgb", "rgb+gtseg", "slot",
+                                                      "slot-tokens"),
+                                     demos=(1000,), seeds=(0, 1), training=training,
+                                     token_training=tokens),
+                  action=ActionStage(representations=("rgb", "slot", "rgb+slot",
+                                                      "slot-tokens"),
+                                     network=NetworkOptions(
                       kind="mse", history=1, head_width=256, image_encoder="convmaxpool"),
                                      train=PolicyTrainConfig(steps=1500, batch_size=64)),
                   ablation=AblationStage(slots=(4, 8), seeds=(0,)))

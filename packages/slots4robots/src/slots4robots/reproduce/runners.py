@@ -74,8 +74,10 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
            encoder: Path | None, episodes: int, training, seed: int, workers: int,
            device: str, ddp: int = 1) -> dict[str, Any]:
     """Train one IBC policy (train_policy.py), then evaluate it on held-out configurations
-    (eval_policy.py, evaluation seed 0; the periodic evaluations use seed 1)."""
-    from slots4robots.jobs import eval_policy, train_policy
+    (eval_policy.py, evaluation seed 0; the periodic evaluations use seed 1), with its steps
+    lengthened by the gain measured on its training demonstrations when ``training`` says so
+    (shrinkage_gain.py)."""
+    from slots4robots.jobs import eval_policy, shrinkage_gain, train_policy
 
     t = training
     train_dir, eval_dir = folder / "train", folder / "eval"
@@ -85,17 +87,27 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
         train=replace(t.train, seed=seed, device=device,
                       eval_every=t.train.eval_every if t.periodic_eval_episodes else 0),
         sampler=t.sampler, eval_episodes=t.periodic_eval_episodes, eval_seed=1,
-        eval_workers=workers, resume=True), ddp)
+        eval_workers=workers, resume=True, encode_workers=workers,
+        **token_reading_args(t.token_reading)), ddp)
+    gain = shrinkage_gain.main(shrinkage_gain.Args(
+        policy=train_dir, out=folder / "shrinkage-gain.json")) if t.measure_gain else None
     summary = eval_policy.main(eval_policy.Args(
         policy=str(train_dir), env=env, num_episodes=t.eval_episodes, seed=0, workers=workers,
-        out=eval_dir, videos=t.videos, device=device))
+        out=eval_dir, videos=t.videos, device=device, action_gain=gain))
     curve = [(m["step"], m["eval/success_rate"]) for m in _metrics(train_dir / "metrics.jsonl")
              if "eval/success_rate" in m]
     videos = sorted((eval_dir / "videos").glob("*.mp4"))
     return {"representation": representation, "demonstrations": episodes, "seed": seed,
             "eval": relative(eval_dir, root), **{k: summary[k] for k in SUMMARY_KEYS},
             "validation_curve": curve, "videos": [relative(v, root) for v in videos],
-            "training_processes": processes}
+            "training_processes": processes, **({} if gain is None else {"action_gain": gain})}
+
+
+def token_reading_args(reading) -> dict[str, Any]:
+    """train_policy.Args' options of a presets.TokenReading (the same names)."""
+    return {"tile_segments": reading.tile_segments,
+            "tile_merge_colour": reading.tile_merge_colour,
+            "token_frame": reading.token_frame}
 
 
 def reference(folder: Path, root: Path, env: str, policy: str, episodes: int, seed: int,

@@ -15,7 +15,14 @@ from ibc_policy import across_seeds
 from slots4robots.reproduce import runners
 from slots4robots.reproduce.action import action_prediction
 from slots4robots.reproduce.cache import Item, item_folder
-from slots4robots.reproduce.presets import BLOCK_COUNTS, Config, EncoderSize, SlotRecipe, as_dict
+from slots4robots.reproduce.presets import (
+    BLOCK_COUNTS,
+    Config,
+    EncoderSize,
+    SlotRecipe,
+    TokenReading,
+    as_dict,
+)
 
 POLICY_ENV = "BlockPush8-v0"
 ENCODER_KIND = {"slot": "slot", "rgb+slot": "slot", "ae": "ae", "rgb+ae": "ae", "moco": "moco",
@@ -40,7 +47,9 @@ ADDED_FIELDS = {"augment_shift": 0, "ema": 0.0,
                 # slot_repr: the whole-frame reading and fine-tunes
                 "crop_context": False, "read_bf16": False, "init_from": None,
                 "tile_stride": None, "distill_from": None, "distill_weight": 1.0,
-                "tile_merge_colour": None, "goal_pick_weight": 0.0, "goal_track": None}
+                "tile_merge_colour": None, "goal_pick_weight": 0.0, "goal_track": None,
+                # reproduce's slot-tokens rows
+                "token_reading": as_dict(TokenReading()), "measure_gain": False}
 """Config fields added after runs were cached, and the values the runs made before they
 existed effectively had: a spec leaves a field out at that value, so those runs keep their
 keys."""
@@ -87,8 +96,8 @@ def call(name: str, tool: str, run: Callable[..., dict], **arguments: Any) -> It
         elif isinstance(value, KeyedAs):
             spec.update(value.entries)
             value = value.value
-        else:
-            spec[key] = settings(as_dict(value))
+        else:  # an argument added since (ADDED_FIELDS) is left out at its old value
+            spec.update(settings({key: as_dict(value)}))
         passed[key] = value
     return Item(name, spec, functools.partial(run, **passed))
 
@@ -234,7 +243,7 @@ def policy(ctx: Context, representation: str, demos: int, seed: int,
     data, enc = datasets(ctx)["policy"], policy_encoder(ctx, representation, slots)
     return _policy_item(ctx, f"ibc-{representation.replace('+', '-')}-n{demos}-s{seed}",
                         data, POLICY_ENV, enc, representation, demos, seed,
-                        ctx.config.policy.training)
+                        ctx.config.policy.training_of(representation))
 
 
 def sanity_policy(ctx: Context, representation: str, seed: int) -> Item:
@@ -271,16 +280,19 @@ def reference(ctx: Context, policy: str, env: str = POLICY_ENV,
 def action(ctx: Context, representation: str, fraction: float, seed: int) -> Item:
     a = ctx.config.action
     data, enc = datasets(ctx)["policy"], policy_encoder(ctx, representation)
-    network = a.network
+    network, reading = a.network, TokenReading()
     if representation == "state":  # a reference row: no image options, the goal's entries
         network = replace(network, goal_object=True, goal_film=False, keypoints=False)
+    if representation == "slot-tokens":  # the token rows' network and reading, one frame
+        t = ctx.config.policy.token_training
+        network, reading = replace(t.network, kind="mse", history=1), t.token_reading
     name = f"action-{representation.replace('+', '-')}-f{fraction:g}-s{seed}"
     return call(name, "train_policy+mse", action_prediction, root=Unkeyed(ctx.out),
                 data=ctx.input(data, "data", "data"), representation=representation,
                 encoder=ctx.input(enc, "run", "encoder"), fraction=fraction,
                 heldout=a.heldout, network=network, train=a.train,
                 feature_size=ctx.config.policy.training.feature_size, seed=seed,
-                device=Unkeyed(ctx.config.device), ddp=ddp(ctx))
+                device=Unkeyed(ctx.config.device), ddp=ddp(ctx), token_reading=reading)
 
 
 # ----------------------------------------------------------------------------- stages

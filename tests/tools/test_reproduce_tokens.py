@@ -1,0 +1,68 @@
+"""The slot-tokens rows of reproduce.py: their own recipe (PolicyStage.token_training) reaches
+train_policy (the token reading), shrinkage_gain and eval_policy (the measured gain), and
+Table V trains its token row with the same reading."""
+
+from dataclasses import replace
+
+from slots4robots.jobs import eval_policy, shrinkage_gain, train_policy
+from slots4robots.reproduce import runners, stages
+from slots4robots.reproduce.presets import TokenReading, cpu
+
+
+def test_the_token_rows_of_the_cpu_preset_take_their_own_recipe(tmp_path):
+    config = cpu()
+    ctx = stages.Context(config, tmp_path, executor=None)
+    tokens, rgb = (stages.policy(ctx, r, 1000, 0) for r in ("slot-tokens", "rgb"))
+    reading = tokens.spec["training"]["token_reading"]
+    assert reading == {"tile_segments": 64, "tile_merge_colour": 0.15, "token_frame": "effector"}
+    assert tokens.spec["training"]["measure_gain"] is True
+    assert tokens.spec["training"]["network"]["kind"] == "mse"
+    assert tokens.spec["training"]["sampler"]["goal_track"] == 0.04
+    assert "token_reading" not in rgb.spec["training"]  # at its default: the key of before
+    assert rgb.spec["training"]["network"]["goal_film"] is True  # the pixel rows' recipe
+    # the references score the configurations every row is scored on
+    assert config.policy.token_training.eval_episodes == config.policy.training.eval_episodes
+
+    action = stages.action(ctx, "slot-tokens", 0.0625, 0)
+    assert action.spec["token_reading"] == reading
+    assert action.spec["network"]["kind"] == "mse" and action.spec["network"]["history"] == 1
+    assert action.spec["network"]["glimpse"] == 9
+    assert "token_reading" not in stages.action(ctx, "rgb", 0.0625, 0).spec
+
+
+def test_a_token_row_is_trained_read_and_scored_with_its_measured_gain(tmp_path, monkeypatch):
+    calls = {}
+
+    def fake_train(args):
+        calls["train"] = args
+        (args.out).mkdir(parents=True)
+
+    def fake_gain(args):
+        calls["gain"] = args
+        return 1.25
+
+    def fake_eval(args):
+        calls["eval"] = args
+        return {"num_episodes": 2, "successes": 1, "success_rate": 0.5,
+                "success_rate_ci95": [0.1, 0.9], "mean_length": 100.0}
+
+    monkeypatch.setattr(train_policy, "main", fake_train)
+    monkeypatch.setattr(shrinkage_gain, "main", fake_gain)
+    monkeypatch.setattr(eval_policy, "main", fake_eval)
+    training = replace(cpu().policy.token_training, token_reading=TokenReading(
+        tile_segments=12, tile_merge_colour=0.2, token_frame="board"))
+    result = runners.policy(tmp_path / "item", tmp_path, tmp_path / "data", "BlockPush8-v0",
+                            "slot-tokens", tmp_path / "enc", 10, training, 3, 2, "cpu")
+    train = calls["train"]
+    assert (train.tile_segments, train.tile_merge_colour, train.token_frame) == (12, 0.2,
+                                                                                 "board")
+    assert train.train.seed == 3 and train.encode_workers == 2
+    assert train.sampler.goal_track == 0.04
+    assert calls["gain"].policy == tmp_path / "item" / "train"
+    assert calls["eval"].action_gain == 1.25 and result["action_gain"] == 1.25
+
+    calls.clear()  # a row that does not measure its gain acts as trained
+    result = runners.policy(tmp_path / "other", tmp_path, tmp_path / "data", "BlockPush8-v0",
+                            "rgb", None, 10, cpu().policy.training, 0, 1, "cpu")
+    assert "gain" not in calls and calls["eval"].action_gain is None
+    assert "action_gain" not in result and calls["train"].tile_segments is None
