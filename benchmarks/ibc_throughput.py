@@ -3,13 +3,18 @@
     uv run benchmarks/ibc_throughput.py              # CPU and paper sizes, on this machine
     uv run benchmarks/ibc_throughput.py --sizes cpu --methods dfo   # both encoders, quickly
     uv run benchmarks/ibc_throughput.py --sizes cpu --recipes ibc mse-h1   # + the MSE recipe
+    uv run benchmarks/ibc_throughput.py --sizes cpu --encoders spatial tokens --recipes mse-h1
 
 Sizes: "cpu" = 64x128 RGB, head width 256, batch 64 with 64 counter-examples (the CPU
 recipe of results/ibc-cpu); "paper" = IBC's pixel setting: 180x240 RGB, head width 1024,
 batch 128 with 256 counter-examples. Both: 8 targets, and each image encoder in turn,
 measured in one run: ConvMaxpool 32/64/128/256 (IBC's and the paper's) and
 the position-reading spatial encoder (CoordConv 32/64/64 at strides 2/2/1, 32 keypoints, a
-4-head goal query: ibc_policy.spatial). Latency is one predict for 1 observation and for a
+4-head goal query: ibc_policy.spatial), and, reading no pixels but a glimpse, the object
+tokens of results/policies-cpu's slot-tokens rows (64 tokens of a 64-d slot, position, area
+and valid flag, on the board from the effector, each with a 9x9 glimpse of the frame; 4 goal
+heads and 2 free ones: ibc_policy.tokens; the token reading itself is
+benchmarks/slot_read_throughput.py's). Latency is one predict for 1 observation and for a
 batch of 8 (a VectorEnv's), with DFO (2048 samples, 3 scoring rounds: 3 x 2048 scored
 candidates, the floor's count), in float32 and under bfloat16 autocast, and Langevin (100
 steps).
@@ -34,7 +39,14 @@ import numpy as np
 import torch
 import tyro
 
-from ibc_policy import ImageInput, PolicyConfig, PolicyData, SamplerConfig, TrainConfig
+from ibc_policy import (
+    ImageInput,
+    PolicyConfig,
+    PolicyData,
+    SamplerConfig,
+    TokenInput,
+    TrainConfig,
+)
 from ibc_policy.networks import EnergyHead
 from ibc_policy.policy import make_policy, pick_device
 from ibc_policy.training import fit_statistics, loss_fn
@@ -56,7 +68,7 @@ class Args:
     methods: tuple[str, ...] = ("dfo", "dfo-bf16", "langevin")
     """Which samplers to time (Langevin at the paper size takes minutes)."""
     encoders: tuple[str, ...] = ("convmaxpool", "spatial")
-    """Which image encoders to measure (convmaxpool, spatial)."""
+    """Which encoders to measure (convmaxpool, spatial, tokens)."""
     recipes: tuple[str, ...] = ("ibc",)
     """Which training recipes (ibc: energy head, 2 frames; mse-h1: MSE head, 1 frame)."""
 
@@ -68,9 +80,14 @@ def _median_time(fn, repeats: int, sync) -> float:
 
 def _data(size, n=256) -> PolicyData:
     rng = np.random.default_rng(0)
+    tokens = rng.normal(size=(n, TOKENS.count, TOKENS.width)).astype(np.float32)
+    tokens[..., -4:-2] = rng.uniform(0, 1, (n, TOKENS.count, 2))  # (y, x) in the frame
+    tokens[..., -2:] = (0.01, 1.0)  # area, valid
     return PolicyData({"rgb": rng.integers(0, 256, (n, *size, 3), dtype=np.uint8),
                        "effector_translation": rng.uniform(-0.3, 0.3, (n, 2)).astype(np.float32),
-                       "target": rng.integers(0, 8, n)},
+                       "effector_target_translation": rng.uniform(-0.3, 0.3, (n, 2)).astype(
+                           np.float32),
+                       "slot_tokens": tokens, "target": rng.integers(0, 8, n)},
                       rng.uniform(-0.1, 0.1, (n, 2)).astype(np.float32), np.arange(n) // 16)
 
 
@@ -122,7 +139,13 @@ SAMPLERS = {"dfo": ("dfo 2048x3", SamplerConfig()),
             "langevin": ("langevin 100", SamplerConfig(method="langevin"))}
 
 
-ENCODERS = ("convmaxpool", "spatial")
+ENCODERS = ("convmaxpool", "spatial", "tokens")
+TOKENS = TokenInput("slot_tokens", 64, 68, egocentric=True, board_from_image=(
+    1.209, 0.0, 0.069, 0.0, 1.401, -0.700, 0.856, 0.0, 1.254))  # the camera's, rounded
+TOKEN_NETWORK = {"images": (), "image_size": None, "tokens": TOKENS, "use_effector": True,
+                 "use_setpoint": True, "goal_heads": 4, "free_heads": 2, "token_width": 128,
+                 "glimpse": 9}
+"""The slot-tokens rows' network (results/policies-cpu), images in only as glimpses."""
 # the PolicyConfig and batch each recipe changes from the size's (IBC) setting
 RECIPES = {"ibc": ({}, None),
            "mse-h1": ({"kind": "mse", "history": 1, "use_effector": True,
@@ -134,9 +157,10 @@ def measure(name: str, repeats: int, device: torch.device, sync,
             recipe: str = "ibc") -> None:
     s = SIZES[name]
     changes, recipe_batch = RECIPES[recipe]
-    config = PolicyConfig(images=(ImageInput("rgb", 3, "hwc"),), image_size=s["image_size"],
-                          num_targets=8, head_width=s["head_width"], image_encoder=encoder,
-                          **changes)
+    inputs = TOKEN_NETWORK if encoder == "tokens" else {
+        "images": (ImageInput("rgb", 3, "hwc"),), "image_size": s["image_size"],
+        "image_encoder": encoder}
+    config = PolicyConfig(num_targets=8, head_width=s["head_width"], **{**inputs, **changes})
     policy = make_policy(config).to(device)
     data = _data(s["image_size"])
     fit_statistics(policy, data, 0.05, torch.Generator().manual_seed(0))
@@ -157,7 +181,8 @@ def measure(name: str, repeats: int, device: torch.device, sync,
     step_s = _median_time(step, repeats, sync)
     scored = (f"{s['negatives']} counter-examples" if config.kind == "ibc"
               else "the MSE head")
-    print(f"\n[{name}, {encoder}, {recipe}] {s['image_size'][0]}x{s['image_size'][1]} rgb, "
+    what = (f"{TOKENS.count} tokens + 9x9 glimpses of" if encoder == "tokens" else "")
+    print(f"\n[{name}, {encoder}, {recipe}] {what} {s['image_size'][0]}x{s['image_size'][1]} rgb, "
           f"{config.history} frame(s), head width {s['head_width']}, batch {batch_size} x "
           f"{scored}: {1 / step_s:.2f} train steps/s ({step_s * 1e3:.0f} ms/step)")
     obs_of = {b: {k: v[:b] for k, v in data.observations.items()} for b in (1, 8)}
