@@ -165,3 +165,53 @@ def test_the_random_baselines_episodes_depend_on_their_seeds_alone():
     assert len({length for _, length in one}) > 1  # the draws matter
     assert run(2, seeds) == one and run(3, seeds) == one and run(2, seeds[5:]) == one[5:]
     assert random.predict({"target": 0})[0].shape == (2,)  # its own generator again
+
+
+class Shoves(gym.Env):
+    """Three blocks, the first the goal (out of reach): the seed decides what the scripted
+    action does, shove another block (seed % 3 == 0), the goal block (1) or nothing (2)."""
+
+    def __init__(self):
+        self.observation_space = spaces.Dict({
+            "target": spaces.Discrete(3), "oracle_action": spaces.Box(-1, 1, (1,), np.float32)})
+        self.action_space = spaces.Box(-1, 1, (1,), np.float32)
+
+    def _obs(self):
+        return {"target": 0, "oracle_action": np.full(1, self.mode, np.float32)}
+
+    def _info(self):
+        return {"block_translations": self.blocks.copy(),
+                "distance_to_goal": float(np.linalg.norm(self.blocks[0] - (1.0, 0.0)))}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.blocks, self.t, self.mode = np.zeros((3, 2)), 0, (seed or 0) % 3
+        return self._obs(), self._info()
+
+    def step(self, action):
+        block = {0: 2, 1: 0}.get(int(round(float(action[0]))))
+        if block is not None:
+            self.blocks[block, 0] += 0.01
+        self.t += 1
+        return self._obs(), 0.0, False, self.t >= 5, {**self._info(), "is_success": False}
+
+
+def test_failures_are_told_apart_by_what_moved():
+    from ibc_policy.evaluation import episode_record, episode_result, failure_modes
+
+    envs = SyncVectorEnv([Shoves] * 2, autoreset_mode=AutoresetMode.DISABLED)
+    results = evaluate(ObservationActionPolicy(), envs, [0, 1, 2, 3, 4])
+    assert [(round(r.goal_moved, 3), round(r.other_moved, 3)) for r in results] == [
+        (0.0, 0.05), (0.05, 0.0), (0.0, 0.0), (0.0, 0.05), (0.05, 0.0)]
+    assert results[1].final_distance == pytest.approx(0.95)
+    summary = summarise(results)
+    assert summary["failures"] == {"another block pushed": 2,
+                                   "goal block pushed, not delivered": 2, "no block pushed": 1}
+    record = summary["episodes"][0]
+    assert record["other_moved"] == 0.05 and episode_result(record).other_moved == 0.05
+    # episodes recorded before motion was: no tally, and their records stay as they were
+    old = [episode_result({k: v for k, v in episode_record(r).items()
+                           if k not in ("goal_moved", "other_moved", "final_distance")})
+           for r in results]
+    assert failure_modes(old) is None and "failures" not in summarise(old)
+    assert "goal_moved" not in summarise(old)["episodes"][0]

@@ -88,6 +88,36 @@ class EpisodeResult:
     """The ``rgb`` frames when the episode was recorded, else empty."""
     target: int | None = None
     """The episode's goal block (its observation's ``target``; None where not recorded)."""
+    goal_moved: float | None = None
+    """How far the goal block ended from where it started (m; None where the env's info has
+    no ``block_translations``)."""
+    other_moved: float | None = None
+    """The farthest any other block ended from where it started (m)."""
+    final_distance: float | None = None
+    """The goal block's last distance to the goal (the info's ``distance_to_goal``, m)."""
+
+
+MOVED = 0.02
+"""A block displaced by more than this (m) was pushed, in :func:`failure_modes`."""
+FAILURE_MODES = ("another block pushed", "goal block pushed, not delivered", "no block pushed")
+
+
+def failure_modes(episodes: Sequence[EpisodeResult]) -> dict[str, int] | None:
+    """The failed episodes by what moved: another block more than the goal block (the wrong
+    pick), the goal block alone (pushed, but not onto the goal), or nothing; None when the
+    episodes did not record their blocks' motion."""
+    failed = [e for e in episodes if not e.success]
+    if any(e.goal_moved is None or e.other_moved is None for e in failed):
+        return None
+    counts = dict.fromkeys(FAILURE_MODES, 0)
+    for e in failed:
+        if e.other_moved > max(e.goal_moved, MOVED):
+            counts[FAILURE_MODES[0]] += 1
+        elif e.goal_moved > MOVED:
+            counts[FAILURE_MODES[1]] += 1
+        else:
+            counts[FAILURE_MODES[2]] += 1
+    return counts
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -101,17 +131,36 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 
 def summarise(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
-    """Success rate with its Wilson 95% interval, mean length and the per-episode records."""
+    """Success rate with its Wilson 95% interval, mean length, the failures by what moved
+    (where recorded) and the per-episode records."""
     n = len(episodes)
     wins = sum(e.success for e in episodes)
     low, high = wilson_interval(wins, n)
+    failures = failure_modes(episodes)
     return {"num_episodes": n, "successes": wins, "success_rate": wins / n if n else 0.0,
             "success_rate_ci95": [low, high],
             "mean_length": float(np.mean([e.length for e in episodes])) if n else 0.0,
             "by_target": _by_target(episodes),
-            "episodes": [{"index": e.index, "seed": e.seed, "success": e.success,
-                          "length": e.length, "target": e.target}
-                         for e in sorted(episodes, key=lambda e: e.index)]}
+            **({} if failures is None else {"failures": failures}),
+            "episodes": [episode_record(e) for e in sorted(episodes, key=lambda e: e.index)]}
+
+
+def episode_record(e: EpisodeResult) -> dict[str, Any]:
+    """An episode as JSON: the motion fields only where recorded."""
+    record = {"index": e.index, "seed": e.seed, "success": e.success, "length": e.length,
+              "target": e.target}
+    for key in ("goal_moved", "other_moved", "final_distance"):
+        if getattr(e, key) is not None:
+            record[key] = round(getattr(e, key), 5)
+    return record
+
+
+def episode_result(record: dict[str, Any]) -> EpisodeResult:
+    """:func:`episode_record`'s inverse (without frames)."""
+    return EpisodeResult(record["index"], record["seed"], record["success"], record["length"],
+                         target=record.get("target"), goal_moved=record.get("goal_moved"),
+                         other_moved=record.get("other_moved"),
+                         final_distance=record.get("final_distance"))
 
 
 def _by_target(episodes: Sequence[EpisodeResult]) -> dict[str, list[int]]:
@@ -211,6 +260,7 @@ def _rollouts(policy: Predictor, envs: gym.vector.VectorEnv, seeds: Sequence[int
     state, obs = None, None
     restart = np.ones(w, bool)  # envs to reset before the next step
     targets: list[int | None] = [None] * w
+    start: list[np.ndarray | None] = [None] * w  # the blocks' places at the reset
     while queue or any(s is not None for s in slot):
         if restart.any():
             # A finished env with no seed left is reset too (and then ignored): a vector
@@ -221,10 +271,11 @@ def _rollouts(policy: Predictor, envs: gym.vector.VectorEnv, seeds: Sequence[int
             reset_seeds = [slot[i][1] if restart[i] and slot[i] else None for i in range(w)]
             if seed_envs is not None:
                 seed_envs(reset_seeds)
-            new, _ = envs.reset(seed=reset_seeds, options={"reset_mask": restart})
+            new, reset_info = envs.reset(seed=reset_seeds, options={"reset_mask": restart})
             obs = new if obs is None else _merge(obs, new, restart)
             for i in np.flatnonzero(restart):
                 targets[i] = int(obs["target"][i]) if "target" in obs else None
+                start[i] = _blocks(reset_info, i)
         for i in range(w):
             if slot[i] is not None and slot[i][0] < record:
                 frames[i].append(np.array(obs["rgb"][i]))
@@ -240,12 +291,36 @@ def _rollouts(policy: Predictor, envs: gym.vector.VectorEnv, seeds: Sequence[int
             if slot[i][0] < record:
                 frames[i].append(np.array(obs["rgb"][i]))
             result = EpisodeResult(slot[i][0], int(slot[i][1]), success, int(lengths[i]),
-                                   frames[i], targets[i])
+                                   frames[i], targets[i],
+                                   *_motion(start[i], _blocks(info, i), targets[i]),
+                                   _value(info, "distance_to_goal", i))
             results.append(result)
             if on_episode is not None:
                 on_episode(result)
             slot[i] = None
     return sorted(results, key=lambda r: r.index)
+
+
+def _value(info: dict[str, Any], key: str, i: int) -> Any:
+    """Env ``i``'s entry of a vector env's info, None where it has none."""
+    if key not in info or not info.get(f"_{key}", np.ones(i + 1, bool))[i]:
+        return None
+    return info[key][i]
+
+
+def _blocks(info: dict[str, Any], i: int) -> np.ndarray | None:
+    blocks = _value(info, "block_translations", i)
+    return None if blocks is None else np.array(blocks, np.float64)
+
+
+def _motion(start: np.ndarray | None, end: np.ndarray | None, target: int | None
+            ) -> tuple[float | None, float | None]:
+    """(goal block's displacement, the largest other block's), None where not known."""
+    if start is None or end is None or target is None or start.shape != end.shape:
+        return None, None
+    moved = np.linalg.norm(end - start, axis=-1)
+    others = np.delete(moved, target)
+    return float(moved[target]), float(others.max()) if others.size else 0.0
 
 
 def _merge(obs: dict[str, np.ndarray], new: dict[str, np.ndarray], mask: np.ndarray

@@ -18,7 +18,7 @@ from tqdm import tqdm
 
 from ibc_policy import run_weights, summarise
 from ibc_policy.ensemble import PolicyEnsemble
-from ibc_policy.evaluation import EpisodeResult, Predictor
+from ibc_policy.evaluation import EpisodeResult, Predictor, episode_record, episode_result
 from ibc_policy.files import read_json_object
 from ibc_policy.policy import policy_digest
 from push_env.collect import evaluation_seed
@@ -266,8 +266,7 @@ def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tup
                 (args.out / "videos").mkdir(exist_ok=True)
                 log = files.enter_context(open(args.out / EPISODES_FILE, "a"))
             index = todo[result.index]
-            record = {"index": index, "seed": result.seed, "success": result.success,
-                      "length": result.length, "target": result.target}
+            record = {**episode_record(result), "index": index}
             if result.frames:
                 imageio.mimsave(args.out / "videos" / f"episode_{index:03d}.mp4",
                                 result.frames, fps=10, macro_block_size=1)
@@ -285,8 +284,7 @@ def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tup
                 evaluator(predictor, [seeds[i] for i in todo], record=record,
                           on_episode=finished)
     bar.close()
-    episodes = [EpisodeResult(r["index"], r["seed"], r["success"], r["length"],
-                              target=r.get("target")) for r in done.values()]
+    episodes = [episode_result(r) for r in done.values()]
     summary = {**summarise(episodes), "settings": settings}
     write_json_atomic(args.out / RESULTS_FILE, summary, indent=1)
     low, high = summary["success_rate_ci95"]
@@ -296,4 +294,6 @@ def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tup
     print(f"{args.policy}{weights} on {args.env}: success {summary['success_rate']:.1%} "
           f"({summary['successes']}/{summary['num_episodes']}, 95% CI {low:.1%}-{high:.1%}), "
           f"mean length {summary['mean_length']:.1f} steps -> {args.out / RESULTS_FILE}")
+    if summary.get("failures"):
+        print("failures: " + ", ".join(f"{k} {v}" for k, v in summary["failures"].items()))
     return summary
