@@ -22,3 +22,18 @@ def test_disk_grows_with_the_episodes_and_the_paper_preset_needs_terabytes():
     assert sum(_gb(PRESETS["paper"]()).values()) > 1000
     text = describe(PRESETS["paper"]())
     assert "and the disk it fills:" in text and "frame files" in text
+
+
+def test_the_token_rows_are_costed_by_their_own_recipe():
+    from slots4robots.reproduce.estimate import estimate
+
+    cpu = PRESETS["cpu"]()
+    without = replace(cpu, policy=replace(cpu.policy, representations=("rgb",)))
+    hours = {stage: h for stage, _, h in estimate(cpu)}
+    assert "slot-tokens" in cpu.policy.representations
+    assert hours["policy"] > {stage: h for stage, _, h in estimate(without)}["policy"]
+    longer = replace(cpu, policy=replace(cpu.policy, token_training=replace(
+        cpu.policy.token_training, train=replace(cpu.policy.token_training.train,
+                                                 steps=40_000))))
+    assert {s: h for s, _, h in estimate(longer)}["policy"] > hours["policy"]
+    assert "tokens" in _gb(cpu) and "tokens" not in _gb(without)
