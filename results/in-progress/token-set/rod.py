@@ -83,7 +83,7 @@ def report(per_frame, block_errors) -> None:
     found = np.array([r[1] for r in seen if not r[0]])
     print(f"{len(seen)} frames with the rod in view (of {len(per_frame)})")
     print(f"rod lost (no segment mostly rod): {lost.mean():.3f}; its pixels held by "
-          f"{dict(zip(*np.unique(holders, return_counts=True)))}")
+          f"{ {str(k): int(v) for k, v in zip(*np.unique(holders, return_counts=True), strict=True)} }")
     print(f"rod found: its largest segment covers {np.mean([r[2] for r in seen if not r[0]]):.3f}"
           f" of it; centroid error px median {np.median(found):.2f}, 90th pct "
           f"{np.percentile(found, 90):.2f}, > {FAR:g} px {np.mean(found > FAR):.3f}")

@@ -39,6 +39,7 @@ from ibc_policy.files import replace_folder, saved_folder, write_json
 from ibc_policy.inference import Generators, sample
 from ibc_policy.inputs import Inputs, Normalizer, action_offset, as_tensors, stack_inputs
 from ibc_policy.networks import PolicyNetwork, check_network_size
+from ibc_policy.tokens import attended_places, token_places, track_prior
 
 History = dict[str, np.ndarray]
 """What a policy keeps between calls: the frames ``{key: [B, T, ...]}``, its last actions
@@ -390,23 +391,21 @@ def _goal_track(policy: BasePolicy, x: Inputs, history: History, state: History 
         yield
         return
     encoder = policy.network.encoder.tokens
-    places = x.tokens[:, -1, :, -4:-2].double().numpy()  # [B, S, 2]
-    if spec.egocentric:  # compared on the board: the effector moves between calls
-        places = places + history["effector_translation"][:, -1, None, :]
+    effector = torch.from_numpy(np.asarray(history["effector_translation"][:, -1])) \
+        if spec.egocentric else None
+    places = token_places(x.tokens.cpu(), effector)  # [B, S, 2] on the board
     b = len(places)
     last = np.full((b, encoder.goal_heads, 2), np.nan)
     if state is not None and GOAL_WHERE in state:
         last = np.array(state[GOAL_WHERE], np.float64)
     if episode_start is not None:
         last[np.asarray(episode_start, bool).reshape(b)] = np.nan
-    gap = ((places[:, None] - last[:, :, None]) ** 2).sum(-1)  # [B, heads, S]
-    encoder.goal_prior = torch.from_numpy(np.nan_to_num(-gap / (2 * sigma ** 2), nan=0.0))
+    encoder.goal_prior = track_prior(places, torch.from_numpy(last), sigma)
     try:
         yield
     finally:
         encoder.goal_prior = None
-    weights = encoder.goal_weights.double().cpu().numpy()  # [B, heads, S]
-    history[GOAL_WHERE] = np.einsum("bhs,bsc->bhc", weights, places)
+    history[GOAL_WHERE] = attended_places(encoder.goal_weights.cpu(), places).numpy()
 
 
 def _update_history(obs: dict[str, np.ndarray], state: History | None,

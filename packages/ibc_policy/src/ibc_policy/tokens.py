@@ -124,3 +124,25 @@ class TokenEncoder(nn.Module):
         pooled = h.masked_fill(~valid[..., None], 0).amax(dim=2)  # h >= 0 (ReLU)
         frame = torch.cat([where.flatten(2), what.flatten(2), pooled], dim=-1)
         return frame.reshape(b, t * self.frame_dim)
+
+
+def token_places(tokens: torch.Tensor, effector: torch.Tensor | None) -> torch.Tensor:
+    """The last frame's token positions ``[B, S, 2]`` from unnormalised tokens ``[B, T, S,
+    F]``; egocentric ones (``effector``, ``[B, 2]``, given) moved back onto the board, so
+    positions of two steps compare though the effector moved between them."""
+    places = tokens[:, -1, :, -4:-2].double()
+    return places if effector is None else places + effector.double()[:, None, :]
+
+
+def track_prior(places: torch.Tensor, last: torch.Tensor, sigma: float) -> torch.Tensor:
+    """The goal track's logits ``[B, heads, S]``: -|token - where each head attended at the
+    step before|^2 / (2 sigma^2), for ``places [B, S, 2]`` and ``last [B, heads, 2]`` (NaN
+    where a row has no step before: a zero prior)."""
+    gap = ((places[:, None] - last[:, :, None]) ** 2).sum(-1)
+    return torch.nan_to_num(-gap / (2 * sigma ** 2), nan=0.0)
+
+
+def attended_places(weights: torch.Tensor, places: torch.Tensor) -> torch.Tensor:
+    """Where each goal head attends, ``[B, heads, 2]``, from its weights ``[B, heads, S]``."""
+    return torch.einsum("bhs,bsc->bhc", weights.double(), places)
+
