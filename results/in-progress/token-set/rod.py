@@ -18,6 +18,7 @@ GT only scores.
 """
 import json
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -82,8 +83,9 @@ def report(per_frame, block_errors) -> None:
     holders = [r[3] for r in seen if r[0]]
     found = np.array([r[1] for r in seen if not r[0]])
     print(f"{len(seen)} frames with the rod in view (of {len(per_frame)})")
-    print(f"rod lost (no segment mostly rod): {lost.mean():.3f}; its pixels held by "
-          f"{ {str(k): int(v) for k, v in zip(*np.unique(holders, return_counts=True), strict=True)} }")
+    names, counts = np.unique(holders, return_counts=True)
+    held = {str(k): int(v) for k, v in zip(names, counts, strict=True)}
+    print(f"rod lost (no segment mostly rod): {lost.mean():.3f}; its pixels held by {held}")
     print(f"rod found: its largest segment covers {np.mean([r[2] for r in seen if not r[0]]):.3f}"
           f" of it; centroid error px median {np.median(found):.2f}, 90th pct "
           f"{np.percentile(found, 90):.2f}, > {FAR:g} px {np.mean(found > FAR):.3f}")
@@ -102,7 +104,7 @@ def demos(episodes: int) -> None:
 
 
 def evaluations(paths: list[str]) -> None:
-    runs = [json.load(open(p))["episodes"] for p in paths]
+    runs = [json.loads(Path(p).read_text())["episodes"] for p in paths]
     seeds = [e["seed"] for e in runs[0]]
     env = gym.make("BlockPush8-v0", image_size=(64, 128), segmentation=True)
     frames, gts = [], []
