@@ -36,4 +36,8 @@ def test_the_token_rows_are_costed_by_their_own_recipe():
         cpu.policy.token_training, train=replace(cpu.policy.token_training.train,
                                                  steps=40_000))))
     assert {s: h for s, _, h in estimate(longer)}["policy"] > hours["policy"]
+    unrefined = replace(cpu, policy=replace(cpu.policy, token_training=replace(
+        cpu.policy.token_training, fine_tune=replace(cpu.policy.token_training.fine_tune,
+                                                     steps=0))))
+    assert {s: h for s, _, h in estimate(unrefined)}["policy"] < hours["policy"]
     assert "tokens" in _gb(cpu) and "tokens" not in _gb(without)

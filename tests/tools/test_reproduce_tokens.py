@@ -1,6 +1,6 @@
 """The slot-tokens rows of reproduce.py: their own recipe (PolicyStage.token_training) reaches
-train_policy (the token reading), shrinkage_gain and eval_policy (the measured gain), and
-Table V trains its token row with the same reading."""
+train_policy (the token reading, the fine-tune under IBC's energy head), shrinkage_gain and
+eval_policy (the measured gain), and Table V trains its token row with the same reading."""
 
 from dataclasses import replace
 
@@ -15,10 +15,12 @@ def test_the_token_rows_of_the_cpu_preset_take_their_own_recipe(tmp_path):
     tokens, rgb = (stages.policy(ctx, r, 1000, 0) for r in ("slot-tokens", "rgb"))
     reading = tokens.spec["training"]["token_reading"]
     assert reading == {"tile_segments": 64, "tile_merge_colour": 0.15, "token_frame": "effector"}
-    assert tokens.spec["training"]["measure_gain"] is True
+    assert tokens.spec["training"]["fine_tune"] == {"steps": 15000, "kind": "ibc",
+                                                     "counter_examples": 64}
     assert tokens.spec["training"]["network"]["kind"] == "mse"
     assert tokens.spec["training"]["sampler"]["goal_track"] == 0.04
-    assert "token_reading" not in rgb.spec["training"]  # at its default: the key of before
+    for added in ("token_reading", "fine_tune", "measure_gain"):  # the keys of before
+        assert added not in rgb.spec["training"]
     assert rgb.spec["training"]["network"]["goal_film"] is True  # the pixel rows' recipe
     # the references score the configurations every row is scored on
     assert config.policy.token_training.eval_episodes == config.policy.training.eval_episodes
@@ -34,7 +36,7 @@ def test_a_token_row_is_trained_read_and_scored_with_its_measured_gain(tmp_path,
     calls = {}
 
     def fake_train(args):
-        calls["train"] = args
+        calls.setdefault("trainings", []).append(args)
         (args.out).mkdir(parents=True)
 
     def fake_gain(args):
@@ -49,20 +51,30 @@ def test_a_token_row_is_trained_read_and_scored_with_its_measured_gain(tmp_path,
     monkeypatch.setattr(train_policy, "main", fake_train)
     monkeypatch.setattr(shrinkage_gain, "main", fake_gain)
     monkeypatch.setattr(eval_policy, "main", fake_eval)
-    training = replace(cpu().policy.token_training, token_reading=TokenReading(
-        tile_segments=12, tile_merge_colour=0.2, token_frame="board"))
+    training = replace(cpu().policy.token_training, measure_gain=True,
+                       token_reading=TokenReading(tile_segments=12, tile_merge_colour=0.2,
+                                                  token_frame="board"))
     result = runners.policy(tmp_path / "item", tmp_path, tmp_path / "data", "BlockPush8-v0",
                             "slot-tokens", tmp_path / "enc", 10, training, 3, 2, "cpu")
-    train = calls["train"]
-    assert (train.tile_segments, train.tile_merge_colour, train.token_frame) == (12, 0.2,
-                                                                                 "board")
-    assert train.train.seed == 3 and train.encode_workers == 2
-    assert train.sampler.goal_track == 0.04
-    assert calls["gain"].policy == tmp_path / "item" / "train"
+    first, second = calls["trainings"]
+    for train in (first, second):
+        assert (train.tile_segments, train.tile_merge_colour, train.token_frame) == (
+            12, 0.2, "board")
+        assert train.train.seed == 3 and train.encode_workers == 2
+        assert train.sampler.goal_track == 0.04
+    assert first.network.kind == "mse" and first.train.steps == 20_000
+    # the fine-tune: IBC's energy head from the first run's encoder, and the policy that acts
+    assert second.network.kind == "ibc" and second.train.steps == 15_000
+    assert second.train.init_encoder == str(tmp_path / "item" / "train")
+    assert second.train.counter_examples == 64 and second.out == tmp_path / "item" / "fine-tune"
+    assert calls["gain"].policy == tmp_path / "item" / "fine-tune"
+    assert calls["eval"].policy == str(tmp_path / "item" / "fine-tune")
     assert calls["eval"].action_gain == 1.25 and result["action_gain"] == 1.25
 
     calls.clear()  # a row that does not measure its gain acts as trained
     result = runners.policy(tmp_path / "other", tmp_path, tmp_path / "data", "BlockPush8-v0",
                             "rgb", None, 10, cpu().policy.training, 0, 1, "cpu")
     assert "gain" not in calls and calls["eval"].action_gain is None
-    assert "action_gain" not in result and calls["train"].tile_segments is None
+    assert "action_gain" not in result and len(calls["trainings"]) == 1
+    assert calls["trainings"][0].tile_segments is None
+    assert calls["eval"].policy == str(tmp_path / "other" / "train")

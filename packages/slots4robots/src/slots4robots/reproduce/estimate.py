@@ -23,6 +23,7 @@ FRAMES_PER_DEMO = {1: 30, 4: 35, 8: 48}  # the oracle's episodes, measured on da
 DATASET_BYTES_PER_PIXEL = 0.3  # JPEG frames and GT ids on disk, measured on data/
 FEATURE_BYTES = 2  # float16 feature caches
 TOKEN_STEP_S = 0.05  # a slot-tokens MSE step at batch 64 on one thread (results/policies-cpu)
+TOKEN_IBC_STEP_S = 0.1  # an energy-head step on tokens, batch 64 x 64 counter-examples
 TOKEN_READ_S = 0.034  # a frame read into tokens on one core: 46,559 frames in 13 min on 2
 TOKEN_WIDTH = 68  # a token's float16 entries (the 64-d slot, centroid, area, mask; measured)
 
@@ -74,8 +75,11 @@ def estimate(config: Config) -> list[tuple[str, str, float]]:
         rt = p.training_of(representation)
         step = ibc_step if representation != "slot-tokens" else \
             TOKEN_STEP_S * rt.train.batch_size / 64
+        fine_tune = rt.fine_tune.steps * (TOKEN_IBC_STEP_S if representation == "slot-tokens"
+                                          else ibc_step)
         policy_s += len(p.demos) * len(p.seeds) * (
-            step * rt.train.steps + rt.eval_episodes * STEPS_PER_EPISODE / ROLLOUT_STEPS_PER_S)
+            step * rt.train.steps + fine_tune
+            + rt.eval_episodes * STEPS_PER_EPISODE / ROLLOUT_STEPS_PER_S)
     if "slot-tokens" in (*p.representations, *config.action.representations):
         # the dataset read into tokens once (the feature cache), and every rollout frame
         policy_s += c.policy_episodes * FRAMES_PER_DEMO[8] * TOKEN_READ_S

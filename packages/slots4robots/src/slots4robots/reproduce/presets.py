@@ -165,6 +165,20 @@ class TokenReading:
 
 
 @dataclass(frozen=True)
+class FineTune:
+    """A second training of a policy under another head, its encoder started from the first
+    training's and learning on (train_policy.py's --train.init-encoder): IBC's energy head on
+    an MSE token policy's encoder is the token recipe of results/policies-cpu."""
+
+    steps: int = 0
+    """Steps of the second training (0: none; the first training's policy acts)."""
+    kind: Literal["ibc", "mse", "mdn"] = "ibc"
+    """Its head."""
+    counter_examples: int = 64
+    """Its counter-examples (ibc)."""
+
+
+@dataclass(frozen=True)
 class PolicyTraining:
     """How every IBC policy of stages 4 and 6 is trained and evaluated."""
 
@@ -185,6 +199,9 @@ class PolicyTraining:
     """Rollout videos kept per final evaluation (the first episodes)."""
     token_reading: TokenReading = field(default_factory=TokenReading)
     """slot-tokens rows: how frames become tokens."""
+    fine_tune: FineTune = field(default_factory=FineTune)
+    """Then train the policy on under another head (off at 0 steps); the fine-tuned policy
+    is the one evaluated."""
     measure_gain: bool = False
     """Score the policy with its steps lengthened by the gain measured on its own training
     demonstrations (tools/shrinkage_gain.py: an MSE head regresses to shorter steps than the
@@ -476,7 +493,8 @@ def cpu() -> Config:
     head 256, goal FiLM, the goal block's GT mask for rgb+gtseg, 50 held-out
     configurations) reading the 8-block localization encoders, as results/ibc-cpu does;
     the slot-tokens rows (Tables IV and V) by the token recipe of results/policies-cpu
-    (20,000 steps of batch 64, the MSE head with its measured gain, the goal track).
+    (20,000 steps of batch 64 under the MSE head, 15,000 more under IBC's energy head, the
+    goal track; Table V trains the MSE head alone).
     Two runs side by side (--jobs 2): two 1-thread Slot Attention trainings made 3.3-3.9
     steps/s each against 6.7 for one on 2 threads (1.0-1.2x); the gain is in what one process
     cannot spread over 2 cores (rollouts, tiled reading) and in independent stages at once."""
@@ -494,10 +512,10 @@ def cpu() -> Config:
         train=PolicyTrainConfig(steps=4000, batch_size=32, counter_examples=64,
                                 checkpoint_every=250, eval_every=2000),
         periodic_eval_episodes=10, eval_episodes=50)
-    # slot tokens by the recipe of results/policies-cpu (69.0% over 2 seeds x 200 held-out
+    # slot tokens by the recipe of results/policies-cpu (74.0% over 2 seeds x 200 held-out
     # configurations there): the tiles read into 64 segments under the colour gate, positions
     # from the effector, 4 goal-query heads and 2 free ones, a 9x9 glimpse of the frame, the
-    # MSE head with its measured gain, and the goal track at inference
+    # MSE head, then IBC's energy head fine-tuning its encoder, and the goal track in acting
     tokens = PolicyTraining(
         network=NetworkOptions(kind="mse", head_width=256, use_effector=True,
                                use_setpoint=True, history=1, goal_heads=4, free_heads=2,
@@ -506,7 +524,8 @@ def cpu() -> Config:
                                 eval_every=10_000),
         sampler=SamplerConfig(goal_track=0.04), periodic_eval_episodes=10, eval_episodes=50,
         token_reading=TokenReading(tile_segments=64, tile_merge_colour=0.15,
-                                   token_frame="effector"), measure_gain=True)
+                                   token_frame="effector"),
+        fine_tune=FineTune(steps=15_000, kind="ibc", counter_examples=64))
     return Config(preset="cpu", jobs=2,
                   collect=CollectStage(localization_episodes=400,
                                        localization_image_size=(96, 192)),

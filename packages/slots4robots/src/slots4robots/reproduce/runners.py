@@ -73,7 +73,8 @@ def localization(folder: Path, root: Path, data: list[Path], encoders: dict[str,
 def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
            encoder: Path | None, episodes: int, training, seed: int, workers: int,
            device: str, ddp: int = 1) -> dict[str, Any]:
-    """Train one IBC policy (train_policy.py), then evaluate it on held-out configurations
+    """Train one IBC policy (train_policy.py; with ``training.fine_tune``, then on under
+    another head from the first run's encoder), then evaluate it on held-out configurations
     (eval_policy.py, evaluation seed 0; the periodic evaluations use seed 1), with its steps
     lengthened by the gain measured on its training demonstrations when ``training`` says so
     (shrinkage_gain.py)."""
@@ -81,20 +82,30 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
 
     t = training
     train_dir, eval_dir = folder / "train", folder / "eval"
-    processes = call_tool("train_policy", train_policy.Args(
-        data=data, out=train_dir, representation=representation, encoder=encoder,
-        feature_size=t.feature_size, num_episodes=episodes, network=t.network,
-        train=replace(t.train, seed=seed, device=device,
-                      eval_every=t.train.eval_every if t.periodic_eval_episodes else 0),
-        sampler=t.sampler, eval_episodes=t.periodic_eval_episodes, eval_seed=1,
-        eval_workers=workers, resume=True, encode_workers=workers,
-        **token_reading_args(t.token_reading)), ddp)
+
+    def train_run(out: Path, network, train) -> int:
+        return call_tool("train_policy", train_policy.Args(
+            data=data, out=out, representation=representation, encoder=encoder,
+            feature_size=t.feature_size, num_episodes=episodes, network=network,
+            train=replace(train, seed=seed, device=device,
+                          eval_every=train.eval_every if t.periodic_eval_episodes else 0),
+            sampler=t.sampler, eval_episodes=t.periodic_eval_episodes, eval_seed=1,
+            eval_workers=workers, resume=True, encode_workers=workers,
+            **token_reading_args(t.token_reading)), ddp)
+
+    processes = train_run(train_dir, t.network, t.train)
+    acting = train_dir
+    if t.fine_tune.steps:  # train on under another head, the encoder from the first run
+        ft, acting = t.fine_tune, folder / "fine-tune"
+        processes = train_run(acting, replace(t.network, kind=ft.kind), replace(
+            t.train, steps=ft.steps, counter_examples=ft.counter_examples,
+            init_encoder=str(train_dir)))
     gain = shrinkage_gain.main(shrinkage_gain.Args(
-        policy=train_dir, out=folder / "shrinkage-gain.json")) if t.measure_gain else None
+        policy=acting, out=folder / "shrinkage-gain.json")) if t.measure_gain else None
     summary = eval_policy.main(eval_policy.Args(
-        policy=str(train_dir), env=env, num_episodes=t.eval_episodes, seed=0, workers=workers,
+        policy=str(acting), env=env, num_episodes=t.eval_episodes, seed=0, workers=workers,
         out=eval_dir, videos=t.videos, device=device, action_gain=gain))
-    curve = [(m["step"], m["eval/success_rate"]) for m in _metrics(train_dir / "metrics.jsonl")
+    curve = [(m["step"], m["eval/success_rate"]) for m in _metrics(acting / "metrics.jsonl")
              if "eval/success_rate" in m]
     videos = sorted((eval_dir / "videos").glob("*.mp4"))
     return {"representation": representation, "demonstrations": episodes, "seed": seed,

@@ -19,6 +19,7 @@ from slots4robots.reproduce.presets import (
     BLOCK_COUNTS,
     Config,
     EncoderSize,
+    FineTune,
     SlotRecipe,
     TokenReading,
     as_dict,
@@ -49,7 +50,8 @@ ADDED_FIELDS = {"augment_shift": 0, "ema": 0.0,
                 "tile_stride": None, "distill_from": None, "distill_weight": 1.0,
                 "tile_merge_colour": None, "goal_pick_weight": 0.0, "goal_track": None,
                 # reproduce's slot-tokens rows
-                "token_reading": as_dict(TokenReading()), "measure_gain": False}
+                "token_reading": as_dict(TokenReading()), "measure_gain": False,
+                "fine_tune": as_dict(FineTune())}
 """Config fields added after runs were cached, and the values the runs made before they
 existed effectively had: a spec leaves a field out at that value, so those runs keep their
 keys."""
