@@ -181,8 +181,8 @@ def measure(name: str, repeats: int, device: torch.device, sync,
     step_s = _median_time(step, repeats, sync)
     scored = (f"{s['negatives']} counter-examples" if config.kind == "ibc"
               else "the MSE head")
-    what = (f"{TOKENS.count} tokens + 9x9 glimpses of" if encoder == "tokens" else "")
-    print(f"\n[{name}, {encoder}, {recipe}] {what} {s['image_size'][0]}x{s['image_size'][1]} rgb, "
+    what = f"{TOKENS.count} tokens + 9x9 glimpses of " if encoder == "tokens" else ""
+    print(f"\n[{name}, {encoder}, {recipe}] {what}{s['image_size'][0]}x{s['image_size'][1]} rgb, "
           f"{config.history} frame(s), head width {s['head_width']}, batch {batch_size} x "
           f"{scored}: {1 / step_s:.2f} train steps/s ({step_s * 1e3:.0f} ms/step)")
     obs_of = {b: {k: v[:b] for k, v in data.observations.items()} for b in (1, 8)}

@@ -145,4 +145,3 @@ def track_prior(places: torch.Tensor, last: torch.Tensor, sigma: float) -> torch
 def attended_places(weights: torch.Tensor, places: torch.Tensor) -> torch.Tensor:
     """Where each goal head attends, ``[B, heads, 2]``, from its weights ``[B, heads, S]``."""
     return torch.einsum("bhs,bsc->bhc", weights.double(), places)
-

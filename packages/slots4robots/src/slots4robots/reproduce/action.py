@@ -9,7 +9,7 @@ score is the mean squared error of the predicted action over every held-out step
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +17,7 @@ import numpy as np
 
 from slots4robots.reproduce.cache import relative
 from slots4robots.reproduce.presets import TokenReading
-from slots4robots.reproduce.runners import call_tool, token_reading_args
+from slots4robots.reproduce.runners import call_tool
 
 SQUARED_CM = 1e4  # m^2 -> cm^2
 BATCH = 256
@@ -39,7 +39,7 @@ def action_prediction(folder: Path, root: Path, data: Path, representation: str,
         data=data, out=run, representation=representation, encoder=encoder,
         feature_size=feature_size, num_episodes=episodes, network=network,
         train=replace(train, seed=seed, device=device, eval_every=0), resume=True,
-        **token_reading_args(token_reading or TokenReading())), ddp)
+        **asdict(token_reading or TokenReading())), ddp)
     policy = load_run_policy(run, device=device)
     encoding = find_encoding(str(run))
     features = frozen_features(encoding, device) if encoding else None

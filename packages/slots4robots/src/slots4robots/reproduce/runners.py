@@ -11,7 +11,7 @@ import importlib
 import json
 import os
 import uuid
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -91,7 +91,7 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
                           eval_every=train.eval_every if t.periodic_eval_episodes else 0),
             sampler=t.sampler, eval_episodes=t.periodic_eval_episodes, eval_seed=1,
             eval_workers=workers, resume=True, encode_workers=workers,
-            **token_reading_args(t.token_reading)), ddp)
+            **asdict(t.token_reading)), ddp)  # train_policy's options of the same names
 
     processes = train_run(train_dir, t.network, t.train)
     acting = train_dir
@@ -113,12 +113,6 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
             "validation_curve": curve, "videos": [relative(v, root) for v in videos],
             "training_processes": processes, **({} if gain is None else {"action_gain": gain})}
 
-
-def token_reading_args(reading) -> dict[str, Any]:
-    """train_policy.Args' options of a presets.TokenReading (the same names)."""
-    return {"tile_segments": reading.tile_segments,
-            "tile_merge_colour": reading.tile_merge_colour,
-            "token_frame": reading.token_frame}
 
 
 def reference(folder: Path, root: Path, env: str, policy: str, episodes: int, seed: int,
