@@ -254,6 +254,19 @@ def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
     assert parsed.preset == "test" and tool.parse([]).preset == "smoke"  # the default
 
 
+def test_a_rows_own_recipe_must_name_a_representation_and_its_configurations(load_tool):
+    from slots4robots.reproduce.presets import PolicyStage, PolicyTraining
+
+    stage = PolicyStage(training=PolicyTraining(eval_episodes=50),
+                        recipes={"rgb": PolicyTraining(eval_episodes=50)})
+    assert stage.training_of("rgb") is stage.recipes["rgb"]
+    assert stage.training_of("slot") is stage.training
+    with pytest.raises(ValueError, match="'rgb-gtseg' is not a representation"):
+        PolicyStage(recipes={"rgb-gtseg": PolicyTraining()})
+    with pytest.raises(ValueError, match=r"recipes\['slot'\].eval_episodes is 50"):
+        PolicyStage(recipes={"slot": PolicyTraining(eval_episodes=50)})
+
+
 def test_the_paper_preset_asks_before_it_runs_on_a_cpu(load_tool, tmp_path):
     import torch
 
@@ -424,10 +437,16 @@ def test_the_cpu_preset_trains_its_localization_slots_by_the_cpu_recipe(load_too
     policy = stages.policy_encoder(own_ctx, "slot").spec
     assert policy["model_config"]["train_crop"] is None and policy["data"] == \
         stages.datasets(own_ctx)["policy"].key
-    # the policies follow results/ibc-cpu's BlockPush8 pixel recipe
+    # the policies follow results/policies-cpu's one-frame recipes, each row its own
     training = stages.policy(ctx, "rgb+gtseg", 1000, 0).spec["training"]
-    assert training["network"]["goal_object"] and training["network"]["goal_film"]
-    assert training["train"]["steps"] == 4000 and training["train"]["batch_size"] == 32
+    assert training["network"]["goal_object"] and training["network"]["kind"] == "mse"
+    assert training["network"]["history"] == 1 and training["measure_gain"]
+    assert training["train"]["steps"] == 5000 and training["train"]["batch_size"] == 32
+    rgb, slot = (stages.policy(ctx, r, 1000, 0).spec["training"] for r in ("rgb", "slot"))
+    assert rgb["train"]["steps"] == slot["train"]["steps"] == 20_000
+    assert rgb["network"]["readout_norm"] and not training["network"].get("readout_norm")
+    assert (rgb["train"]["augment_shift"], slot["train"]["augment_shift"]) == (4, 2)
+    assert slot["network"]["spatial_strides"] == [1, 1]
     # the other presets keep the paper's options on their localization slots
     from slots4robots.reproduce.presets import smoke
 

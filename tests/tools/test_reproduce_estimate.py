@@ -24,7 +24,17 @@ def test_disk_grows_with_the_episodes_and_the_paper_preset_needs_terabytes():
     assert "and the disk it fills:" in text and "frame files" in text
 
 
-def test_the_token_rows_are_costed_by_their_own_recipe():
+def _with_recipe(config, representation, **changes):
+    """``config`` with one row's recipe changed (its ``train`` fields or others)."""
+    p = config.policy
+    recipe = p.training_of(representation)
+    train = {k: v for k, v in changes.items() if hasattr(recipe.train, k)}
+    rest = {k: v for k, v in changes.items() if k not in train}
+    recipe = replace(recipe, train=replace(recipe.train, **train), **rest)
+    return replace(config, policy=replace(p, recipes={**p.recipes, representation: recipe}))
+
+
+def test_every_row_is_costed_by_its_own_recipe():
     from slots4robots.reproduce.estimate import estimate
 
     cpu = PRESETS["cpu"]()
@@ -32,12 +42,12 @@ def test_the_token_rows_are_costed_by_their_own_recipe():
     hours = {stage: h for stage, _, h in estimate(cpu)}
     assert "slot-tokens" in cpu.policy.representations
     assert hours["policy"] > {stage: h for stage, _, h in estimate(without)}["policy"]
-    longer = replace(cpu, policy=replace(cpu.policy, token_training=replace(
-        cpu.policy.token_training, train=replace(cpu.policy.token_training.train,
-                                                 steps=40_000))))
-    assert {s: h for s, _, h in estimate(longer)}["policy"] > hours["policy"]
-    unrefined = replace(cpu, policy=replace(cpu.policy, token_training=replace(
-        cpu.policy.token_training, fine_tune=replace(cpu.policy.token_training.fine_tune,
-                                                     steps=0))))
+    for representation in ("slot-tokens", "rgb+gtseg"):
+        longer = _with_recipe(cpu, representation, steps=40_000)
+        assert {s: h for s, _, h in estimate(longer)}["policy"] > hours["policy"]
+    tokens = cpu.policy.training_of("slot-tokens")
+    unrefined = _with_recipe(cpu, "slot-tokens", fine_tune=replace(tokens.fine_tune, steps=0))
     assert {s: h for s, _, h in estimate(unrefined)}["policy"] < hours["policy"]
+    slot = _with_recipe(cpu, "slot", steps=40_000)  # the ablation's rows read phi(I)
+    assert {s: h for s, _, h in estimate(slot)}["ablation"] > hours["ablation"]
     assert "tokens" in _gb(cpu) and "tokens" not in _gb(without)

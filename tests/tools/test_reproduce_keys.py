@@ -10,47 +10,76 @@ COMMITTED = Path(__file__).resolve().parents[2] / "results" / "reproduce-cpu" / 
     "items"
 
 
-@pytest.mark.skipif(not COMMITTED.is_dir(), reason="results/reproduce-cpu is not checked out")
-def test_the_cpu_preset_finds_its_committed_runs(load_tool, tmp_path):
-    from slots4robots.reproduce import stages
-    from slots4robots.reproduce.presets import cpu
+def _made_with_convmaxpool(config):
+    """The cpu preset as results/reproduce-cpu was made: ConvMaxpool + goal FiLM under IBC's
+    energy head, 4000 steps, 50 held-out configurations (the slot-tokens rows came after)."""
+    from ibc_policy import TrainConfig
 
-    config = replace(cpu(), out=tmp_path / "cpu")
+    from slots4robots.jobs.train_policy import NetworkOptions
+    from slots4robots.reproduce.presets import PolicyTraining
+
+    training = PolicyTraining(
+        network=NetworkOptions(head_width=256, image_encoder="convmaxpool", goal_film=True,
+                               goal_object=True, use_effector=True),
+        train=TrainConfig(steps=4000, batch_size=32, counter_examples=64,
+                          checkpoint_every=250, eval_every=2000),
+        periodic_eval_episodes=10, eval_episodes=50)
+    tokens = replace(config.policy.training_of("slot-tokens"), eval_episodes=50)
+    action = NetworkOptions(kind="mse", history=1, head_width=256, image_encoder="convmaxpool")
+    return replace(config,
+                   policy=replace(config.policy, training=training,
+                                  recipes={"slot-tokens": tokens}),
+                   action=replace(config.action, network=action))
+
+
+def _items(config, tmp_path):
+    from slots4robots.reproduce import stages
+
     ctx, c = stages.Context(config, tmp_path / "cpu", executor=None), config
-    items = [stages.encoder(ctx, f"bp{n}", kind) for n in (1, 4, 8) for kind in c.repr.kinds]
-    items += [stages.policy(ctx, r, n, s) for s in c.policy.seeds for n in c.policy.demos
-              for r in c.policy.representations]
+    encoders = [stages.encoder(ctx, f"bp{n}", kind) for n in (1, 4, 8) for kind in c.repr.kinds]
+    items = [stages.policy(ctx, r, n, s) for s in c.policy.seeds for n in c.policy.demos
+             for r in c.policy.representations]
     items += [stages.reference(ctx, name) for name in c.policy.references]
     items += [stages.action(ctx, r, f, s) for s in c.action.seeds for f in c.action.fractions
               for r in (*c.action.representations, *c.action.references)]
     items += [stages.policy(ctx, c.ablation.representation, c.ablation.demos, s, slots=k)
               for k in c.ablation.slots for s in c.ablation.seeds]
+    return encoders, items
+
+
+@pytest.mark.skipif(not COMMITTED.is_dir(), reason="results/reproduce-cpu is not checked out")
+def test_the_cpu_preset_finds_its_committed_runs(load_tool, tmp_path):
+    from slots4robots.reproduce.presets import cpu
+
     committed = {p.name for p in COMMITTED.iterdir()}
-    keys = {i.key for i in items}
-    # the slot-tokens rows came after that run: every other item is one it made
+    config = replace(cpu(), out=tmp_path / "cpu")
+    encoders, items = _items(config, tmp_path)
+    assert not sorted(i.key for i in encoders if i.key not in committed)  # hours each
+    # the policy, action and ablation runs of the frame recipe are new (issue 29: the report
+    # is to be rerun with them), the references scored on 200 configurations too
+    new = {i.key for i in items} - committed
+    assert {k.split("-")[0] for k in new} == {"ibc", "action", "eval"}
+
+    old = _made_with_convmaxpool(config)  # what the committed report was made with
+    encoders, items = _items(old, tmp_path)
+    keys = {i.key for i in (*encoders, *items)}
     missing = sorted(k for k in keys - committed if "slot-tokens" not in k)
     assert not missing, missing
-    assert sum("slot-tokens" in k for k in keys) == 2 + len(c.action.fractions)
-    # the ConvMaxpool + goal FiLM recipe those runs were made with, not the spatial default
-    assert config.policy.training.network.image_encoder == "convmaxpool"
-    assert config.action.network.image_encoder == "convmaxpool"
+    assert sum("slot-tokens" in k for k in keys) == 2 + len(old.action.fractions)
     assert {"ibc-rgb-gtseg-n1000-s1-1d956a2a69", "action-rgb-slot-f0.0625-s0-fee51759c0",
-            "action-state-f1-s0-4647976100"} <= {i.key for i in items}
+            "action-state-f1-s0-4647976100"} <= keys
 
 
-def test_the_spatial_encoder_is_another_item(load_tool, tmp_path):
-
+def test_the_frame_recipe_is_another_item(load_tool, tmp_path):
     from slots4robots.reproduce import stages
     from slots4robots.reproduce.presets import cpu
 
     config = cpu()
-    network = replace(config.policy.training.network, image_encoder="spatial",
-                      goal_film=False)
-    spatial = replace(config, policy=replace(config.policy, training=replace(
-        config.policy.training, network=network)))
-    old = stages.policy(stages.Context(config, tmp_path, None), "rgb", 1000, 0)
-    new = stages.policy(stages.Context(spatial, tmp_path, None), "rgb", 1000, 0)
+    old = stages.policy(stages.Context(_made_with_convmaxpool(config), tmp_path, None), "rgb",
+                        1000, 0)
+    new = stages.policy(stages.Context(config, tmp_path, None), "rgb", 1000, 0)
     assert new.key != old.key and new.spec["training"]["network"]["image_encoder"] == "spatial"
+    assert new.spec["training"]["network"]["kind"] == "mse"
     assert "image_encoder" not in old.spec["training"]["network"]
 
 

@@ -1,4 +1,4 @@
-"""The slot-tokens rows of reproduce.py: their own recipe (PolicyStage.token_training) reaches
+"""The slot-tokens rows of reproduce.py: their own recipe (PolicyStage.recipes) reaches
 train_policy (the token reading, the fine-tune under IBC's energy head), shrinkage_gain and
 eval_policy (the measured gain), and Table V trains its token row with the same reading."""
 
@@ -19,11 +19,11 @@ def test_the_token_rows_of_the_cpu_preset_take_their_own_recipe(tmp_path):
                                                      "counter_examples": 64}
     assert tokens.spec["training"]["network"]["kind"] == "mse"
     assert tokens.spec["training"]["sampler"]["goal_track"] == 0.04
-    for added in ("token_reading", "fine_tune", "measure_gain"):  # the keys of before
+    for added in ("token_reading", "fine_tune"):  # at their defaults: out of the key
         assert added not in rgb.spec["training"]
-    assert rgb.spec["training"]["network"]["goal_film"] is True  # the pixel rows' recipe
-    # the references score the configurations every row is scored on
-    assert config.policy.token_training.eval_episodes == config.policy.training.eval_episodes
+    assert rgb.spec["training"]["measure_gain"] is True
+    assert rgb.spec["training"]["network"]["kind"] == "mse"  # the frame rows' recipe
+    assert rgb.spec["training"]["network"].get("glimpse", 0) == 0
 
     action = stages.action(ctx, "slot-tokens", 0.0625, 0)
     assert action.spec["token_reading"] == reading
@@ -51,7 +51,7 @@ def test_a_token_row_is_trained_read_and_scored_with_its_measured_gain(tmp_path,
     monkeypatch.setattr(train_policy, "main", fake_train)
     monkeypatch.setattr(shrinkage_gain, "main", fake_gain)
     monkeypatch.setattr(eval_policy, "main", fake_eval)
-    training = replace(cpu().policy.token_training, measure_gain=True,
+    training = replace(cpu().policy.training_of("slot-tokens"), measure_gain=True,
                        token_reading=TokenReading(tile_segments=12, tile_merge_colour=0.2,
                                                   token_frame="board"))
     result = runners.policy(tmp_path / "item", tmp_path, tmp_path / "data", "BlockPush8-v0",
@@ -73,7 +73,8 @@ def test_a_token_row_is_trained_read_and_scored_with_its_measured_gain(tmp_path,
 
     calls.clear()  # a row that does not measure its gain acts as trained
     result = runners.policy(tmp_path / "other", tmp_path, tmp_path / "data", "BlockPush8-v0",
-                            "rgb", None, 10, cpu().policy.training, 0, 1, "cpu")
+                            "rgb", None, 10, replace(cpu().policy.training,
+                                                     measure_gain=False), 0, 1, "cpu")
     assert "gain" not in calls and calls["eval"].action_gain is None
     assert "action_gain" not in result and len(calls["trainings"]) == 1
     assert calls["trainings"][0].tile_segments is None

@@ -17,6 +17,9 @@ EPISODE_S = {1: 0.17, 4: 0.3, 8: 0.46}  # at 64x128
 SLOT_STEP_S_PER_PIXEL_IMAGE = 8.7 / (128 * 128 * 8)
 OFFICIAL_CHANNELS = 64
 IBC_STEP_S_PER_PIXEL_SAMPLE = 0.28 / (64 * 128 * 32)
+# the one-frame MSE recipe of results/policies-cpu: 5.4 steps/s (median) at batch 32, one
+# thread beside another run (phi(I) maps through unstrided convs: 2.8)
+MSE_STEP_S_PER_PIXEL_SAMPLE = 0.19 / (64 * 128 * 32)
 ROLLOUT_STEPS_PER_S = 23.0
 STEPS_PER_EPISODE = 100  # a rough mean of a policy's episode (200 when it fails)
 FRAMES_PER_DEMO = {1: 30, 4: 35, 8: 48}  # the oracle's episodes, measured on data/
@@ -65,21 +68,10 @@ def estimate(config: Config) -> list[tuple[str, str, float]]:
         ks = set(config.ablation.slots) - {r.localization_slots[-1]}
         repr_s += slot_step * slot_train.steps * len(ks)
     t = p.training
-    ibc_step = IBC_STEP_S_PER_PIXEL_SAMPLE * _pixels(c.policy_image_size) * \
-        t.train.batch_size * max(1.0, t.network.head_width / 256)
     runs = len(p.representations) * len(p.demos) * len(p.seeds)
     ablation_runs = len(config.ablation.slots) * len(config.ablation.seeds)
-    rollout_s = t.eval_episodes * STEPS_PER_EPISODE / ROLLOUT_STEPS_PER_S
-    policy_s = 0.0
-    for representation in p.representations:
-        rt = p.training_of(representation)
-        step = ibc_step if representation != "slot-tokens" else \
-            TOKEN_STEP_S * rt.train.batch_size / 64
-        fine_tune = rt.fine_tune.steps * (TOKEN_IBC_STEP_S if representation == "slot-tokens"
-                                          else ibc_step)
-        policy_s += len(p.demos) * len(p.seeds) * (
-            step * rt.train.steps + fine_tune
-            + rt.eval_episodes * STEPS_PER_EPISODE / ROLLOUT_STEPS_PER_S)
+    policy_s = len(p.demos) * len(p.seeds) * sum(
+        _policy_run_s(p.training_of(r), r, c.policy_image_size) for r in p.representations)
     if "slot-tokens" in (*p.representations, *config.action.representations):
         # the dataset read into tokens once (the feature cache), and every rollout frame
         policy_s += c.policy_episodes * FRAMES_PER_DEMO[8] * TOKEN_READ_S
@@ -98,13 +90,36 @@ def estimate(config: Config) -> list[tuple[str, str, float]]:
          collect_s / 3600),
         ("repr", f"a step {slot_step:.2g} s (Slot Attention), {loc_step:.2g} s (others); "
          f"{slot_train.steps} and {r.localization_train.steps} steps a model", repr_s / 3600),
-        ("policy", f"{runs} IBC runs (pixel rows: {t.train.steps} steps, {ibc_step:.1f} s a "
-         f"step) + {t.eval_episodes} rollouts each", policy_s / 3600),
-        ("action", f"{action_runs} MSE runs", action_runs * ibc_step * config.action.train.steps
-         / 3600),
-        ("ablation", f"{ablation_runs} IBC runs", ablation_runs * (ibc_step * t.train.steps +
-                                                                  rollout_s) / 3600),
+        ("policy", f"{runs} runs (rows without their own recipe: {t.train.steps} steps, "
+         f"{_step_s(t.network.kind, t.train.batch_size, c.policy_image_size):.2f} s a step) "
+         f"+ {t.eval_episodes} rollouts each", policy_s / 3600),
+        ("action", f"{action_runs} MSE runs", action_runs * config.action.train.steps *
+         _step_s(config.action.network.kind, config.action.train.batch_size,
+                 c.policy_image_size) / 3600),
+        ("ablation", f"{ablation_runs} policy runs", ablation_runs * _policy_run_s(
+            p.training_of(config.ablation.representation), config.ablation.representation,
+            c.policy_image_size) / 3600),
     ]
+
+
+def _step_s(kind: str, batch_size: int, image_size) -> float:
+    """A training step of a frame (or feature-map) row on one thread."""
+    rate = MSE_STEP_S_PER_PIXEL_SAMPLE if kind == "mse" else IBC_STEP_S_PER_PIXEL_SAMPLE
+    return rate * _pixels(image_size) * batch_size
+
+
+def _policy_run_s(training, representation: str, image_size) -> float:
+    """One row's training (and fine-tune) and held-out rollouts."""
+    if representation == "slot-tokens":
+        step = TOKEN_STEP_S * training.train.batch_size / 64
+        fine_step = TOKEN_IBC_STEP_S
+    else:
+        width = max(1.0, training.network.head_width / 256)
+        step = _step_s(training.network.kind, training.train.batch_size, image_size) * width
+        fine_step = _step_s(training.fine_tune.kind, training.train.batch_size,
+                            image_size) * width
+    return (step * training.train.steps + fine_step * training.fine_tune.steps
+            + training.eval_episodes * STEPS_PER_EPISODE / ROLLOUT_STEPS_PER_S)
 
 
 def disk(config: Config) -> list[tuple[str, str, float]]:
@@ -126,7 +141,7 @@ def disk(config: Config) -> list[tuple[str, str, float]]:
     frozen = [x for x in p.representations if x not in ("rgb", "rgb+gtseg", "slot-tokens")]
     features = len(frozen) * policy_frames * _pixels(size) * r.policy_model.channels * \
         FEATURE_BYTES
-    reading = p.token_training.token_reading
+    reading = p.training_of("slot-tokens").token_reading
     tokens = policy_frames * (reading.tile_segments or 32) * TOKEN_WIDTH * FEATURE_BYTES \
         if "slot-tokens" in p.representations else 0
     return [

@@ -9,6 +9,7 @@ of every hash; ``ddp`` too, except that a training under DDP is another item.
 from __future__ import annotations
 
 import dataclasses
+import typing
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -259,20 +260,31 @@ class PolicyStage:
     seeds: tuple[int, ...] = (0, 1)
     """Training seeds (mean and std over them)."""
     training: PolicyTraining = field(default_factory=PolicyTraining)
-    """Training and evaluation of each policy but the slot-tokens rows."""
-    token_training: PolicyTraining = field(default_factory=PolicyTraining)
-    """Training and evaluation of the slot-tokens rows (object tokens take their own recipe;
-    their eval_episodes should be training's, so the references score the same
-    configurations)."""
+    """Training and evaluation of each row without a recipe of its own."""
+    recipes: dict[str, PolicyTraining] = field(default_factory=dict)
+    """Rows with a recipe of their own, by representation (object tokens; a frame row that
+    needs other steps or options). Each is scored on training's eval_episodes: the
+    configurations the references score."""
     references: tuple[Literal["random", "oracle"], ...] = ("random", "oracle")
     """Reference policies scored on the same held-out configurations: uniform random actions
     (the trivial baseline) and the scripted demonstrator."""
     sanity: SanityChecks = field(default_factory=SanityChecks)
     """Sanity-check rows on an easier task (off unless it names representations)."""
 
+    def __post_init__(self):
+        for representation, recipe in self.recipes.items():
+            if representation not in typing.get_args(PolicyRepresentation):
+                raise ValueError(f"policy.recipes: {representation!r} is not a representation "
+                                 f"(one of {', '.join(typing.get_args(PolicyRepresentation))})")
+            if recipe.eval_episodes != self.training.eval_episodes:
+                raise ValueError(
+                    f"policy.recipes[{representation!r}].eval_episodes is "
+                    f"{recipe.eval_episodes}, training's {self.training.eval_episodes}: every "
+                    "row is scored on the configurations the references score")
+
     def training_of(self, representation: str) -> PolicyTraining:
         """The recipe of one row."""
-        return self.token_training if representation == "slot-tokens" else self.training
+        return self.recipes.get(representation, self.training)
 
 
 @dataclass(frozen=True)
@@ -403,7 +415,7 @@ def test() -> Config:
         localization=LocalizationStage(frame_stride=4, val_fraction=0.25, test_fraction=0.25,
                                        pixel_size=(16, 32), probe=probe, pixel_probe=probe),
         policy=PolicyStage(representations=("rgb", "slot"), demos=(4,), seeds=(0, 1),
-                           training=training, token_training=training,
+                           training=training,
                            sanity=SanityChecks(representations=("state", "rgb"), episodes=4,
                                                image_size=(16, 32), demos=4,
                                                training=training, state_training=training)),
@@ -474,8 +486,7 @@ def smoke() -> Config:
         localization=LocalizationStage(frame_stride=3, pixel_size=(32, 64), probe=probe,
                                        pixel_probe=replace(probe, batch_size=32)),
         policy=PolicyStage(representations=("rgb", "rgb+gtseg", "slot", "rgb+slot"),
-                           demos=(10, 30), seeds=(0,), training=training,
-                           token_training=training, sanity=sanity),
+                           demos=(10, 30), seeds=(0,), training=training, sanity=sanity),
         action=ActionStage(network=NetworkOptions(kind="mse", history=1, head_width=128,
                                                   encoder_channels=(16, 32, 32),
                                                   spatial_channels=(16, 32, 32)),
@@ -489,12 +500,13 @@ def cpu() -> Config:
     96x192 frames, Slot Attention by the CPU recipe of results/slot-cpu (K=8 a 32x32 crop,
     18,000 steps of batch 16, read in tiles through the mixture posterior), the autoencoder
     and MoCo at 48x96 (2000 steps of batch 16); policies by the BlockPush8 pixel recipe of
-    results/ibc-cpu (64x128 frames, 1000 demonstrations, 2 seeds, 4000 steps of batch 32,
-    head 256, goal FiLM, the goal block's GT mask for rgb+gtseg, 50 held-out
-    configurations) reading the 8-block localization encoders, as results/ibc-cpu does;
-    the slot-tokens rows (Tables IV and V) by the token recipe of results/policies-cpu
-    (20,000 steps of batch 64 under the MSE head, 15,000 more under IBC's energy head, the
-    goal track; Table V trains the MSE head alone).
+    results/policies-cpu (64x128 frames, 1000 demonstrations, 2 seeds, the spatial encoder
+    under the MSE head on one frame, 20,000 steps of batch 32, 5000 for rgb+gtseg, the
+    measured shrinkage gain, 200 held-out configurations) reading the 8-block localization
+    encoders; the slot-tokens rows (Tables IV and V) by the token recipe of
+    results/policies-cpu (20,000 steps of batch 64 under the MSE head, 15,000 more under
+    IBC's energy head, the goal track; Table V trains the MSE head alone). Table V's frame
+    rows take the frame recipe's network.
     Two runs side by side (--jobs 2): two 1-thread Slot Attention trainings made 3.3-3.9
     steps/s each against 6.7 for one on 2 threads (1.0-1.2x); the gain is in what one process
     cannot spread over 2 cores (rollouts, tiled reading) and in independent stages at once."""
@@ -504,14 +516,24 @@ def cpu() -> Config:
         train=replace(_repr_train(18_000, 16, eval_frames=64), lr=4e-4, warmup_steps=200),
         implicit=True, training=SlotTraining(train_crop=(32, 32), slot_noise_steps=3000),
         reading=SlotReading(inference="tiled", posterior_sigma=0.2))
-    # ConvMaxpool + goal FiLM, the recipe results/reproduce-cpu was made with (the rerun
-    # with the spatial encoder, train_policy's default now, is pending: issue 29)
-    training = PolicyTraining(
-        network=NetworkOptions(head_width=256, image_encoder="convmaxpool", goal_film=True,
-                               goal_object=True, use_effector=True),
-        train=PolicyTrainConfig(steps=4000, batch_size=32, counter_examples=64,
+    # the frame rows by the one-frame recipe of results/policies-cpu: the spatial encoder
+    # (train_policy's default) under the MSE head, one frame, random shifts, a moving average
+    # of the weights, the steps lengthened by the gain measured on the training data (there,
+    # pooled over 2 seeds x 200 held-out configurations: rgb 46.5%, rgb+gtseg 73.8%)
+    frames = PolicyTraining(
+        network=NetworkOptions(kind="mse", head_width=256, use_effector=True, history=1,
+                               readout_norm=True),
+        train=PolicyTrainConfig(steps=20_000, batch_size=32, augment_shift=4, ema=0.999,
                                 checkpoint_every=250, eval_every=2000),
-        periodic_eval_episodes=10, eval_episodes=50)
+        periodic_eval_episodes=20, eval_episodes=200, measure_gain=True)
+    # rgb+gtseg: the goal block's GT mask as its own channel, 5000 steps; slot: phi(I)'s
+    # 24x48 maps through two unstrided convs, shifted by 2 (a shift of 4 on the frame)
+    gtseg = replace(frames, network=replace(frames.network, readout_norm=False,
+                                            goal_object=True),
+                    train=replace(frames.train, steps=5000, eval_every=1000))
+    slot = replace(frames, network=replace(frames.network, spatial_channels=(64, 64),
+                                           spatial_strides=(1, 1)),
+                   train=replace(frames.train, augment_shift=2))
     # slot tokens by the recipe of results/policies-cpu (74.0% over 2 seeds x 200 held-out
     # configurations there): the tiles read into 64 segments under the colour gate, positions
     # from the effector, 4 goal-query heads and 2 free ones, a 9x9 glimpse of the frame, the
@@ -522,7 +544,7 @@ def cpu() -> Config:
                                token_width=128, glimpse=9),
         train=PolicyTrainConfig(steps=20_000, batch_size=64, ema=0.999, checkpoint_every=500,
                                 eval_every=10_000),
-        sampler=SamplerConfig(goal_track=0.04), periodic_eval_episodes=10, eval_episodes=50,
+        sampler=SamplerConfig(goal_track=0.04), periodic_eval_episodes=10, eval_episodes=200,
         token_reading=TokenReading(tile_segments=64, tile_merge_colour=0.15,
                                    token_frame="effector"),
         fine_tune=FineTune(steps=15_000, kind="ibc", counter_examples=64))
@@ -535,12 +557,12 @@ def cpu() -> Config:
                   localization=LocalizationStage(frame_stride=12),
                   policy=PolicyStage(representations=("rgb", "rgb+gtseg", "slot",
                                                       "slot-tokens"),
-                                     demos=(1000,), seeds=(0, 1), training=training,
-                                     token_training=tokens),
+                                     demos=(1000,), seeds=(0, 1), training=frames,
+                                     recipes={"rgb+gtseg": gtseg, "slot": slot,
+                                              "slot-tokens": tokens}),
                   action=ActionStage(representations=("rgb", "slot", "rgb+slot",
                                                       "slot-tokens"),
-                                     network=NetworkOptions(
-                      kind="mse", history=1, head_width=256, image_encoder="convmaxpool"),
+                                     network=replace(frames.network, use_effector=False),
                                      train=PolicyTrainConfig(steps=1500, batch_size=64)),
                   ablation=AblationStage(slots=(4, 8), seeds=(0,)))
 

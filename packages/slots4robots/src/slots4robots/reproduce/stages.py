@@ -286,7 +286,7 @@ def action(ctx: Context, representation: str, fraction: float, seed: int) -> Ite
     if representation == "state":  # a reference row: no image options, the goal's entries
         network = replace(network, goal_object=True, goal_film=False, keypoints=False)
     if representation == "slot-tokens":  # the token rows' network and reading, one frame
-        t = ctx.config.policy.token_training
+        t = ctx.config.policy.training_of("slot-tokens")
         network, reading = replace(t.network, kind="mse", history=1), t.token_reading
     name = f"action-{representation.replace('+', '-')}-f{fraction:g}-s{seed}"
     return call(name, "train_policy+mse", action_prediction, root=Unkeyed(ctx.out),
@@ -467,5 +467,6 @@ def stage_settings(config: Config, name: str) -> Any:
              "localization": c.localization,
              "policy": policy,
              "action": {"action": c.action, "feature_size": c.policy.training.feature_size},
-             "ablation": {"ablation": c.ablation, "training": c.policy.training}}[name]
+             "ablation": {"ablation": c.ablation,
+                          "training": c.policy.training_of(c.ablation.representation)}}[name]
     return settings(as_dict(parts))
