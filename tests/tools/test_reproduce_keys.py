@@ -14,7 +14,6 @@ def _made_with_convmaxpool(config):
     """The cpu preset as results/reproduce-cpu was made: ConvMaxpool + goal FiLM under IBC's
     energy head, 4000 steps, 50 held-out configurations (the slot-tokens rows came after)."""
     from ibc_policy import TrainConfig
-
     from slots4robots.jobs.train_policy import NetworkOptions
     from slots4robots.reproduce.presets import PolicyTraining
 
