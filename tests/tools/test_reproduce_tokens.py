@@ -19,9 +19,7 @@ def test_the_token_rows_of_the_cpu_preset_take_their_own_recipe(tmp_path):
                                                      "counter_examples": 64}
     assert tokens.spec["training"]["network"]["kind"] == "mse"
     assert tokens.spec["training"]["sampler"]["goal_track"] == 0.04
-    for added in ("token_reading", "fine_tune"):  # at their defaults: out of the key
-        assert added not in rgb.spec["training"]
-    assert rgb.spec["training"]["measure_gain"] is True
+    assert "token_reading" not in rgb.spec["training"]  # at its default: out of the key
     assert rgb.spec["training"]["network"]["kind"] == "mse"  # the frame rows' recipe
     assert rgb.spec["training"]["network"].get("glimpse", 0) == 0
 
@@ -32,7 +30,7 @@ def test_the_token_rows_of_the_cpu_preset_take_their_own_recipe(tmp_path):
     assert "token_reading" not in stages.action(ctx, "rgb", 0.0625, 0).spec
 
 
-def test_a_token_row_is_trained_read_and_scored_with_its_measured_gain(tmp_path, monkeypatch):
+def test_each_row_is_trained_and_scored_by_its_recipe(tmp_path, monkeypatch):
     calls = {}
 
     def fake_train(args):
@@ -71,11 +69,21 @@ def test_a_token_row_is_trained_read_and_scored_with_its_measured_gain(tmp_path,
     assert calls["eval"].policy == str(tmp_path / "item" / "fine-tune")
     assert calls["eval"].action_gain == 1.25 and result["action_gain"] == 1.25
 
-    calls.clear()  # a row that does not measure its gain acts as trained
+    calls.clear()  # rgb+gtseg: one MSE training, scored with its measured gain
     result = runners.policy(tmp_path / "other", tmp_path, tmp_path / "data", "BlockPush8-v0",
-                            "rgb", None, 10, replace(cpu().policy.training,
-                                                     measure_gain=False), 0, 1, "cpu")
-    assert "gain" not in calls and calls["eval"].action_gain is None
-    assert "action_gain" not in result and len(calls["trainings"]) == 1
-    assert calls["trainings"][0].tile_segments is None
+                            "rgb+gtseg", None, 10, cpu().policy.training_of("rgb+gtseg"), 0,
+                            1, "cpu")
+    assert len(calls["trainings"]) == 1 and calls["trainings"][0].tile_segments is None
+    assert calls["gain"].policy == tmp_path / "other" / "train"
     assert calls["eval"].policy == str(tmp_path / "other" / "train")
+    assert calls["eval"].action_gain == 1.25 and result["action_gain"] == 1.25
+
+    calls.clear()  # rgb: the MSE run, then IBC's energy head from it, acting as trained
+    result = runners.policy(tmp_path / "rgb", tmp_path, tmp_path / "data", "BlockPush8-v0",
+                            "rgb", None, 10, cpu().policy.training, 0, 1, "cpu")
+    assert "gain" not in calls and calls["eval"].action_gain is None
+    assert "action_gain" not in result
+    first, second = calls["trainings"]
+    assert (first.network.kind, second.network.kind) == ("mse", "ibc")
+    assert second.train.init_encoder == str(tmp_path / "rgb" / "train")
+    assert calls["eval"].policy == str(tmp_path / "rgb" / "fine-tune")

@@ -502,8 +502,8 @@ def cpu() -> Config:
     and MoCo at 48x96 (2000 steps of batch 16); policies by the BlockPush8 pixel recipe of
     results/policies-cpu (64x128 frames, 1000 demonstrations, 2 seeds, the spatial encoder
     under the MSE head on one frame, 20,000 steps of batch 32, 5000 for rgb+gtseg, the
-    measured shrinkage gain, 200 held-out configurations) reading the 8-block localization
-    encoders; the slot-tokens rows (Tables IV and V) by the token recipe of
+    measured shrinkage gain; rgb then 15,000 steps under IBC's energy head; 200 held-out
+    configurations) reading the 8-block localization encoders; the slot-tokens rows (Tables IV and V) by the token recipe of
     results/policies-cpu (20,000 steps of batch 64 under the MSE head, 15,000 more under
     IBC's energy head, the goal track; Table V trains the MSE head alone). Table V's frame
     rows take the frame recipe's network.
@@ -516,10 +516,12 @@ def cpu() -> Config:
         train=replace(_repr_train(18_000, 16, eval_frames=64), lr=4e-4, warmup_steps=200),
         implicit=True, training=SlotTraining(train_crop=(32, 32), slot_noise_steps=3000),
         reading=SlotReading(inference="tiled", posterior_sigma=0.2))
-    # the frame rows by the one-frame recipe of results/policies-cpu: the spatial encoder
+    # the frame rows by the one-frame recipes of results/policies-cpu: the spatial encoder
     # (train_policy's default) under the MSE head, one frame, random shifts, a moving average
     # of the weights, the steps lengthened by the gain measured on the training data (there,
-    # pooled over 2 seeds x 200 held-out configurations: rgb 46.5%, rgb+gtseg 73.8%)
+    # pooled over 2 seeds x 200 held-out configurations: rgb 46.5%, rgb+gtseg 73.8%); rgb
+    # then goes on under IBC's energy head from that encoder (61.3% there; rgb+gtseg so
+    # fell to 42.0% on seed 0)
     frames = PolicyTraining(
         network=NetworkOptions(kind="mse", head_width=256, use_effector=True, history=1,
                                readout_norm=True),
@@ -534,6 +536,8 @@ def cpu() -> Config:
     slot = replace(frames, network=replace(frames.network, spatial_channels=(64, 64),
                                            spatial_strides=(1, 1)),
                    train=replace(frames.train, augment_shift=2))
+    rgb = replace(frames, fine_tune=FineTune(steps=15_000, kind="ibc", counter_examples=64),
+                  measure_gain=False)
     # slot tokens by the recipe of results/policies-cpu (74.0% over 2 seeds x 200 held-out
     # configurations there): the tiles read into 64 segments under the colour gate, positions
     # from the effector, 4 goal-query heads and 2 free ones, a 9x9 glimpse of the frame, the
@@ -557,7 +561,7 @@ def cpu() -> Config:
                   localization=LocalizationStage(frame_stride=12),
                   policy=PolicyStage(representations=("rgb", "rgb+gtseg", "slot",
                                                       "slot-tokens"),
-                                     demos=(1000,), seeds=(0, 1), training=frames,
+                                     demos=(1000,), seeds=(0, 1), training=rgb,
                                      recipes={"rgb+gtseg": gtseg, "slot": slot,
                                               "slot-tokens": tokens}),
                   action=ActionStage(representations=("rgb", "slot", "rgb+slot",
