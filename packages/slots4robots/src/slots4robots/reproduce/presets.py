@@ -504,9 +504,9 @@ def cpu() -> Config:
     under the MSE head on one frame, 20,000 steps of batch 32, 5000 for rgb+gtseg, the
     measured shrinkage gain; rgb then 15,000 steps under IBC's energy head; 200 held-out
     configurations) reading the 8-block localization encoders; the slot-tokens rows (Tables
-    IV and V) by the token recipe of results/policies-cpu (20,000 steps of batch 64 under the MSE head, 15,000 more under
-    IBC's energy head, the goal track; Table V trains the MSE head alone). Table V's frame
-    rows take the frame recipe's network.
+    IV and V) by the token recipe of results/policies-cpu (20,000 steps of batch 64 under
+    the MSE head, 15,000 more under IBC's energy head, the goal track; Table V trains the
+    MSE head alone). Table V's frame rows take the frame recipe's network.
     Two runs side by side (--jobs 2): two 1-thread Slot Attention trainings made 3.3-3.9
     steps/s each against 6.7 for one on 2 threads (1.0-1.2x); the gain is in what one process
     cannot spread over 2 cores (rollouts, tiled reading) and in independent stages at once."""
