@@ -446,8 +446,8 @@ def test_the_cpu_preset_trains_its_localization_slots_by_the_cpu_recipe(load_too
     assert rgb["train"]["steps"] == slot["train"]["steps"] == 20_000
     assert rgb["network"]["readout_norm"] and not training["network"].get("readout_norm")
     assert rgb["fine_tune"]["kind"] == "ibc" and rgb["fine_tune"]["steps"] == 15_000
-    assert "fine_tune" not in training and "fine_tune" not in slot
-    assert not rgb.get("measure_gain") and slot["measure_gain"]  # the energy head's own steps
+    assert "fine_tune" not in training and slot["fine_tune"] == rgb["fine_tune"]
+    assert not rgb.get("measure_gain") and training["measure_gain"]  # the energy head acts
     assert (rgb["train"]["augment_shift"], slot["train"]["augment_shift"]) == (4, 2)
     assert slot["network"]["spatial_strides"] == [1, 1]
     # the other presets keep the paper's options on their localization slots

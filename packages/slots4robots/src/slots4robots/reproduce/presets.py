@@ -502,7 +502,7 @@ def cpu() -> Config:
     and MoCo at 48x96 (2000 steps of batch 16); policies by the BlockPush8 pixel recipe of
     results/policies-cpu (64x128 frames, 1000 demonstrations, 2 seeds, the spatial encoder
     under the MSE head on one frame, 20,000 steps of batch 32, 5000 for rgb+gtseg, the
-    measured shrinkage gain; rgb then 15,000 steps under IBC's energy head; 200 held-out
+    measured shrinkage gain; rgb, slot then 15,000 steps under IBC's energy head; 200 held-out
     configurations) reading the 8-block localization encoders; the slot-tokens rows (Tables
     IV and V) by the token recipe of results/policies-cpu (20,000 steps of batch 64 under
     the MSE head, 15,000 more under IBC's energy head, the goal track; Table V trains the
@@ -520,8 +520,8 @@ def cpu() -> Config:
     # (train_policy's default) under the MSE head, one frame, random shifts, a moving average
     # of the weights, the steps lengthened by the gain measured on the training data (there,
     # pooled over 2 seeds x 200 held-out configurations: rgb 46.5%, rgb+gtseg 73.8%); rgb
-    # then goes on under IBC's energy head from that encoder (61.3% there; rgb+gtseg so
-    # fell to 42.0% on seed 0)
+    # and slot then go on under IBC's energy head from that encoder (rgb 61.3% there, slot
+    # 40.5% on seed 0; rgb+gtseg so fell to 42.0% on seed 0)
     frames = PolicyTraining(
         network=NetworkOptions(kind="mse", head_width=256, use_effector=True, history=1,
                                readout_norm=True),
@@ -533,11 +533,12 @@ def cpu() -> Config:
     gtseg = replace(frames, network=replace(frames.network, readout_norm=False,
                                             goal_object=True),
                     train=replace(frames.train, steps=5000, eval_every=1000))
-    slot = replace(frames, network=replace(frames.network, spatial_channels=(64, 64),
-                                           spatial_strides=(1, 1)),
+    energy = {"fine_tune": FineTune(steps=15_000, kind="ibc", counter_examples=64),
+              "measure_gain": False}
+    rgb = replace(frames, **energy)
+    slot = replace(rgb, network=replace(frames.network, spatial_channels=(64, 64),
+                                        spatial_strides=(1, 1)),
                    train=replace(frames.train, augment_shift=2))
-    rgb = replace(frames, fine_tune=FineTune(steps=15_000, kind="ibc", counter_examples=64),
-                  measure_gain=False)
     # slot tokens by the recipe of results/policies-cpu (74.0% over 2 seeds x 200 held-out
     # configurations there): the tiles read into 64 segments under the colour gate, positions
     # from the effector, 4 goal-query heads and 2 free ones, a 9x9 glimpse of the frame, the
