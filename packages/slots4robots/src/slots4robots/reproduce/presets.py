@@ -533,9 +533,8 @@ def cpu() -> Config:
     gtseg = replace(frames, network=replace(frames.network, readout_norm=False,
                                             goal_object=True),
                     train=replace(frames.train, steps=5000, eval_every=1000))
-    energy = {"fine_tune": FineTune(steps=15_000, kind="ibc", counter_examples=64),
-              "measure_gain": False}
-    rgb = replace(frames, **energy)
+    rgb = replace(frames, fine_tune=FineTune(steps=15_000, kind="ibc", counter_examples=64),
+                  measure_gain=False)
     slot = replace(rgb, network=replace(frames.network, spatial_channels=(64, 64),
                                         spatial_strides=(1, 1)),
                    train=replace(frames.train, augment_shift=2))

@@ -114,7 +114,6 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
             "training_processes": processes, **({} if gain is None else {"action_gain": gain})}
 
 
-
 def reference(folder: Path, root: Path, env: str, policy: str, episodes: int, seed: int,
               workers: int) -> dict[str, Any]:
     """A reference policy (random or oracle) on the configurations of evaluation ``seed``
