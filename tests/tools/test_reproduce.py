@@ -53,6 +53,11 @@ def test_the_report_has_every_table(run):
         assert heading in md, heading
     assert "(95.8, " in md and "36.9, 5.8" in md and "(1.57, " in md  # the paper beside us
     assert "not run" not in md
+    table_iv = md.split("## 4. IBC policies")[1].split("### Sanity checks")[0]
+    assert re.search(r"\| RGB \| \d+\.\d ± \d+\.\d \(n=2; pooled \d/2, ", table_iv)
+    assert "| RGB | IBC's energy head on the spatial encoder, 2 frames, 3 steps of batch" \
+        in table_iv and "| Slot Attention | IBC's energy head on the spatial encoder over " \
+        "the frozen encoder's feature maps" in table_iv
     assert not re.search(r"\bnan\b", md)  # FG-ARI is undefined on one block: left out
     assert "uniform random actions 0.0% (0 of 1;" in md and "the scripted oracle" in md
     page = (out / "report.html").read_text()
@@ -265,6 +270,26 @@ def test_a_rows_own_recipe_must_name_a_representation_and_its_configurations(loa
         PolicyStage(recipes={"rgb-gtseg": PolicyTraining()})
     with pytest.raises(ValueError, match=r"recipes\['slot'\].eval_episodes is 50"):
         PolicyStage(recipes={"slot": PolicyTraining(eval_episodes=50)})
+
+
+def test_the_report_says_how_each_cpu_row_is_trained(load_tool):
+    from slots4robots.reproduce.presets import cpu
+    from slots4robots.reproduce.report import recipe_text
+    from slots4robots.reproduce.stages import stage_settings
+
+    policy = stage_settings(cpu(), "policy")  # as the stage's record saves it
+    text = {r: recipe_text(r, policy["recipes"].get(r, policy["training"]))
+            for r in policy["representations"]}
+    assert text["rgb"].startswith("the MSE head on the spatial encoder, 1 frame, 20,000 steps "
+                                  "of batch 32, random shifts of 4, EMA 0.999; then 15,000 "
+                                  "steps under IBC's energy head from its encoder")
+    assert "the goal block's input apart; acts with its steps lengthened by the gain" \
+        in text["rgb+gtseg"] and "5,000 steps" in text["rgb+gtseg"]
+    assert "over the frozen encoder's feature maps" in text["slot"]
+    assert text["slot-tokens"].startswith("the MSE head on object tokens") and \
+        "acts with the goal track" in text["slot-tokens"]
+    assert all(t.endswith("the best weights of its periodic validations scored")
+               for t in text.values())
 
 
 def test_the_paper_preset_asks_before_it_runs_on_a_cpu(load_tool, tmp_path):

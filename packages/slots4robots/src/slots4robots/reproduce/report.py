@@ -15,6 +15,8 @@ from slots4robots.reproduce.paper import ABLATION, ACTION, NAMES, POLICY, POLICY
 
 REFERENCE_NAMES = {"random": "uniform random actions", "oracle": "the scripted oracle"}
 HEAD_NAMES = {"ibc": "IBC", "mse": "MSE head", "mdn": "mixture head"}
+FROZEN_FEATURES = ("slot", "rgb+slot", "ae", "rgb+ae", "moco")
+RECIPE_HEADS = {"ibc": "IBC's energy head", "mse": "the MSE head", "mdn": "the mixture head"}
 PAPER_ROWS = ("moco", "ae", "slot")
 """The representations of the paper's Tables I-III (ours has more rows: probes it lacks)."""
 
@@ -113,7 +115,8 @@ def _policy(doc: Doc, stage: dict) -> None:
         return
     result, out = stage["result"], doc.out
     demos = sorted({r["demonstrations"] for r in result["rows"]})
-    doc.text("Success (%) on held-out configurations, mean ± sample std over training seeds; "
+    doc.text("Success (%) on held-out configurations, mean ± sample std over training seeds, "
+             "then every seed's episodes pooled (successes / episodes, Wilson 95% interval); "
              "where the paper has the same number of demonstrations: [paper mean ± std, "
              "ours - paper]. " + POLICY_NOTES)
     rows = []
@@ -125,13 +128,24 @@ def _policy(doc: Doc, stage: dict) -> None:
             if row is None:
                 cells.append("—")
                 continue
-            cell = f"{100 * row['mean']:.1f} ± {100 * row['std']:.1f} (n={row['seeds']})"
+            low, high = row["pooled_ci95"]
+            wins = round(row["pooled_rate"] * row["episodes"])
+            cell = (f"{100 * row['mean']:.1f} ± {100 * row['std']:.1f} (n={row['seeds']}; "
+                    f"pooled {wins}/{row['episodes']}, {100 * low:.1f}-{100 * high:.1f})")
             if n in POLICY.get(rep, {}):
                 pm, ps = POLICY[rep][n]
                 cell += f" [{pm:.1f} ± {ps:.1f}, {100 * row['mean'] - pm:+.1f}]"
             cells.append(cell)
         rows.append(cells)
     doc.table(["representation", *[f"{n} demos" for n in demos]], rows)
+    policy = stage.get("config") or {}  # the policy stage's settings (stage_settings)
+    if policy.get("training"):
+        doc.text("How each row was trained and scored (policy.training, or the row's own "
+                 "recipe in policy.recipes):")
+        doc.table(["representation", "recipe"], [
+            [NAMES.get(rep, rep), recipe_text(rep, policy.get("recipes", {}).get(
+                rep, policy["training"]))]
+            for rep in dict.fromkeys(r["representation"] for r in result["rows"])])
     references = result.get("references") or {}
     if references:
         doc.text("On the same held-out configurations: " + "; ".join(
@@ -151,6 +165,35 @@ def _policy(doc: Doc, stage: dict) -> None:
     _videos(doc, result["runs"])
     if result.get("sanity"):
         _sanity(doc, result["sanity"])
+
+
+def recipe_text(representation: str, training: dict[str, Any]) -> str:
+    """One line on how a policy row reading ``representation`` is trained and acts, from its
+    PolicyTraining (as the stage's config saves it)."""
+    net, train = training["network"], training["train"]
+    frames = net.get("history", 2)
+    reads = {"slot-tokens": "object tokens", "state": "the state vector"}.get(
+        representation, f"the {net.get('image_encoder', 'spatial')} encoder")
+    if representation in FROZEN_FEATURES:
+        reads += " over the frozen encoder's feature maps"
+    text = (f"{RECIPE_HEADS.get(net.get('kind', 'ibc'), net.get('kind'))} on {reads}, "
+            f"{frames} frame{'s' if frames != 1 else ''}, {train['steps']:,} steps of batch "
+            f"{train['batch_size']}")
+    extras = [f"random shifts of {train['augment_shift']}" if train.get("augment_shift") else "",
+              f"EMA {train['ema']}" if train.get("ema") else "",
+              "the goal block's input apart" if net.get("goal_object") else ""]
+    text += "".join(f", {e}" for e in extras if e)
+    fine_tune = training.get("fine_tune") or {}
+    if fine_tune.get("steps"):
+        text += (f"; then {fine_tune['steps']:,} steps under "
+                 f"{RECIPE_HEADS.get(fine_tune['kind'], fine_tune['kind'])} from its encoder")
+    if training.get("measure_gain"):
+        text += "; acts with its steps lengthened by the gain measured on its training data"
+    if (training.get("sampler") or {}).get("goal_track"):
+        text += "; acts with the goal track"
+    weights = "the best weights of its periodic validations" \
+        if training.get("periodic_eval_episodes") else "its final weights"
+    return text + f"; {weights} scored"
 
 
 def _sanity(doc: Doc, sanity: dict) -> None:
