@@ -16,7 +16,9 @@ def test_the_token_rows_of_the_cpu_preset_take_their_own_recipe(tmp_path):
     reading = tokens.spec["training"]["token_reading"]
     assert reading == {"tile_segments": 64, "tile_merge_colour": 0.15, "token_frame": "effector"}
     assert tokens.spec["training"]["fine_tune"] == {"steps": 15000, "kind": "ibc",
-                                                     "counter_examples": 64}
+                                                     "counter_examples": 64,
+                                                     "eval_every": 5000,
+                                                     "periodic_eval_episodes": 10}
     assert tokens.spec["training"]["network"]["kind"] == "mse"
     assert tokens.spec["training"]["sampler"]["goal_track"] == 0.04
     assert "token_reading" not in rgb.spec["training"]  # at its default: out of the key
@@ -61,6 +63,10 @@ def test_each_row_is_trained_and_scored_by_its_recipe(tmp_path, monkeypatch):
         assert train.train.seed == 3 and train.encode_workers == 2
         assert train.sampler.goal_track == 0.04
     assert first.network.kind == "mse" and first.train.steps == 20_000
+    # each validated at its own cadence: the token MSE run every 10,000 steps, its
+    # fine-tune every 5000, 10 episodes each
+    assert (first.train.eval_every, first.eval_episodes) == (10_000, 10)
+    assert (second.train.eval_every, second.eval_episodes) == (5000, 10)
     # the fine-tune: IBC's energy head from the first run's encoder, and the policy that acts
     assert second.network.kind == "ibc" and second.train.steps == 15_000
     assert second.train.init_encoder == str(tmp_path / "item" / "train")
@@ -85,5 +91,16 @@ def test_each_row_is_trained_and_scored_by_its_recipe(tmp_path, monkeypatch):
     assert "action_gain" not in result
     first, second = calls["trainings"]
     assert (first.network.kind, second.network.kind) == ("mse", "ibc")
+    assert (first.train.eval_every, first.eval_episodes) == (1000, 20)
+    assert (second.train.eval_every, second.eval_episodes) == (5000, 10)
     assert second.train.init_encoder == str(tmp_path / "rgb" / "train")
     assert calls["eval"].policy == str(tmp_path / "rgb" / "fine-tune")
+
+    calls.clear()  # a fine-tune that names no cadence validates as the first training
+    rgb = cpu().policy.training
+    rgb = replace(rgb, fine_tune=replace(rgb.fine_tune, eval_every=None,
+                                         periodic_eval_episodes=None))
+    runners.policy(tmp_path / "rgb-own", tmp_path, tmp_path / "data", "BlockPush8-v0", "rgb",
+                   None, 10, rgb, 0, 1, "cpu")
+    second = calls["trainings"][1]
+    assert (second.train.eval_every, second.eval_episodes) == (1000, 20)

@@ -177,6 +177,10 @@ class FineTune:
     """Its head."""
     counter_examples: int = 64
     """Its counter-examples (ibc)."""
+    eval_every: int | None = None
+    """Steps between its periodic validations (None: the first training's)."""
+    periodic_eval_episodes: int | None = None
+    """Episodes of each (None: the first training's)."""
 
 
 @dataclass(frozen=True)
@@ -526,15 +530,18 @@ def cpu() -> Config:
         network=NetworkOptions(kind="mse", head_width=256, use_effector=True, history=1,
                                readout_norm=True),
         train=PolicyTrainConfig(steps=20_000, batch_size=32, augment_shift=4, ema=0.999,
-                                checkpoint_every=250, eval_every=2000),
+                                checkpoint_every=250, eval_every=1000),
         periodic_eval_episodes=20, eval_episodes=200, measure_gain=True)
+    # the fine-tunes validate as results/policies-cpu's did (a training is bit-identical
+    # under another validation cadence, but best/, which the next stage reads, is not)
+    fine_tune = FineTune(steps=15_000, kind="ibc", counter_examples=64, eval_every=5000,
+                         periodic_eval_episodes=10)
     # rgb+gtseg: the goal block's GT mask as its own channel, 5000 steps; slot: phi(I)'s
     # 24x48 maps through two unstrided convs, shifted by 2 (a shift of 4 on the frame)
     gtseg = replace(frames, network=replace(frames.network, readout_norm=False,
                                             goal_object=True),
-                    train=replace(frames.train, steps=5000, eval_every=1000))
-    rgb = replace(frames, fine_tune=FineTune(steps=15_000, kind="ibc", counter_examples=64),
-                  measure_gain=False)
+                    train=replace(frames.train, steps=5000))
+    rgb = replace(frames, fine_tune=fine_tune, measure_gain=False)
     slot = replace(rgb, network=replace(frames.network, spatial_channels=(64, 64),
                                         spatial_strides=(1, 1)),
                    train=replace(frames.train, augment_shift=2))
@@ -551,7 +558,7 @@ def cpu() -> Config:
         sampler=SamplerConfig(goal_track=0.04), periodic_eval_episodes=10, eval_episodes=200,
         token_reading=TokenReading(tile_segments=64, tile_merge_colour=0.15,
                                    token_frame="effector"),
-        fine_tune=FineTune(steps=15_000, kind="ibc", counter_examples=64))
+        fine_tune=fine_tune)
     return Config(preset="cpu", jobs=2,
                   collect=CollectStage(localization_episodes=400,
                                        localization_image_size=(96, 192)),

@@ -83,23 +83,26 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
     t = training
     train_dir, eval_dir = folder / "train", folder / "eval"
 
-    def train_run(out: Path, network, train) -> int:
+    def train_run(out: Path, network, train, validations: int) -> int:
         return call_tool("train_policy", train_policy.Args(
             data=data, out=out, representation=representation, encoder=encoder,
             feature_size=t.feature_size, num_episodes=episodes, network=network,
             train=replace(train, seed=seed, device=device,
-                          eval_every=train.eval_every if t.periodic_eval_episodes else 0),
-            sampler=t.sampler, eval_episodes=t.periodic_eval_episodes, eval_seed=1,
+                          eval_every=train.eval_every if validations else 0),
+            sampler=t.sampler, eval_episodes=validations, eval_seed=1,
             eval_workers=workers, resume=True, encode_workers=workers,
             **asdict(t.token_reading)), ddp)  # train_policy's options of the same names
 
-    processes = train_run(train_dir, t.network, t.train)
+    processes = train_run(train_dir, t.network, t.train, t.periodic_eval_episodes)
     acting = train_dir
     if t.fine_tune.steps:  # train on under another head, the encoder from the first run
         ft, acting = t.fine_tune, folder / "fine-tune"
         processes = train_run(acting, replace(t.network, kind=ft.kind), replace(
             t.train, steps=ft.steps, counter_examples=ft.counter_examples,
-            init_encoder=str(train_dir)))
+            init_encoder=str(train_dir),
+            eval_every=t.train.eval_every if ft.eval_every is None else ft.eval_every),
+            t.periodic_eval_episodes if ft.periodic_eval_episodes is None
+            else ft.periodic_eval_episodes)
     gain = shrinkage_gain.main(shrinkage_gain.Args(
         policy=acting, out=folder / "shrinkage-gain.json")) if t.measure_gain else None
     summary = eval_policy.main(eval_policy.Args(
