@@ -1,11 +1,14 @@
 """Copy what a cpu-preset job has made so far into a folder small enough to commit.
 
-    uv run results/reproduce-cpu/save_partial.py [RUN] [DEST]
+    uv run results/reproduce-cpu/save_partial.py [--finished] [RUN] [DEST]
 
 (defaults: runs/reproduce-cpu, results/reproduce-cpu/partial). A session ends before the
 job does; copying DEST/items back into RUN/items lets the next one resume (see DEST's
-README). Once the job has written its report, ``report.html`` (self-contained),
-``results.json`` and ``preset.json`` go beside DEST (results/reproduce-cpu). Per item folder
+README). ``--finished`` copies only the items that are done, so no resume state (optimizer
+moments) is committed; the unfinished ones then start over on a fresh machine. Once the job
+has written a report with every stage done, ``report.html`` (self-contained),
+``results.json`` and ``preset.json`` go beside DEST (results/reproduce-cpu); before, the
+report there is left as it is. Per item folder
 of RUN/items:
 
 - datasets (``data-*``) are left out: the collect stage makes the same bytes again;
@@ -45,12 +48,18 @@ def wanted_files(item: Path) -> list[Path]:
 
 
 def main() -> None:
-    run = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/reproduce-cpu")
-    dest = Path(sys.argv[2] if len(sys.argv) > 2 else "results/reproduce-cpu/partial")
+    args = sys.argv[1:]
+    finished_only = "--finished" in args
+    args = [a for a in args if a != "--finished"]
+    run = Path(args[0] if args else "runs/reproduce-cpu")
+    dest = Path(args[1] if len(args) > 1 else "results/reproduce-cpu/partial")
     if not (run / "items").is_dir():
         sys.exit(f"error: {run}/items is not a folder")
     for item in sorted((run / "items").iterdir()):
         if item.name.startswith("data-") or not item.is_dir():
+            continue
+        if finished_only and not (item / "item.json").exists():
+            print(f"{item.name}: in progress, left out")
             continue
         target = dest / "items" / item.name
         if target.exists():  # a stale resume state must not outlive the finished run
@@ -64,10 +73,20 @@ def main() -> None:
             shutil.copy2(path, out)
         state = "done" if (item / "item.json").exists() else "in progress"
         print(f"{item.name}: {state}")
+    if not finished_report(run):
+        print(f"{run} has no report with every stage done: the one beside {dest} is kept")
+        return
     for name in REPORT_FILES:
-        if (run / name).is_file():
-            shutil.copy2(run / name, dest.parent / name)
-            print(f"{name} -> {dest.parent / name}")
+        shutil.copy2(run / name, dest.parent / name)
+        print(f"{name} -> {dest.parent / name}")
+
+
+def finished_report(run: Path) -> bool:
+    """Whether ``run`` holds a report whose every stage was computed or found cached."""
+    if not all((run / name).is_file() for name in REPORT_FILES):
+        return False
+    stages = json.loads((run / "results.json").read_text())["stages"].values()
+    return all(s["status"] in ("computed", "cached") for s in stages)
 
 
 if __name__ == "__main__":

@@ -88,3 +88,30 @@ def test_save_partial_keeps_results_and_resume_states_small(tmp_path):
                     "slot-bp4-x/run/latest.json", "slot-bp4-x/run/step_00000002/config.json",
                     "slot-bp4-x/run/step_00000002/model.safetensors",
                     "ibc-rgb-y/checkpoint/state.pt"}  # unfinished: its resume state stays
+
+
+def test_save_partial_leaves_unfinished_runs_and_reports_out_when_told(tmp_path):
+    run, dest = tmp_path / "run", tmp_path / "results" / "partial"
+    for name, done in (("ibc-rgb-done", True), ("ibc-rgb-going", False)):
+        (run / "items" / name / "checkpoint").mkdir(parents=True)
+        (run / "items" / name / "checkpoint" / "state.pt").write_text("resume")
+        (run / "items" / name / "metrics.jsonl").write_text("{}\n")
+        if done:
+            (run / "items" / name / "item.json").write_text("{}")
+    (run / "preset.json").write_text("{}")  # a job under way: preset written, no report
+    dest.parent.mkdir(parents=True)
+    (dest.parent / "preset.json").write_text("the finished report's")
+    out = _run("reproduce-cpu/save_partial.py", "--finished", run, dest)
+    kept = {str(p.relative_to(dest / "items")) for p in dest.rglob("*") if p.is_file()}
+    assert kept == {"ibc-rgb-done/item.json", "ibc-rgb-done/metrics.jsonl"}
+    assert "ibc-rgb-going: in progress, left out" in out
+    assert (dest.parent / "preset.json").read_text() == "the finished report's"
+    # a report whose stages are all done goes beside DEST; one with a failed stage does not
+    (run / "report.html").write_text("report")
+    (run / "results.json").write_text(json.dumps({"stages": {"policy": {"status": "failed"}}}))
+    _run("reproduce-cpu/save_partial.py", "--finished", run, dest)
+    assert not (dest.parent / "report.html").exists()
+    (run / "results.json").write_text(json.dumps({"stages": {"policy": {"status": "cached"}}}))
+    _run("reproduce-cpu/save_partial.py", "--finished", run, dest)
+    assert (dest.parent / "report.html").read_text() == "report"
+    assert (dest.parent / "preset.json").read_text() == "{}"
