@@ -15,7 +15,8 @@ of RUN/items:
 - an encoder run keeps its result, metrics, last mask picture and the checkpoint its
   ``latest.json`` names (with the optimizer state only while the run is unfinished);
 - any other item keeps every file, but its ``checkpoint/`` (the resume state) only while it
-  is unfinished (no ``item.json`` yet).
+  is unfinished (no ``item.json`` yet), and a ``final/`` policy only where it differs from
+  ``best/`` beside it (a run whose last validation was its best keeps one copy).
 
 Files over 20 MB are left out and named.
 """
@@ -44,7 +45,17 @@ def wanted_files(item: Path) -> list[Path]:
     files = [p for p in item.rglob("*") if p.is_file() and not p.name.startswith(".")]
     if finished:
         files = [p for p in files if "checkpoint" not in p.relative_to(item).parts]
-    return sorted(files)
+    return sorted(p for p in files if not _same_as_best(p))
+
+
+def _same_as_best(path: Path) -> bool:
+    """Whether ``path`` is in a final/ policy folder whose every file equals best/'s."""
+    if path.parent.name != "final":
+        return False
+    best = path.parent.parent / "best"
+    finals = [p for p in path.parent.iterdir() if p.is_file()]
+    return best.is_dir() and all((best / p.name).is_file() and
+                                 (best / p.name).read_bytes() == p.read_bytes() for p in finals)
 
 
 def main() -> None:

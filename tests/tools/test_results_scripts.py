@@ -98,12 +98,20 @@ def test_save_partial_leaves_unfinished_runs_and_reports_out_when_told(tmp_path)
         (run / "items" / name / "metrics.jsonl").write_text("{}\n")
         if done:
             (run / "items" / name / "item.json").write_text("{}")
+    for folder, weights in (("train", ("w1", "w1")), ("fine-tune", ("w2", "w3"))):
+        for kept, text in zip(("best", "final"), weights, strict=True):  # final = best: once
+            (run / "items" / "ibc-rgb-done" / folder / kept).mkdir(parents=True)
+            (run / "items" / "ibc-rgb-done" / folder / kept / "policy.safetensors").write_text(
+                text)
     (run / "preset.json").write_text("{}")  # a job under way: preset written, no report
     dest.parent.mkdir(parents=True)
     (dest.parent / "preset.json").write_text("the finished report's")
     out = _run("reproduce-cpu/save_partial.py", "--finished", run, dest)
     kept = {str(p.relative_to(dest / "items")) for p in dest.rglob("*") if p.is_file()}
-    assert kept == {"ibc-rgb-done/item.json", "ibc-rgb-done/metrics.jsonl"}
+    assert kept == {"ibc-rgb-done/item.json", "ibc-rgb-done/metrics.jsonl",
+                    "ibc-rgb-done/train/best/policy.safetensors",
+                    "ibc-rgb-done/fine-tune/best/policy.safetensors",
+                    "ibc-rgb-done/fine-tune/final/policy.safetensors"}
     assert "ibc-rgb-going: in progress, left out" in out
     assert (dest.parent / "preset.json").read_text() == "the finished report's"
     # a report whose stages are all done goes beside DEST; one with a failed stage does not
