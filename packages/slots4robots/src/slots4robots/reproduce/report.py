@@ -9,13 +9,13 @@ from pathlib import Path
 from typing import Any
 
 from slot_repr.localization_results import PAPER as PAPER_PCK
+from slots4robots.inputs import ENCODED
 from slots4robots.reproduce import figures
 from slots4robots.reproduce.doc import Doc
 from slots4robots.reproduce.paper import ABLATION, ACTION, NAMES, POLICY, POLICY_NOTES
 
 REFERENCE_NAMES = {"random": "uniform random actions", "oracle": "the scripted oracle"}
 HEAD_NAMES = {"ibc": "IBC", "mse": "MSE head", "mdn": "mixture head"}
-FROZEN_FEATURES = ("slot", "rgb+slot", "ae", "rgb+ae", "moco")
 RECIPE_HEADS = {"ibc": "IBC's energy head", "mse": "the MSE head", "mdn": "the mixture head"}
 PAPER_ROWS = ("moco", "ae", "slot")
 """The representations of the paper's Tables I-III (ours has more rows: probes it lacks)."""
@@ -174,7 +174,7 @@ def recipe_text(representation: str, training: dict[str, Any]) -> str:
     frames = net.get("history", 2)
     reads = {"slot-tokens": "object tokens", "state": "the state vector"}.get(
         representation, f"the {net.get('image_encoder', 'spatial')} encoder")
-    if representation in FROZEN_FEATURES:
+    if representation in ENCODED and representation != "slot-tokens":
         reads += " over the frozen encoder's feature maps"
     text = (f"{RECIPE_HEADS.get(net.get('kind', 'ibc'), net.get('kind'))} on {reads}, "
             f"{frames} frame{'s' if frames != 1 else ''}, {train['steps']:,} steps of batch "
