@@ -168,6 +168,29 @@ def test_two_callers_of_one_missing_entry_encode_it_once(encoder_dir, frames, tm
     np.testing.assert_array_equal(results["second"].features, results["first"].features)
 
 
+def test_frames_beside_features_are_put_beside_a_cached_entry_of_the_maps(encoder_dir, frames,
+                                                                          tmp_path):
+    """A concat_rgb entry whose maps the cache holds is those maps beside the frames, with no
+    encoder call, and equals the one encoded from scratch; without the maps entry (or with a
+    corrupt one) it is encoded."""
+    maps = _cache(_features(encoder_dir), frames, tmp_path / "c", encoder_dir)
+    derived_features = _features(encoder_dir, concat_rgb=True)
+    derived_features._encoding = None  # an encoder call would raise
+    derived = _cache(derived_features, frames, tmp_path / "c", encoder_dir)
+    encoded = _cache(_features(encoder_dir, concat_rgb=True), frames, tmp_path / "fresh",
+                     encoder_dir)
+    assert derived.key == encoded.key != maps.key
+    np.testing.assert_array_equal(derived.features, encoded.features)
+    np.testing.assert_array_equal(derived.features[:, 3:], maps.features)
+    meta = lambda e: json.loads(e.path.with_suffix(".json").read_text())  # noqa: E731
+    assert meta(derived)["maps_from"] == maps.key and meta(encoded)["maps_from"] is None
+    maps.path.write_bytes(maps.path.read_bytes()[:-8])  # truncated: not read from
+    derived.path.unlink()
+    again = _cache(_features(encoder_dir, concat_rgb=True), frames, tmp_path / "c", encoder_dir)
+    assert meta(again)["maps_from"] is None
+    np.testing.assert_array_equal(again.features, encoded.features)
+
+
 def test_the_env_side_wrapper_adds_the_cached_values(encoder_dir, frames, tmp_path):
     """A frame encoded by a vector env's wrapper (batches of 2) equals its cached float16
     value (encoded in chunks of 7, 23 and 20); tests/tools replays dataset frames in envs."""

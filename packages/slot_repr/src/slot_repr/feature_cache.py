@@ -19,7 +19,9 @@ records after each chunk how far the partial file is (``.<key>.npy.progress.json
 encoding killed or interrupted part-way (an hour for a large dataset) is resumed from its
 last whole chunk by the next call, not started over. An entry whose ``.npy`` is missing,
 truncated or differs from its recorded sha256, or whose ``.json`` is corrupt, is computed
-again (and replaced). Old entries are never reused for a new key nor removed.
+again (and replaced). Old entries are never reused for a new key nor removed. An entry
+with the frames beside the features (``concat_rgb``) is made from the entry of the same
+features without them when the cache holds it whole, with no encoder call.
 
 A policy evaluated in an env must see the same values: wrap the env with the same
 ``FrozenFeatures`` (float16), :class:`slot_repr.wrappers.FeatureWrapper`.
@@ -153,7 +155,22 @@ def cached_features(features: FrozenFeatures, frames: Callable[[], Iterable[np.n
                            problem)
         _remove_stale_temporaries(cache_dir, key)
         return _compute(features, frames, shape, npy, meta_path, key, digest, encoder_path,
-                        source, progress, workers)
+                        source, progress, workers, _maps_entry(features, digest, source,
+                                                                cache_dir, shape))
+
+
+def _maps_entry(features: FrozenFeatures, digest: str, source: dict[str, Any] | None,
+                cache_dir: Path, shape: tuple[int, ...]) -> CachedFeatures | None:
+    """For a ``concat_rgb`` encoding, the entry of the same feature maps without the frames,
+    when the cache holds it whole: the new entry is then those maps beside the frames (no
+    encoder call; an hour of encoding saved on a large dataset)."""
+    if not features.concat_rgb:
+        return None
+    key = cache_key(digest, {**features.settings(), "concat_rgb": False}, source)
+    npy, meta_path = cache_dir / f"{key}.npy", cache_dir / f"{key}.json"
+    if _check_entry(npy, meta_path, (shape[0], shape[1] - 3, *shape[2:])) is not None:
+        return None
+    return CachedFeatures(key, npy, np.load(npy, mmap_mode="r"), False)
 
 
 @contextlib.contextmanager
@@ -176,10 +193,18 @@ def _remove_stale_temporaries(cache_dir: Path, key: str) -> None:
         stale.unlink(missing_ok=True)
 
 
-def _encoded(features: FrozenFeatures, chunks: Iterable[np.ndarray], workers: int
+def _encoded(features: FrozenFeatures, chunks: Iterable[np.ndarray], workers: int,
+             start: int = 0, maps: CachedFeatures | None = None
              ) -> Iterator[tuple[int, np.ndarray]]:
-    """``(frames, features)`` of each chunk in order, encoded here or by ``workers``
-    processes with a few chunks in flight (memory stays flat whatever the dataset's size)."""
+    """``(frames, features)`` of each chunk in order (the first at frame ``start``), encoded
+    here or by ``workers`` processes with a few chunks in flight (memory stays flat whatever
+    the dataset's size), or the frames put beside the entry ``maps`` (cheap: here)."""
+    if maps is not None:
+        for chunk in chunks:
+            n = len(chunk)
+            yield n, features.with_frames(np.asarray(chunk), maps.features[start:start + n])
+            start += n
+        return
     if workers == 1:
         for chunk in chunks:
             yield len(chunk), features(chunk)
@@ -218,11 +243,13 @@ def _encode_chunk(chunk: np.ndarray) -> np.ndarray:
 def _compute(features: FrozenFeatures, frames: Callable[[], Iterable[np.ndarray]],
              shape: tuple[int, ...], npy: Path, meta_path: Path, key: str, digest: str,
              encoder_path: str | Path, source: dict[str, Any] | None,
-             progress: Callable[[int], None] | None, workers: int = 1) -> CachedFeatures:
-    """Encode into ``.<key>.npy.partial``, recording after each chunk how many chunks are
-    on disk (``.<key>.npy.progress.json``, written after the data is flushed), so a writer
-    killed or interrupted part-way is resumed by the next one from its last whole chunk;
-    the finished file is checksummed and renamed into place."""
+             progress: Callable[[int], None] | None, workers: int = 1,
+             maps: CachedFeatures | None = None) -> CachedFeatures:
+    """Encode (or read from ``maps``, :func:`_maps_entry`) into ``.<key>.npy.partial``,
+    recording after each chunk how many chunks are on disk (``.<key>.npy.progress.json``,
+    written after the data is flushed), so a writer killed or interrupted part-way is resumed
+    by the next one from its last whole chunk; the finished file is checksummed and renamed
+    into place."""
     num_frames = shape[0]
     partial = npy.parent / f".{key}.npy.partial"
     record = npy.parent / f".{key}.npy.progress.json"
@@ -231,7 +258,9 @@ def _compute(features: FrozenFeatures, frames: Callable[[], Iterable[np.ndarray]
         progress(start)
     chunks = itertools.islice(frames(), done_chunks, None)
     try:
-        for n, encoded in _encoded(features, chunks, workers):
+        if maps is not None:
+            logger.info("%s: the feature maps of entry %s beside the frames", key, maps.key)
+        for n, encoded in _encoded(features, chunks, workers, start, maps):
             if start + n > shape[0]:
                 raise _BadFrames(f"frames() yielded more than num_frames={num_frames} frames")
             out[start:start + n] = encoded
@@ -256,7 +285,8 @@ def _compute(features: FrozenFeatures, frames: Callable[[], Iterable[np.ndarray]
     write_json(meta_path, {"version": CACHE_VERSION, "key": key, "shape": list(shape),
                            "dtype": "float16", "sha256": sha, "settings": features.settings(),
                            "encoder": {"path": str(encoder_path), "sha256": digest},
-                           "source": source or {}})
+                           "source": source or {},
+                           "maps_from": maps.key if maps is not None else None})
     return CachedFeatures(key, npy, np.load(npy, mmap_mode="r"), True)
 
 

@@ -205,14 +205,22 @@ class FrozenFeatures:
         rgb = frames_of(rgb, self.frame_size)
         out = self._encoding(rgb, self._read)
         if self.concat_rgb:
-            # read-only frames (a memory-mapped dataset) are copied, not handed to torch as is
-            frames = torch.from_numpy(np.require(rgb, requirements=["C", "W"]))
-            frames = frames.permute(0, 3, 1, 2).float()
-            frames = frames / 255.0
-            if frames.shape[-2:] != out.shape[-2:]:
-                frames = F.interpolate(frames, size=out.shape[-2:], mode="area")
-            out = np.concatenate([frames.numpy(), out], axis=1)
+            return self.with_frames(rgb, out)
         return out.astype(self.dtype, copy=False)
+
+    def with_frames(self, rgb: np.ndarray, maps: np.ndarray) -> np.ndarray:
+        """``[rgb / 255, maps]`` of ``dtype`` (the frames area-resized to the maps' size): what
+        ``concat_rgb`` makes of these frames' feature maps, also when the maps come from a
+        feature cache entry made without it (the same values: float16 maps are exact in
+        float32)."""
+        rgb = frames_of(rgb, self.frame_size)
+        # read-only frames (a memory-mapped dataset) are copied, not handed to torch as is
+        frames = torch.from_numpy(np.require(rgb, requirements=["C", "W"]))
+        frames = frames.permute(0, 3, 1, 2).float()
+        frames = frames / 255.0
+        if frames.shape[-2:] != maps.shape[-2:]:
+            frames = F.interpolate(frames, size=maps.shape[-2:], mode="area")
+        return np.concatenate([frames.numpy(), maps], axis=1).astype(self.dtype, copy=False)
 
 
 class _EncoderWrapper:
