@@ -191,6 +191,45 @@ def test_frames_beside_features_are_put_beside_a_cached_entry_of_the_maps(encode
     np.testing.assert_array_equal(again.features, encoded.features)
 
 
+def test_an_entry_of_the_first_frames_gives_them_to_a_longer_source(encoder_dir, frames,
+                                                                     tmp_path, caplog):
+    """A source that begins with an entry's frames (``begins_with``) takes their values from
+    it and encodes the rest: the same values as encoding all; an entry whose first chunk
+    differs after all, or one begins_with rejects, is not used."""
+    cache = tmp_path / "c"
+    first = cached_features(_features(encoder_dir), lambda: [frames[:30]], 30, cache,
+                            encoder_dir, {"n": 30})
+    whole = _cache(_features(encoder_dir), frames, tmp_path / "fresh", encoder_dir, {"n": 50})
+    extends = lambda source: source == {"n": 30}  # noqa: E731
+    chunks = lambda: (frames[a:b] for a, b in ((0, 7), (7, 30), (30, 50)))  # noqa: E731
+    longer = cached_features(_features(encoder_dir), chunks, 50, cache, encoder_dir, {"n": 50},
+                             begins_with=extends)
+    np.testing.assert_array_equal(longer.features, whole.features)
+    meta = json.loads(longer.path.with_suffix(".json").read_text())
+    assert meta["prefix_from"] == first.key
+    # its chunks beyond the first were not encoded: a model that gives other values there
+    # would show them (the first chunk is encoded once, to check the entry)
+    longer.path.unlink()
+    calls, features = [], _features(encoder_dir)
+    encode = features._encoding
+    features._encoding = lambda rgb, read: calls.append(len(rgb)) or encode(rgb, read)
+    cached_features(features, chunks, 50, cache, encoder_dir, {"n": 50}, begins_with=extends)
+    assert calls == [7, 20]  # the check of chunk 1, then the frames after the entry's 30
+    # a first chunk that encodes otherwise: the entry is not the same frames
+    longer.path.unlink()
+    other = frames.copy()
+    other[0] = 255 - other[0]
+    with caplog.at_level("WARNING"):
+        again = cached_features(_features(encoder_dir), lambda: iter([other[:7], other[7:]]),
+                                50, cache, encoder_dir, {"n": 50}, begins_with=extends)
+    assert "differs on their first chunk" in caplog.text
+    assert json.loads(again.path.with_suffix(".json").read_text())["prefix_from"] is None
+    np.testing.assert_array_equal(again.features, _features(encoder_dir)(other))
+    rejected = cached_features(_features(encoder_dir), chunks, 50, cache, encoder_dir,
+                               {"n": 51}, begins_with=lambda source: False)
+    assert json.loads(rejected.path.with_suffix(".json").read_text())["prefix_from"] is None
+
+
 def test_the_env_side_wrapper_adds_the_cached_values(encoder_dir, frames, tmp_path):
     """A frame encoded by a vector env's wrapper (batches of 2) equals its cached float16
     value (encoded in chunks of 7, 23 and 20); tests/tools replays dataset frames in envs."""

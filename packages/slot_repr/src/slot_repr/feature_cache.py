@@ -21,7 +21,9 @@ last whole chunk by the next call, not started over. An entry whose ``.npy`` is 
 truncated or differs from its recorded sha256, or whose ``.json`` is corrupt, is computed
 again (and replaced). Old entries are never reused for a new key nor removed. An entry
 with the frames beside the features (``concat_rgb``) is made from the entry of the same
-features without them when the cache holds it whole, with no encoder call.
+features without them when the cache holds it whole, with no encoder call; with
+``begins_with``, the frames an entry of a shorter source holds (a dataset before it was
+extended) are taken from it.
 
 A policy evaluated in an env must see the same values: wrap the env with the same
 ``FrozenFeatures`` (float16), :class:`slot_repr.wrappers.FeatureWrapper`.
@@ -115,7 +117,9 @@ def cached_features(features: FrozenFeatures, frames: Callable[[], Iterable[np.n
                     num_frames: int, cache_dir: str | Path, encoder_path: str | Path,
                     source: dict[str, Any] | None = None,
                     progress: Callable[[int], None] | None = None,
-                    workers: int = 1) -> CachedFeatures:
+                    workers: int = 1,
+                    begins_with: Callable[[dict[str, Any]], bool] | None = None
+                    ) -> CachedFeatures:
     """The features of ``num_frames`` frames, from the cache or encoded and stored there.
 
     Args:
@@ -132,6 +136,10 @@ def cached_features(features: FrozenFeatures, frames: Callable[[], Iterable[np.n
             this process, with torch's threads). The values do not depend on it. Workers are
             spawned, so a script that asks for them calls this under
             ``if __name__ == "__main__":`` (multiprocessing's rule for spawn).
+        begins_with: given another entry's ``source``, whether its frames are the first
+            frames of these (a dataset and the same dataset extended with more episodes); on
+            a miss the longest such entry of the folder with the same encoder and settings
+            gives its values to those frames, once the first chunk encoded here matches it.
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -154,9 +162,43 @@ def cached_features(features: FrozenFeatures, frames: Callable[[], Iterable[np.n
             logger.warning("feature cache entry %s is unusable (%s): computing it again", npy,
                            problem)
         _remove_stale_temporaries(cache_dir, key)
+        prefix = begins_with and _prefix_entry(features, frames, digest, cache_dir, shape,
+                                               begins_with)
         return _compute(features, frames, shape, npy, meta_path, key, digest, encoder_path,
                         source, progress, workers, _maps_entry(features, digest, source,
-                                                                cache_dir, shape))
+                                                                cache_dir, shape), prefix)
+
+
+def _prefix_entry(features: FrozenFeatures, frames: Callable[[], Iterable[np.ndarray]],
+                  digest: str, cache_dir: Path, shape: tuple[int, ...],
+                  begins_with: Callable[[dict[str, Any]], bool]) -> CachedFeatures | None:
+    """The longest whole entry of ``cache_dir`` of the same encoder and settings whose
+    source ``begins_with`` says starts these frames, if the first chunk of ``frames()``
+    encodes to its values (else None, with a warning: the frames differ after all)."""
+    best = None
+    for meta_path in cache_dir.glob("*.json"):
+        try:
+            meta = json.loads(meta_path.read_text())
+            length, found = int(meta["shape"][0]), tuple(meta["shape"])
+            same = (meta["version"] == CACHE_VERSION and meta["encoder"]["sha256"] == digest
+                    and meta["settings"] == features.settings())
+        except (ValueError, KeyError, TypeError, IndexError):
+            continue
+        if (same and found[1:] == shape[1:] and length < shape[0]
+                and (best is None or length > best[0]) and begins_with(meta.get("source"))):
+            npy = meta_path.with_suffix(".npy")
+            if _check_entry(npy, meta_path, found) is None:
+                best = length, meta["key"], npy
+    if best is None:
+        return None
+    entry = CachedFeatures(best[1], best[2], np.load(best[2], mmap_mode="r"), False)
+    first = np.asarray(next(iter(frames())))
+    if len(first) > len(entry.features) or not np.array_equal(
+            features(first), entry.features[:len(first)]):
+        logger.warning("feature cache entry %s was made for these frames' first %d but "
+                       "differs on their first chunk: not reused", entry.key, best[0])
+        return None
+    return entry
 
 
 def _maps_entry(features: FrozenFeatures, digest: str, source: dict[str, Any] | None,
@@ -194,11 +236,23 @@ def _remove_stale_temporaries(cache_dir: Path, key: str) -> None:
 
 
 def _encoded(features: FrozenFeatures, chunks: Iterable[np.ndarray], workers: int,
-             start: int = 0, maps: CachedFeatures | None = None
-             ) -> Iterator[tuple[int, np.ndarray]]:
+             start: int = 0, maps: CachedFeatures | None = None,
+             prefix: CachedFeatures | None = None) -> Iterator[tuple[int, np.ndarray]]:
     """``(frames, features)`` of each chunk in order (the first at frame ``start``), encoded
     here or by ``workers`` processes with a few chunks in flight (memory stays flat whatever
-    the dataset's size), or the frames put beside the entry ``maps`` (cheap: here)."""
+    the dataset's size), or the frames put beside the entry ``maps`` (cheap: here); the
+    chunks that lie in the entry ``prefix`` are its values."""
+    if prefix is not None:
+        chunks = iter(chunks)
+        for chunk in chunks:
+            n = len(chunk)
+            if start + n > len(prefix.features):
+                yield from _encoded(features, itertools.chain([chunk], chunks), workers, start,
+                                    maps)
+                return
+            yield n, np.asarray(prefix.features[start:start + n])
+            start += n
+        return
     if maps is not None:
         for chunk in chunks:
             n = len(chunk)
@@ -244,8 +298,10 @@ def _compute(features: FrozenFeatures, frames: Callable[[], Iterable[np.ndarray]
              shape: tuple[int, ...], npy: Path, meta_path: Path, key: str, digest: str,
              encoder_path: str | Path, source: dict[str, Any] | None,
              progress: Callable[[int], None] | None, workers: int = 1,
-             maps: CachedFeatures | None = None) -> CachedFeatures:
-    """Encode (or read from ``maps``, :func:`_maps_entry`) into ``.<key>.npy.partial``,
+             maps: CachedFeatures | None = None, prefix: CachedFeatures | None = None
+             ) -> CachedFeatures:
+    """Encode (or read from ``maps``, :func:`_maps_entry`, and ``prefix``,
+    :func:`_prefix_entry`) into ``.<key>.npy.partial``,
     recording after each chunk how many chunks are on disk (``.<key>.npy.progress.json``,
     written after the data is flushed), so a writer killed or interrupted part-way is resumed
     by the next one from its last whole chunk; the finished file is checksummed and renamed
@@ -260,7 +316,10 @@ def _compute(features: FrozenFeatures, frames: Callable[[], Iterable[np.ndarray]
     try:
         if maps is not None:
             logger.info("%s: the feature maps of entry %s beside the frames", key, maps.key)
-        for n, encoded in _encoded(features, chunks, workers, start, maps):
+        if prefix is not None:
+            logger.info("%s: the first %d frames from entry %s", key, len(prefix.features),
+                        prefix.key)
+        for n, encoded in _encoded(features, chunks, workers, start, maps, prefix):
             if start + n > shape[0]:
                 raise _BadFrames(f"frames() yielded more than num_frames={num_frames} frames")
             out[start:start + n] = encoded
@@ -286,7 +345,8 @@ def _compute(features: FrozenFeatures, frames: Callable[[], Iterable[np.ndarray]
                            "dtype": "float16", "sha256": sha, "settings": features.settings(),
                            "encoder": {"path": str(encoder_path), "sha256": digest},
                            "source": source or {},
-                           "maps_from": maps.key if maps is not None else None})
+                           "maps_from": maps.key if maps is not None else None,
+                           "prefix_from": prefix.key if prefix is not None else None})
     return CachedFeatures(key, npy, np.load(npy, mmap_mode="r"), True)
 
 

@@ -206,16 +206,26 @@ def dataset_features(ds: DemoDataset, features: FrozenFeatures, encoding: dict,
                      cache: Path | None = None, progress=None, workers: int = 1
                      ) -> CachedFeatures:
     """The feature cache entry of ``ds``'s whole dataset when ``ds`` is a prefix of it (every
-    prefix shares it), else of ``ds``; encoded on a miss (by ``workers`` processes)."""
+    prefix shares it), else of ``ds``; encoded on a miss (by ``workers`` processes), but for
+    the episodes that an entry in the same folder of a dataset of this one's first episodes
+    holds (the 1000 of a 2000-episode collection of the same seeds: pass ``cache``)."""
     full = open_demos(ds.path)
     if not np.array_equal(ds.episode_indices, np.arange(ds.num_episodes)):
         full = ds
     source = {"env_id": full.env_id, "image_size": list(full.image_size),
               "episodes": full.num_episodes, "steps": full.num_steps,
               "seeds": full.episode_seeds.tolist()}
+
+    def begins_with(other: dict | None) -> bool:  # the first episodes of this dataset
+        seeds = (other or {}).get("seeds")
+        return (isinstance(seeds, list) and 0 < len(seeds) < len(source["seeds"])
+                and {k: other.get(k) for k in ("env_id", "image_size")}
+                == {k: source[k] for k in ("env_id", "image_size")}
+                and seeds == source["seeds"][:len(seeds)])
+
     return cached_features(features, lambda: (e.rgb[:e.num_steps] for e in full.episodes()),
                            full.num_steps, cache or ds.path / "feature_cache",
-                           encoding["encoder"], source, progress, workers)
+                           encoding["encoder"], source, progress, workers, begins_with)
 
 
 def describe_policy(out: Path, env: dict[str, Any], encoding: dict[str, Any] | None) -> None:
