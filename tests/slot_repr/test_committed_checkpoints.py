@@ -1,6 +1,6 @@
 """The Slot Attention checkpoints committed under results/ (saved in the flat layout before
-the config's split) load with today's config: none used an option removed since (those
-studies committed metrics, not weights)."""
+the config's split, or in today's nested one) load with today's config: none used an option
+removed since (those studies committed metrics, not weights)."""
 
 import json
 from pathlib import Path
@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from slot_repr import SlotReading, SlotTraining, load_encoder
-from slot_repr.registry import config_from_dict
+from slot_repr.registry import config_from_dict, config_to_dict
 
 RESULTS = Path(__file__).resolve().parents[2] / "results"
 CONFIGS = sorted(p for p in RESULTS.glob("**/step_*/config.json")
@@ -18,8 +18,12 @@ CONFIGS = sorted(p for p in RESULTS.glob("**/step_*/config.json")
 @pytest.mark.skipif(not CONFIGS, reason="results/ is not checked out")
 def test_every_committed_slot_config_loads():
     for path in CONFIGS:
-        config = config_from_dict("slot", json.loads(path.read_text())["model_config"])
-        assert config.flat_dict().keys() >= json.loads(path.read_text())["model_config"].keys()
+        saved = json.loads(path.read_text())["model_config"]
+        config = config_from_dict("slot", saved)
+        if "training" in saved:  # nested: it reads back exactly as written
+            assert json.loads(json.dumps(config_to_dict(config))) == saved, path
+        else:
+            assert config.flat_dict().keys() >= saved.keys(), path
     assert len(CONFIGS) >= 10
 
 
