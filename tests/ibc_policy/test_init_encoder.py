@@ -42,3 +42,28 @@ def test_an_encoder_of_another_shape_or_a_frozen_one_from_nowhere_is_refused(tmp
         train(state_config(kind="mse", state_width=32), run, data, tmp_path / "other")
     with pytest.raises(ValueError, match="freeze_encoder"):
         TrainConfig(freeze_encoder=True)
+
+
+def test_a_frozen_encoder_is_run_once_and_trains_the_head_as_when_run_every_batch(
+        tmp_path, monkeypatch):
+    from ibc_policy import training
+
+    data = state_data()
+    train(state_config(kind="mse"), TrainConfig(steps=20, **FAST), data, tmp_path / "mse")
+    run = TrainConfig(steps=20, init_encoder=str(tmp_path / "mse"), freeze_encoder=True,
+                      counter_examples=8, **FAST)
+    calls = []
+    original = training.frozen_embeddings
+    monkeypatch.setattr(training, "frozen_embeddings",
+                        lambda *a: calls.append(1) or original(*a))
+    once = train(state_config(kind="ibc"), run, data, tmp_path / "once")
+    assert calls == [1]
+    monkeypatch.setattr(training, "_embeddings_once", lambda config: False)
+    every = train(state_config(kind="ibc"), run, data, tmp_path / "every")
+    assert calls == [1]
+    for name, value in every.network.head.state_dict().items():
+        torch.testing.assert_close(once.network.head.state_dict()[name], value)
+    # a shifted image or a mirrored board is seen anew each time: no single encoding
+    assert not training._embeddings_once(TrainConfig(
+        init_encoder="x", freeze_encoder=True, augment_shift=2))
+    assert not training._embeddings_once(TrainConfig(init_encoder="x"))

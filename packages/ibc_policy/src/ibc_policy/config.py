@@ -533,7 +533,9 @@ class TrainConfig:
     shape. With freeze_encoder, a new head (a mixture, an energy head) learns on the
     embedding that, say, an MSE policy learnt to read."""
     freeze_encoder: bool = False
-    """Train the head(s) only; the encoder keeps the weights of init_encoder."""
+    """Train the head(s) only; the encoder keeps the weights of init_encoder. Without
+    augmentation (augment_shift 0, no mirror) every row's embedding is computed once before
+    the first step (ibc_policy.training.frozen_embeddings) and the encoder is not run again."""
     augment_mirror: bool = False
     """Mirror each training step across the board's centre line with probability 1/2 (token
     inputs on the board: ibc_policy.augment.mirror_board). The board and the demonstrator are

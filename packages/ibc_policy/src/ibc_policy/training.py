@@ -53,6 +53,8 @@ EMA_PREFIX = "ema."
 """Checkpoint tensors of the weights' moving average (the optimizer's are '<param id>.')."""
 STATS_ROWS = 4096
 """Rows of the data the normalisation statistics are computed from."""
+EMBED_ROWS = 256
+"""Rows encoded at once by :func:`frozen_embeddings`."""
 
 Evaluate = Callable[[BasePolicy], dict[str, Any]]
 """Scores a policy by rollouts; must return at least ``success_rate``."""
@@ -136,15 +138,17 @@ def shrinkage_gain(policy: BasePolicy, data: PolicyData, rows: int = 3000, seed:
 
 def loss_fn(policy: BasePolicy, network: torch.nn.Module, data: PolicyData, rows: np.ndarray,
             config: TrainConfig, sampler: SamplerConfig, generator: torch.Generator,
-            device: torch.device) -> tuple[torch.Tensor, dict[str, float]]:
+            device: torch.device, embeddings: torch.Tensor | None = None
+            ) -> tuple[torch.Tensor, dict[str, float]]:
     """The loss of one batch: InfoNCE over counter-examples (ibc), action MSE (mse) or the
     mixture's negative log-likelihood (mdn), plus ``goal_pick_weight`` times
     :func:`goal_pick_loss`.
 
-    ``network`` is the policy's network or its DDP wrapper (whose forward is the encoder).
+    ``network`` is the policy's network or its DDP wrapper (whose forward is the encoder);
+    ``embeddings``: every row's embedding (:func:`frozen_embeddings`), read instead.
     """
     loss, metrics = _action_loss(policy, network, data, rows, config, sampler, generator,
-                                 device)
+                                 device, embeddings)
     if config.goal_pick_weight > 0:
         pick = goal_pick_loss(policy, data.goal_tokens[rows], device)
         loss = loss + config.goal_pick_weight * pick
@@ -168,26 +172,30 @@ def goal_pick_loss(policy: BasePolicy, goal_tokens: np.ndarray, device: torch.de
 
 def _action_loss(policy: BasePolicy, network: torch.nn.Module, data: PolicyData,
                  rows: np.ndarray, config: TrainConfig, sampler: SamplerConfig,
-                 generator: torch.Generator, device: torch.device
+                 generator: torch.Generator, device: torch.device,
+                 embeddings: torch.Tensor | None = None
                  ) -> tuple[torch.Tensor, dict[str, float]]:
     cfg = policy.config
-    x = stack_inputs(data.histories(rows, cfg.keys, cfg.history), cfg)
+    x = None if embeddings is not None else stack_inputs(
+        data.histories(rows, cfg.keys, cfg.history), cfg)
     valid = None  # a chunk's steps still in the episode
     if cfg.action_horizon > 1:  # the set-point frame: the env's actions as they are
         index, in_episode = data.future_index(rows, cfg.action_horizon)
         action, valid = torch.from_numpy(data.actions[index]), torch.from_numpy(in_episode)
     else:
         action = torch.from_numpy(head_actions(data, cfg, rows))
-    if config.augment_mirror:
-        flip = torch.rand(len(rows), generator=generator) < 0.5
-        x, action = mirror_board(x, action, flip)
-    x = policy.normalizer.inputs(x.to(device))
-    if x.images is not None and config.augment_shift:
-        x = replace(x, images=random_shift(x.images, config.augment_shift, generator))
+    if x is not None:
+        if config.augment_mirror:
+            flip = torch.rand(len(rows), generator=generator) < 0.5
+            x, action = mirror_board(x, action, flip)
+        x = policy.normalizer.inputs(x.to(device))
+        if x.images is not None and config.augment_shift:
+            x = replace(x, images=random_shift(x.images, config.augment_shift, generator))
     target = policy.normalizer.normalise_action(action.to(device))
     amp = device.type == "cuda" and config.bf16
     with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
-        emb = network(x.images, x.state, x.effector, x.target, x.tokens)
+        emb = (embeddings[torch.from_numpy(rows).to(embeddings.device)] if x is None
+               else network(x.images, x.state, x.effector, x.target, x.tokens))
         head = policy.network.head
         if cfg.kind == "mse":
             if valid is None:
@@ -230,6 +238,32 @@ def _with_aux(policy: BasePolicy, emb: torch.Tensor, target: torch.Tensor, loss:
         return loss, metrics
     aux = F.mse_loss(policy.network.aux_head(emb).float(), target)
     return loss + policy.config.aux_mse_weight * aux, {**metrics, "train/aux_mse": aux.item()}
+
+
+@torch.no_grad()
+def frozen_embeddings(policy: BasePolicy, data: PolicyData, device: torch.device
+                      ) -> torch.Tensor:
+    """``[len(data), E]`` every row's embedding by the policy's (frozen) encoder. With the
+    encoder frozen and no augmentation a row's embedding never changes, so a head trained on
+    it reads these instead of running the encoder on every batch (about 20x faster for an
+    image encoder on a CPU)."""
+    cfg = policy.config
+    parts = []
+    for start in range(0, len(data), EMBED_ROWS):
+        rows = np.arange(start, min(start + EMBED_ROWS, len(data)))
+        x = policy.normalizer.inputs(
+            stack_inputs(data.histories(rows, cfg.keys, cfg.history), cfg).to(device))
+        parts.append(policy.network.encoder(x.images, x.state, x.effector, x.target,
+                                            x.tokens).float())
+    return torch.cat(parts)
+
+
+def _embeddings_once(config: TrainConfig) -> bool:
+    """Whether a run's embeddings can be computed once (:func:`frozen_embeddings`): a frozen
+    encoder that sees each row the same way every time (no augmentation, no goal-pick loss
+    reading its attention)."""
+    return (config.freeze_encoder and not config.augment_shift and not config.augment_mirror
+            and not config.goal_pick_weight)
 
 
 class _Encoder(torch.nn.Module):
@@ -317,13 +351,19 @@ def train(policy_config: PolicyConfig, config: TrainConfig, data: PolicyData, ou
         network = torch.nn.parallel.DistributedDataParallel(
             network, device_ids=[device.index] if device.type == "cuda" else None)
 
+    embeddings = None
+    if _embeddings_once(config) and start_step < config.steps:
+        embeddings = frozen_embeddings(policy, data, device)
+        logger.info("the frozen encoder's embeddings of %d rows computed once", len(data))
+
     step, timer = start_step, time.perf_counter()
     while step < config.steps:
         for group in optimizer.param_groups:
             group["lr"] = config.lr * config.lr_decay ** (step // config.lr_decay_every)
         rows = torch.randint(len(data), (config.batch_size,), generator=generator).numpy()
         policy.train()
-        loss, metrics = loss_fn(policy, network, data, rows, config, sampler, generator, device)
+        loss, metrics = loss_fn(policy, network, data, rows, config, sampler, generator, device,
+                                embeddings)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if config.grad_clip is not None:
