@@ -247,7 +247,11 @@ def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
            "--jobs": replace(base, jobs=0), "--ddp": replace(base, ddp=-1),
            "--policy.sanity.demos": replace(base, policy=replace(base.policy, sanity=replace(
                base.policy.sanity, demos=5))),
-           "--executor local": replace(base, ddp=2, executor="ray")}
+           "--executor local": replace(base, ddp=2, executor="ray"),
+           "--action.shifts: rgb -1": replace(base, action=replace(base.action,
+                                                                    shifts={"rgb": -1})),
+           "--action.shifts: moco 2": replace(base, action=replace(base.action,
+                                                                    shifts={"moco": 2}))}
     for flag, config in bad.items():
         with pytest.raises(ValueError, match=flag):
             tool.main(config, echo=lambda _: None)
@@ -475,6 +479,11 @@ def test_the_cpu_preset_trains_its_localization_slots_by_the_cpu_recipe(load_too
     assert not rgb.get("measure_gain") and training["measure_gain"]  # the energy head acts
     assert (rgb["train"]["augment_shift"], slot["train"]["augment_shift"]) == (4, 2)
     assert slot["network"]["spatial_strides"] == [1, 1]
+    # Table V's rows shift what their networks read by the policy recipes' amounts
+    shifts = {r: stages.action(ctx, r, 0.25, 0).spec["train"].get("augment_shift", 0)
+              for r in (*config.action.representations, *config.action.references)}
+    assert shifts == {"rgb": 4, "slot": 2, "rgb+slot": 2, "slot-tokens": 0, "state": 0}
+    assert stages.action(ctx, "rgb", 0.25, 0).spec["train"]["ema"] == 0.999
     # the other presets keep the paper's options on their localization slots
     from slots4robots.reproduce.presets import smoke
 

@@ -310,6 +310,10 @@ class ActionStage:
     train: PolicyTrainConfig = field(default_factory=lambda: PolicyTrainConfig(
         steps=3000, batch_size=64))
     """Its optimisation."""
+    shifts: dict[str, int] = field(default_factory=dict)
+    """Random shift of the training images per representation, in pixels of what its
+    network reads (a frame, or a feature map): the shift a 64x128 frame takes is too large
+    on a 24x48 map; a representation not named here takes train.augment_shift."""
     references: tuple[Literal["state"], ...] = ("state",)
     """Reference rows: the same network and training on the GT state vector, the goal
     block's entries handed over (goal_object): what a read-out of where every object is
@@ -510,7 +514,8 @@ def cpu() -> Config:
     configurations) reading the 8-block localization encoders; the slot-tokens rows (Tables
     IV and V) by the token recipe of results/policies-cpu (20,000 steps of batch 64 under
     the MSE head, 15,000 more under IBC's energy head, the goal track; Table V trains the
-    MSE head alone). Table V's frame rows take the frame recipe's network.
+    MSE head alone). Table V's frame rows take the frame recipe's network, its moving
+    average of the weights and its random shifts (4 pixels on a frame, 2 on a feature map).
     Two runs side by side (--jobs 2): two 1-thread Slot Attention trainings made 3.3-3.9
     steps/s each against 6.7 for one on 2 threads (1.0-1.2x); the gain is in what one process
     cannot spread over 2 cores (rollouts, tiled reading) and in independent stages at once."""
@@ -571,10 +576,17 @@ def cpu() -> Config:
                                      demos=(1000,), seeds=(0, 1), training=rgb,
                                      recipes={"rgb+gtseg": gtseg, "slot": slot,
                                               "slot-tokens": tokens}),
+                  # Table V with the policy recipes' regularisers: the spatial encoder
+                  # without them memorised 50-200 episodes (every frame row 2.6-4.0 cm^2
+                  # against the mean predictor's 2.38 up to a quarter of the data), and
+                  # the shift alone took ConvMaxpool's RGB + Slot at 1/4 from 2.81 to 2.11
+                  # (results/reproduce-cpu/action_variants)
                   action=ActionStage(representations=("rgb", "slot", "rgb+slot",
                                                       "slot-tokens"),
                                      network=replace(frames.network, use_effector=False),
-                                     train=PolicyTrainConfig(steps=1500, batch_size=64)),
+                                     train=PolicyTrainConfig(steps=1500, batch_size=64,
+                                                             ema=0.999),
+                                     shifts={"rgb": 4, "slot": 2, "rgb+slot": 2}),
                   ablation=AblationStage(slots=(4, 8), seeds=(0,)))
 
 
@@ -651,6 +663,11 @@ def check(config: Config) -> None:
                          f"{list(c.policy.demos)}, {list(c.ablation.slots)}")
     if not all(0 < f <= 1 for f in c.action.fractions):
         raise ValueError(f"--action.fractions must be in (0, 1], got {list(c.action.fractions)}")
+    rows = (*c.action.representations, *c.action.references)
+    for rep, shift in c.action.shifts.items():
+        if rep not in rows or shift < 0:
+            raise ValueError(f"--action.shifts: {rep} {shift} must name a row of the stage "
+                             f"({', '.join(rows)}) and a shift >= 0")
     if c.ablation.representation not in ("slot", "rgb+slot"):
         raise ValueError(f"--ablation.representation must be slot or rgb+slot, got "
                          f"{c.ablation.representation!r}")

@@ -51,7 +51,7 @@ ADDED_FIELDS = {"augment_shift": 0, "ema": 0.0,
                 "tile_merge_colour": None, "goal_pick_weight": 0.0, "goal_track": None,
                 # reproduce's slot-tokens rows
                 "token_reading": as_dict(TokenReading()), "measure_gain": False,
-                "fine_tune": as_dict(FineTune())}
+                "fine_tune": as_dict(FineTune()), "shifts": {}}
 """Config fields added after runs were cached, and the values the runs made before they
 existed effectively had: a spec leaves a field out at that value, so those runs keep their
 keys."""
@@ -292,7 +292,9 @@ def action(ctx: Context, representation: str, fraction: float, seed: int) -> Ite
     return call(name, "train_policy+mse", action_prediction, root=Unkeyed(ctx.out),
                 data=ctx.input(data, "data", "data"), representation=representation,
                 encoder=ctx.input(enc, "run", "encoder"), fraction=fraction,
-                heldout=a.heldout, network=network, train=a.train,
+                heldout=a.heldout, network=network,
+                train=replace(a.train, augment_shift=a.shifts.get(representation,
+                                                                  a.train.augment_shift)),
                 feature_size=ctx.config.policy.training.feature_size, seed=seed,
                 device=Unkeyed(ctx.config.device), ddp=ddp(ctx), token_reading=reading)
 
