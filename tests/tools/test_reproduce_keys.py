@@ -28,7 +28,8 @@ def _made_with_convmaxpool(config):
     return replace(config,
                    policy=replace(config.policy, training=training,
                                   recipes={"slot-tokens": tokens}),
-                   action=replace(config.action, network=action))
+                   action=replace(config.action, network=action,
+                                  train=TrainConfig(steps=1500, batch_size=64), shifts={}))
 
 
 def _items(config, tmp_path):
