@@ -245,8 +245,8 @@ def frozen_embeddings(policy: BasePolicy, data: PolicyData, device: torch.device
                       ) -> torch.Tensor:
     """``[len(data), E]`` every row's embedding by the policy's (frozen) encoder. With the
     encoder frozen and no augmentation a row's embedding never changes, so a head trained on
-    it reads these instead of running the encoder on every batch (about 20x faster for an
-    image encoder on a CPU)."""
+    it reads these instead of running the encoder on every batch (an energy head on a frozen
+    pixel encoder: about 10x faster on 2 CPU cores, results/policies-cpu)."""
     cfg = policy.config
     parts = []
     for start in range(0, len(data), EMBED_ROWS):
