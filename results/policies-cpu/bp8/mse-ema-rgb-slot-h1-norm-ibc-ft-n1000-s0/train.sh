@@ -1,18 +1,4 @@
-# rgb+slot at 1000 demonstrations, seed 0: the slot row's recipe (the MSE head on phi(I) of
-# the K=8 model with the frame resized beside it, two unstrided convs, shift 2; 20,000 steps),
-# then IBC's energy head fine-tuning its encoder (15,000), then 200 held-out episodes
-set -e
-export OMP_NUM_THREADS=1
-E=results/reproduce-cpu/partial/items/slot-k8-blockpush8-96x192-400-1810971aa1/run
-M=runs/p37/mse-ema-rgb-slot-h1-norm-n1000-s0; F=runs/p37/mse-ema-rgb-slot-h1-norm-ibc-ft-n1000-s0
-COMMON="--data data/bp8-64x128 --representation rgb+slot --encoder $E --num-episodes 1000 \
-  --network.head-width 256 --network.use-effector --network.history 1 --network.readout-norm \
-  --network.spatial-channels 64 64 --network.spatial-strides 1 1 --train.batch-size 32 \
-  --train.augment-shift 2 --train.ema 0.999 --train.seed 0 --eval-workers 1 --resume"
-uv run tools/train_policy.py $COMMON --network.kind mse --train.steps 20000 \
-  --train.checkpoint-every 250 --train.eval-every 1000 --eval-episodes 20 --out $M
-uv run tools/train_policy.py $COMMON --network.kind ibc --train.counter-examples 64 \
-  --train.steps 15000 --train.eval-every 5000 --train.checkpoint-every 500 --eval-episodes 10 \
-  --train.init-encoder $M --out $F
-uv run tools/eval_policy.py --policy $F --num-episodes 200 --seed 0 --workers 1 --threads 1 \
-  --out runs/p37/eval-rgb-slot-ft-n1000-s0
+# rgb+slot at 1000 demonstrations, seed 0, by the slot row's recipe (../phi-row.sh)
+bash results/policies-cpu/bp8/phi-row.sh rgb+slot runs/p37/mse-ema-rgb-slot-h1-norm-n1000-s0 \
+  runs/p37/mse-ema-rgb-slot-h1-norm-ibc-ft-n1000-s0 runs/p37/eval-rgb-slot-ft-n1000-s0 \
+  --data data/bp8-64x128 --num-episodes 1000
