@@ -75,14 +75,16 @@ SCRIPTS = sorted(ROOT.glob("results/**/*.sh"))
 
 
 def _recorded_commands(script: Path, tmp_path: Path) -> list[list[str]]:
-    """What ``bash SCRIPT`` asks ``uv`` to run (the block counts of its Usage line as its
-    arguments), with a ``uv`` that records its arguments and does nothing."""
+    """What ``bash SCRIPT`` asks ``uv`` to run (its Example line's arguments, else the block
+    counts of its Usage line), with a ``uv`` that records its arguments and does nothing."""
     log, fake = tmp_path / "uv.jsonl", tmp_path / "bin" / "uv"
     fake.parent.mkdir()
     fake.write_text(f"#!{sys.executable}\nimport json, sys\n"
                     f"open({str(log)!r}, 'a').write(json.dumps(sys.argv[1:]) + '\\n')\n")
     fake.chmod(0o755)
-    usage = re.search(r"Usage: bash \S+ ((?:\d+ ?)+)", script.read_text())
+    text = script.read_text()
+    usage = (re.search(r"Example: bash \S+ (.+)", text)
+             or re.search(r"Usage: bash \S+ ((?:\d+ ?)+)", text))
     env = {**os.environ, "PATH": f"{fake.parent}{os.pathsep}{os.environ['PATH']}"}
     subprocess.run(["bash", str(script), *(usage.group(1).split() if usage else [])],
                    cwd=ROOT, env=env, check=True, timeout=60)

@@ -5,6 +5,7 @@
 # usage: bash phi-row.sh REPRESENTATION MSE_RUN FINE_TUNE_RUN EVAL_OUT OPTIONS...
 #   OPTIONS: train_policy's data options (--data, --num-episodes, --cache); ENCODER=RUN
 #   reads another encoder's features (default: the 8-block Slot Attention model)
+# Example: bash results/policies-cpu/bp8/phi-row.sh slot runs/slot-mse runs/slot-ft runs/slot-eval --data data/bp8-64x128 --num-episodes 1000
 set -e
 export OMP_NUM_THREADS=1
 REP=$1; M=$2; F=$3; EVAL=$4; shift 4
