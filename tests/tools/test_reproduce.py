@@ -74,6 +74,9 @@ def test_the_report_has_every_table(run):
     assert [(r["representation"], r["reference"]) for r in action[::2]] == [
         ("rgb", False), ("slot", False), ("rgb+slot", False), ("state", True)]
     assert "*GT state + the goal block's entries*" in md and "*predict the held-out mean*" in md
+    runs = saved["stages"]["action"]["result"]["runs"]  # early stopping: 1 validation episode
+    assert {(r["validation_episodes"], r["selected_step"] in (2, 3)) for r in runs} == {(1, True)}
+    assert all("final_mse_cm2" in r for r in action) and "Early stopping:" in md
     assert [r["slots"] for r in saved["stages"]["ablation"]["result"]["rows"]] == [2, 3]
     assert set(saved["stages"]["localization"]["result"]["pck"]) == {"1", "4", "8"}
     assert saved["machine"]["cpus"] >= 1 and saved["machine"]["cpu_kernels"] and all(
@@ -251,7 +254,13 @@ def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
            "--action.shifts: rgb -1": replace(base, action=replace(base.action,
                                                                     shifts={"rgb": -1})),
            "--action.shifts: moco 2": replace(base, action=replace(base.action,
-                                                                    shifts={"moco": 2}))}
+                                                                    shifts={"moco": 2})),
+           r"--action.validation \(0.8\)": replace(base, action=replace(base.action,
+                                                                   validation=0.8)),
+           r"--action.select-every \(0\)": replace(base, action=replace(base.action,
+                                                                   select_every=0)),
+           r"--action.select-every \(2\)": replace(base, action=replace(base.action,
+                                                                   validation=0.0))}
     for flag, config in bad.items():
         with pytest.raises(ValueError, match=flag):
             tool.main(config, echo=lambda _: None)

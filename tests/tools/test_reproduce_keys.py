@@ -29,7 +29,8 @@ def _made_with_convmaxpool(config):
                    policy=replace(config.policy, training=training,
                                   recipes={"slot-tokens": tokens}),
                    action=replace(config.action, network=action,
-                                  train=TrainConfig(steps=1500, batch_size=64), shifts={}))
+                                  train=TrainConfig(steps=1500, batch_size=64), shifts={},
+                                  validation=0.0, select_every=0))
 
 
 def _items(config, tmp_path):

@@ -314,6 +314,11 @@ class ActionStage:
     """Random shift of the training images per representation, in pixels of what its
     network reads (a frame, or a feature map): the shift a 64x128 frame takes is too large
     on a 24x48 map; a representation not named here takes train.augment_shift."""
+    validation: float = 0.0
+    """Fraction of the policy dataset's episodes (those just before the scored ones) kept out
+    of training to choose its weights by their action error (0: the last step's weights)."""
+    select_every: int = 0
+    """Steps between the weights compared on the validation episodes (with validation)."""
     references: tuple[Literal["state"], ...] = ("state",)
     """Reference rows: the same network and training on the GT state vector, the goal
     block's entries handed over (goal_object): what a read-out of where every object is
@@ -427,7 +432,8 @@ def test() -> Config:
                            sanity=SanityChecks(representations=("state", "rgb"), episodes=4,
                                                image_size=(16, 32), demos=4,
                                                training=training, state_training=training)),
-        action=ActionStage(fractions=(0.5, 1.0), heldout=0.25,
+        action=ActionStage(fractions=(0.5, 1.0), heldout=0.25, validation=0.25,
+                           select_every=2,
                            network=NetworkOptions(kind="mse", history=1, head_width=16,
                                                   encoder_channels=(4, 4), **small),
                            train=PolicyTrainConfig(steps=3, batch_size=8, log_every=1,
@@ -515,10 +521,12 @@ def cpu() -> Config:
     IV and V) by the token recipe of results/policies-cpu (20,000 steps of batch 64 under
     the MSE head, 15,000 more under IBC's energy head, the goal track; Table V trains the
     MSE head alone). Table V's frame rows take the frame recipe's network, its moving
-    average of the weights and its random shifts (4 pixels on a frame, 2 on a feature map).
-    Two runs side by side (--jobs 2): two 1-thread Slot Attention trainings made 3.3-3.9
-    steps/s each against 6.7 for one on 2 threads (1.0-1.2x); the gain is in what one process
-    cannot spread over 2 cores (rollouts, tiled reading) and in independent stages at once."""
+    average of the weights and its random shifts (4 pixels on a frame, 2 on a feature map),
+    and are scored with the weights (of every 100th step) that err least on 80 validation
+    episodes kept out of training. Two runs side by side (--jobs 2): two 1-thread Slot
+    Attention trainings made 3.3-3.9 steps/s each against 6.7 for one on 2 threads
+    (1.0-1.2x); the gain is in what one process cannot spread over 2 cores (rollouts, tiled
+    reading) and in independent stages at once."""
     recipe = SlotRecipe(
         size=EncoderSize(image_size=(96, 192), channels=32, decoder_grid=(12, 24),
                          decoder_channels=32, decoder_stride=2),
@@ -586,7 +594,11 @@ def cpu() -> Config:
                                      network=replace(frames.network, use_effector=False),
                                      train=PolicyTrainConfig(steps=1500, batch_size=64,
                                                              ema=0.999),
-                                     shifts={"rgb": 4, "slot": 2, "rgb+slot": 2}),
+                                     shifts={"rgb": 4, "slot": 2, "rgb+slot": 2},
+                                     # early stopping on 80 episodes: at 1/16 the error of
+                                     # an RGB run rises from step 200 (2.48 cm^2) to 3.05
+                                     # at step 800 (runs/p40, 2026-12-24)
+                                     validation=0.08, select_every=100),
                   ablation=AblationStage(slots=(4, 8), seeds=(0,)))
 
 
@@ -663,6 +675,13 @@ def check(config: Config) -> None:
                          f"{list(c.policy.demos)}, {list(c.ablation.slots)}")
     if not all(0 < f <= 1 for f in c.action.fractions):
         raise ValueError(f"--action.fractions must be in (0, 1], got {list(c.action.fractions)}")
+    a = c.action
+    if not (0 <= a.validation < 1 and 0 < a.heldout < 1 and a.validation + a.heldout < 1):
+        raise ValueError(f"--action.validation ({a.validation}) and --action.heldout "
+                         f"({a.heldout}) must be fractions that leave episodes to train on")
+    if a.select_every < 0 or (a.select_every > 0) != (a.validation > 0):
+        raise ValueError(f"--action.select-every ({a.select_every}) chooses weights on the "
+                         f"--action.validation episodes ({a.validation}): give both or neither")
     rows = (*c.action.representations, *c.action.references)
     for rep, shift in c.action.shifts.items():
         if rep not in rows or shift < 0:

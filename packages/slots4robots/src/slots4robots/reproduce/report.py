@@ -272,10 +272,22 @@ def _action(doc: Doc, stage: dict) -> None:
         doc.text(f"Training episodes: {', '.join(f'{train[f]} ({f:g})' for f in fractions)}; "
                  f"scored on {runs[0]['test_steps']} steps of {runs[0]['test_episodes']} "
                  f"held-out episodes.")
+    if runs and all("selected_step" in r for r in runs):
+        doc.text(f"Early stopping: each run is scored with its weights of the step (of every "
+                 f"{runs[0]['select_every']}th) with the least error on "
+                 f"{runs[0]['validation_episodes']} validation episodes that neither training "
+                 f"nor scoring sees; steps chosen: "
+                 f"{', '.join(str(r['selected_step']) for r in runs)}. The same runs scored "
+                 f"with their last step's weights:")
+        doc.table(["input", *[f"{f:g}" for f in fractions]], [
+            [NAMES.get(rep, rep), *[_vs(_mse(rows, rep, f, "final_mse_cm2"), None, 2)
+                                    for f in fractions]]
+            for rep in dict.fromkeys(r["representation"] for r in rows)])
 
 
-def _mse(rows: list[dict], representation: str, fraction: float) -> float | None:
-    return next((r["mse_cm2"] for r in rows if r["representation"] == representation
+def _mse(rows: list[dict], representation: str, fraction: float, key: str = "mse_cm2"
+         ) -> float | None:
+    return next((r.get(key) for r in rows if r["representation"] == representation
                  and r["fraction"] == fraction), None)
 
 

@@ -51,7 +51,9 @@ ADDED_FIELDS = {"augment_shift": 0, "ema": 0.0,
                 "tile_merge_colour": None, "goal_pick_weight": 0.0, "goal_track": None,
                 # reproduce's slot-tokens rows
                 "token_reading": as_dict(TokenReading()), "measure_gain": False,
-                "fine_tune": as_dict(FineTune()), "shifts": {}}
+                "fine_tune": as_dict(FineTune()), "shifts": {},
+                # Table V's early stopping
+                "validation": 0.0, "select_every": 0}
 """Config fields added after runs were cached, and the values the runs made before they
 existed effectively had: a spec leaves a field out at that value, so those runs keep their
 keys."""
@@ -292,7 +294,8 @@ def action(ctx: Context, representation: str, fraction: float, seed: int) -> Ite
     return call(name, "train_policy+mse", action_prediction, root=Unkeyed(ctx.out),
                 data=ctx.input(data, "data", "data"), representation=representation,
                 encoder=ctx.input(enc, "run", "encoder"), fraction=fraction,
-                heldout=a.heldout, network=network,
+                heldout=a.heldout, validation=a.validation, select_every=a.select_every,
+                network=network,
                 train=replace(a.train, augment_shift=a.shifts.get(representation,
                                                                   a.train.augment_shift)),
                 feature_size=ctx.config.policy.training.feature_size, seed=seed,
@@ -402,11 +405,13 @@ def action_prediction_stage(ctx: Context) -> dict:
     rows = []
     for rep in (*a.representations, *a.references):
         for f in a.fractions:
-            mine = [r["mse_cm2"] for r in runs if r["representation"] == rep
-                    and r["fraction"] == f]
-            rows.append({"representation": rep, "fraction": f,
-                         "mse_cm2": sum(mine) / len(mine), "seeds": len(mine),
-                         "reference": rep in a.references})
+            mine = [r for r in runs if r["representation"] == rep and r["fraction"] == f]
+            row = {"representation": rep, "fraction": f,
+                   "mse_cm2": sum(r["mse_cm2"] for r in mine) / len(mine), "seeds": len(mine),
+                   "reference": rep in a.references}
+            if all("final_mse_cm2" in r for r in mine):  # early stopping: the last weights too
+                row["final_mse_cm2"] = sum(r["final_mse_cm2"] for r in mine) / len(mine)
+            rows.append(row)
     return {"runs": runs, "rows": rows}
 
 
