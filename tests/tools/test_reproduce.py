@@ -77,6 +77,8 @@ def test_the_report_has_every_table(run):
     runs = saved["stages"]["action"]["result"]["runs"]  # early stopping: 1 validation episode
     assert {(r["validation_episodes"], r["selected_step"] in (2, 3)) for r in runs} == {(1, True)}
     assert all("final_mse_cm2" in r for r in action) and "Early stopping:" in md
+    assert all(len(r["calibration"]) == 2 and "uncalibrated_mse_cm2" in r for r in runs)
+    assert all("uncalibrated_mse_cm2" in r for r in action) and "Calibration:" in md
     assert [r["slots"] for r in saved["stages"]["ablation"]["result"]["rows"]] == [2, 3]
     assert set(saved["stages"]["localization"]["result"]["pck"]) == {"1", "4", "8"}
     assert saved["machine"]["cpus"] >= 1 and saved["machine"]["cpu_kernels"] and all(
@@ -257,8 +259,8 @@ def test_bad_presets_and_flags_are_refused_clearly(load_tool, tmp_path):
                                                                     shifts={"moco": 2})),
            r"--action.validation \(0.8\)": replace(base, action=replace(base.action,
                                                                    validation=0.8)),
-           r"--action.select-every \(0\)": replace(base, action=replace(base.action,
-                                                                   select_every=0)),
+           r"--action.select-every \(0\) and --action.calibrate \(False\)": replace(
+               base, action=replace(base.action, select_every=0, calibrate=False)),
            r"--action.select-every \(2\)": replace(base, action=replace(base.action,
                                                                    validation=0.0))}
     for flag, config in bad.items():

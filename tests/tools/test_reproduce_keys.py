@@ -30,7 +30,7 @@ def _made_with_convmaxpool(config):
                                   recipes={"slot-tokens": tokens}),
                    action=replace(config.action, network=action,
                                   train=TrainConfig(steps=1500, batch_size=64), shifts={},
-                                  validation=0.0, select_every=0))
+                                  validation=0.0, select_every=0, calibrate=False))
 
 
 def _items(config, tmp_path):

@@ -8,7 +8,11 @@ score is the mean squared error of the predicted action over every held-out step
 
 With ``validation`` > 0 the episodes just before the scored ones are kept out of training
 too, and the weights scored are those of the ``select_every`` steps with the least error on
-them (early stopping): 50 episodes are memorised long before the last step.
+them (early stopping): 50 episodes are memorised long before the last step. With
+``calibrate`` the prediction is refitted to the validation episodes' actions, per axis
+(action = a + b * prediction, least squares), and the refitted one is scored (and, with
+early stopping, compared): a network fitted to 50 episodes overshoots what carries over
+(fitted slopes 0.1-0.3), and the refit keeps the part of its prediction that does.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ def action_prediction(folder: Path, root: Path, data: Path, representation: str,
                       encoder: Path | None, fraction: float, heldout: float, network, train,
                       feature_size, seed: int, device: str, ddp: int = 1,
                       token_reading: TokenReading | None = None, validation: float = 0.0,
-                      select_every: int = 0) -> dict[str, Any]:
+                      select_every: int = 0, calibrate: bool = False) -> dict[str, Any]:
     from ibc_policy import load_run_policy
     from push_env.data import open_demos
     from slots4robots.jobs import train_policy
@@ -42,7 +46,10 @@ def action_prediction(folder: Path, root: Path, data: Path, representation: str,
     split = open_demos(data).split(val_fraction=validation, test_fraction=heldout)
     episodes = max(1, round(fraction * split.train.num_episodes))
     run = folder / "train"
-    selecting = validation > 0 and select_every > 0
+    if (select_every > 0 or calibrate) and not validation > 0:
+        raise ValueError(f"select_every ({select_every}) and calibrate ({calibrate}) need "
+                         f"validation episodes, got validation {validation}")
+    selecting = select_every > 0
     stops = [*range(select_every, train.steps, select_every), train.steps] if selecting \
         else [train.steps]
     done = _scored_stops(folder / SELECTION_FILE)
@@ -59,25 +66,38 @@ def action_prediction(folder: Path, root: Path, data: Path, representation: str,
             break
         policy = load_run_policy(run, device=device)
         scores = scores or _Scorer(run, policy, split.val, split.test, device)
-        line = {"step": stop, "val_mse_cm2": scores.mse(policy, "val")}
-        if all(line["val_mse_cm2"] < d["val_mse_cm2"] for d in done.values()):
+        line = {"step": stop, **scores.validate(policy, calibrate)}
+        if all(_criterion(line) < _criterion(d) for d in done.values()):
             policy.save(folder / SELECTED_DIR)  # before its line: a kill between keeps both
         done[stop] = line
         write_json_atomic(folder / SELECTION_FILE, list(done.values()), indent=1)
 
     scored = load_run_policy(folder / SELECTED_DIR if selecting else run, device=device)
     scores = scores or _Scorer(run, scored, split.val, split.test, device)
+    best = min(done.values(), key=_criterion) if selecting else \
+        scores.validate(scored, calibrate) if validation > 0 else {}
     result = {"representation": representation, "fraction": fraction, "seed": seed,
               "train_episodes": episodes, "test_episodes": split.test.num_episodes,
-              "test_steps": scores.steps["test"], "mse_cm2": scores.mse(scored, "test"),
+              "test_steps": scores.steps["test"],
+              "mse_cm2": scores.mse(scored, "test", best.get("calibration")),
               "mean_prediction_mse_cm2": scores.mean_baseline, "run": relative(run, root)}
+    if validation > 0:
+        result.update(validation_episodes=split.val.num_episodes,
+                      validation_mse_cm2=_criterion(best))
     if selecting:
-        best = min(done.values(), key=lambda d: d["val_mse_cm2"])
-        result.update(validation_episodes=split.val.num_episodes, select_every=select_every,
-                      selected_step=best["step"],
-                      validation_mse_cm2=best["val_mse_cm2"],
-                      final_mse_cm2=scores.mse(load_run_policy(run, device=device), "test"))
+        final = load_run_policy(run, device=device)
+        fit = scores.validate(final, calibrate=True)["calibration"] if calibrate else None
+        result.update(select_every=select_every, selected_step=best["step"],
+                      final_mse_cm2=scores.mse(final, "test", fit))
+    if calibrate:
+        result.update(calibration=best["calibration"],
+                      uncalibrated_mse_cm2=scores.mse(scored, "test"))
     return result
+
+
+def _criterion(line: dict[str, Any]) -> float:
+    """A stop's validation error as it is compared: calibrated where it was calibrated."""
+    return line.get("val_calibrated_mse_cm2", line["val_mse_cm2"])
 
 
 class _Scorer:
@@ -94,12 +114,36 @@ class _Scorer:
         actions = self.data["test"].actions
         self.mean_baseline = float(((actions - actions.mean(0)) ** 2).mean() * SQUARED_CM)
 
-    def mse(self, policy, name: str) -> float:
+    def predict(self, policy, name: str) -> np.ndarray:
         data = self.data[name]
-        predicted = np.concatenate([
+        return np.concatenate([
             policy.predict({k: v[i:i + BATCH] for k, v in data.observations.items()})[0]
             for i in range(0, len(data), BATCH)])
-        return float(((predicted - data.actions) ** 2).mean() * SQUARED_CM)
+
+    def mse(self, policy, name: str, calibration: list[list[float]] | None = None) -> float:
+        predicted = self.predict(policy, name)
+        if calibration is not None:
+            predicted = calibrated(predicted, calibration)
+        return float(((predicted - self.data[name].actions) ** 2).mean() * SQUARED_CM)
+
+    def validate(self, policy, calibrate: bool) -> dict[str, Any]:
+        """The policy's error on the validation steps, and with ``calibrate`` its per-axis
+        refit to them (slope, intercept) and the refitted prediction's error."""
+        predicted, actions = self.predict(policy, "val"), self.data["val"].actions
+        line: dict[str, Any] = {
+            "val_mse_cm2": float(((predicted - actions) ** 2).mean() * SQUARED_CM)}
+        if calibrate:
+            fit = [[float(c) for c in np.polyfit(predicted[:, j], actions[:, j], 1)]
+                   for j in range(actions.shape[1])]
+            line.update(calibration=fit, val_calibrated_mse_cm2=float(
+                ((calibrated(predicted, fit) - actions) ** 2).mean() * SQUARED_CM))
+        return line
+
+
+def calibrated(predicted: np.ndarray, calibration: list[list[float]]) -> np.ndarray:
+    """The prediction refitted per axis: ``slope * prediction + intercept``."""
+    slope, intercept = np.asarray(calibration, dtype=np.float64).T
+    return predicted * slope + intercept
 
 
 def _scored_stops(path: Path) -> dict[int, dict[str, float]]:

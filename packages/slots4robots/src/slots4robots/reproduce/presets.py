@@ -319,6 +319,9 @@ class ActionStage:
     of training to choose its weights by their action error (0: the last step's weights)."""
     select_every: int = 0
     """Steps between the weights compared on the validation episodes (with validation)."""
+    calibrate: bool = False
+    """Refit each run's prediction to the validation episodes' actions, per axis (action = a
+    + b * prediction, least squares), and score the refitted one (with validation)."""
     references: tuple[Literal["state"], ...] = ("state",)
     """Reference rows: the same network and training on the GT state vector, the goal
     block's entries handed over (goal_object): what a read-out of where every object is
@@ -433,7 +436,7 @@ def test() -> Config:
                                                image_size=(16, 32), demos=4,
                                                training=training, state_training=training)),
         action=ActionStage(fractions=(0.5, 1.0), heldout=0.25, validation=0.25,
-                           select_every=2,
+                           select_every=2, calibrate=True,
                            network=NetworkOptions(kind="mse", history=1, head_width=16,
                                                   encoder_channels=(4, 4), **small),
                            train=PolicyTrainConfig(steps=3, batch_size=8, log_every=1,
@@ -522,8 +525,8 @@ def cpu() -> Config:
     the MSE head, 15,000 more under IBC's energy head, the goal track; Table V trains the
     MSE head alone). Table V's frame rows take the frame recipe's network, its moving
     average of the weights and its random shifts (4 pixels on a frame, 2 on a feature map),
-    and are scored with the weights (of every 100th step) that err least on 80 validation
-    episodes kept out of training. Two runs side by side (--jobs 2): two 1-thread Slot
+    and every row's last weights are scored refitted (per axis, slope and intercept) to 80
+    validation episodes kept out of training. Two runs side by side (--jobs 2): two 1-thread Slot
     Attention trainings made 3.3-3.9 steps/s each against 6.7 for one on 2 threads
     (1.0-1.2x); the gain is in what one process cannot spread over 2 cores (rollouts, tiled
     reading) and in independent stages at once."""
@@ -595,10 +598,11 @@ def cpu() -> Config:
                                      train=PolicyTrainConfig(steps=1500, batch_size=64,
                                                              ema=0.999),
                                      shifts={"rgb": 4, "slot": 2, "rgb+slot": 2},
-                                     # early stopping on 80 episodes: at 1/16 the error of
-                                     # an RGB run rises from step 200 (2.48 cm^2) to 3.05
-                                     # at step 800 (runs/p40, 2026-12-24)
-                                     validation=0.08, select_every=100),
+                                     # the last weights refitted on 80 validation episodes:
+                                     # at 1/16 and 1/8 every row's refitted last weights
+                                     # err less on them than its refitted early-stopped
+                                     # ones (results/reproduce-cpu/partial, 2026-12-24)
+                                     validation=0.08, calibrate=True),
                   ablation=AblationStage(slots=(4, 8), seeds=(0,)))
 
 
@@ -679,9 +683,10 @@ def check(config: Config) -> None:
     if not (0 <= a.validation < 1 and 0 < a.heldout < 1 and a.validation + a.heldout < 1):
         raise ValueError(f"--action.validation ({a.validation}) and --action.heldout "
                          f"({a.heldout}) must be fractions that leave episodes to train on")
-    if a.select_every < 0 or (a.select_every > 0) != (a.validation > 0):
-        raise ValueError(f"--action.select-every ({a.select_every}) chooses weights on the "
-                         f"--action.validation episodes ({a.validation}): give both or neither")
+    if a.select_every < 0 or (a.select_every > 0 or a.calibrate) != (a.validation > 0):
+        raise ValueError(f"--action.select-every ({a.select_every}) and --action.calibrate "
+                         f"({a.calibrate}) read the --action.validation episodes "
+                         f"({a.validation}): give validation with one of them, or none")
     rows = (*c.action.representations, *c.action.references)
     for rep, shift in c.action.shifts.items():
         if rep not in rows or shift < 0:

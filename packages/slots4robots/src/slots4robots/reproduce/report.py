@@ -279,10 +279,21 @@ def _action(doc: Doc, stage: dict) -> None:
                  f"nor scoring sees; steps chosen: "
                  f"{', '.join(str(r['selected_step']) for r in runs)}. The same runs scored "
                  f"with their last step's weights:")
-        doc.table(["input", *[f"{f:g}" for f in fractions]], [
-            [NAMES.get(rep, rep), *[_vs(_mse(rows, rep, f, "final_mse_cm2"), None, 2)
-                                    for f in fractions]]
-            for rep in dict.fromkeys(r["representation"] for r in rows)])
+        _action_table(doc, rows, fractions, "final_mse_cm2")
+    if runs and all("calibration" in r for r in runs):
+        slopes = [s for r in runs for s, _ in r["calibration"]]
+        doc.text(f"Calibration: each run's prediction is refitted, per action axis, to the "
+                 f"{runs[0]['validation_episodes']} validation episodes' actions (a slope and "
+                 f"an intercept, least squares; slopes {min(slopes):.2f}-{max(slopes):.2f}: "
+                 f"below 1, the network overshoots what carries over to unseen episodes). "
+                 f"The same runs without it:")
+        _action_table(doc, rows, fractions, "uncalibrated_mse_cm2")
+
+
+def _action_table(doc: Doc, rows: list[dict], fractions: list[float], key: str) -> None:
+    doc.table(["input", *[f"{f:g}" for f in fractions]], [
+        [NAMES.get(rep, rep), *[_vs(_mse(rows, rep, f, key), None, 2) for f in fractions]]
+        for rep in dict.fromkeys(r["representation"] for r in rows)])
 
 
 def _mse(rows: list[dict], representation: str, fraction: float, key: str = "mse_cm2"

@@ -53,7 +53,7 @@ ADDED_FIELDS = {"augment_shift": 0, "ema": 0.0,
                 "token_reading": as_dict(TokenReading()), "measure_gain": False,
                 "fine_tune": as_dict(FineTune()), "shifts": {},
                 # Table V's early stopping
-                "validation": 0.0, "select_every": 0}
+                "validation": 0.0, "select_every": 0, "calibrate": False}
 """Config fields added after runs were cached, and the values the runs made before they
 existed effectively had: a spec leaves a field out at that value, so those runs keep their
 keys."""
@@ -295,6 +295,7 @@ def action(ctx: Context, representation: str, fraction: float, seed: int) -> Ite
                 data=ctx.input(data, "data", "data"), representation=representation,
                 encoder=ctx.input(enc, "run", "encoder"), fraction=fraction,
                 heldout=a.heldout, validation=a.validation, select_every=a.select_every,
+                calibrate=a.calibrate,
                 network=network,
                 train=replace(a.train, augment_shift=a.shifts.get(representation,
                                                                   a.train.augment_shift)),
@@ -409,8 +410,9 @@ def action_prediction_stage(ctx: Context) -> dict:
             row = {"representation": rep, "fraction": f,
                    "mse_cm2": sum(r["mse_cm2"] for r in mine) / len(mine), "seeds": len(mine),
                    "reference": rep in a.references}
-            if all("final_mse_cm2" in r for r in mine):  # early stopping: the last weights too
-                row["final_mse_cm2"] = sum(r["final_mse_cm2"] for r in mine) / len(mine)
+            for key in ("final_mse_cm2", "uncalibrated_mse_cm2"):  # the same runs scored so
+                if all(key in r for r in mine):
+                    row[key] = sum(r[key] for r in mine) / len(mine)
             rows.append(row)
     return {"runs": runs, "rows": rows}
 
