@@ -10,8 +10,12 @@ import pytest
 from ibc_policy import TrainConfig
 from push_env.collect import CollectConfig, collect
 from slots4robots.jobs.train_policy import NetworkOptions
-from slots4robots.reproduce.action import (SELECTED_DIR, SELECTION_FILE, action_prediction,
-                                          calibrated)
+from slots4robots.reproduce.action import (
+    SELECTED_DIR,
+    SELECTION_FILE,
+    action_prediction,
+    calibrated,
+)
 
 
 @pytest.fixture(scope="module")
