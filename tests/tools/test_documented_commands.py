@@ -2,7 +2,8 @@
 the tool parses it today: a renamed or removed flag shows here, not to a reader who copies the
 command. Commands with placeholders (RUN, $SEED, <...>, BlockPushN) are skipped. The shell
 scripts under results/ run, with a `uv` that records its arguments in place of the real one,
-so the commands they build (variables expanded, loops run) parse too."""
+so the commands they build (variables expanded, loops run) parse too (or, for a results/
+script they run, name one that is there)."""
 
 import json
 import os
@@ -96,5 +97,9 @@ def test_a_results_script_runs_commands_that_parse(monkeypatch, capsys, tmp_path
     commands = _recorded_commands(script, tmp_path)
     assert commands, f"{script} ran no uv command"
     for argv in commands:
-        assert argv[0] == "run" and re.fullmatch(r"tools/\w+\.py", argv[1]), argv
+        assert argv[0] == "run", argv
+        if re.fullmatch(r"results/[\w/.-]+\.py", argv[1]):  # a study's own script: it is there
+            assert (ROOT / argv[1]).is_file(), argv
+            continue
+        assert re.fullmatch(r"tools/\w+\.py", argv[1]), argv
         _assert_parses(monkeypatch, capsys, Path(argv[1]).stem, argv[2:])

@@ -53,7 +53,7 @@ def action_prediction(folder: Path, root: Path, data: Path, representation: str,
     stops = [*range(select_every, train.steps, select_every), train.steps] if selecting \
         else [train.steps]
     done = _scored_stops(folder / SELECTION_FILE)
-    scores: _Scorer | None = None
+    scores: Scorer | None = None
     for stop in stops:
         if stop in done:  # a rerun after a kill: this stop was trained and scored
             continue
@@ -65,7 +65,7 @@ def action_prediction(folder: Path, root: Path, data: Path, representation: str,
         if not selecting:
             break
         policy = load_run_policy(run, device=device)
-        scores = scores or _Scorer(run, policy, split.val, split.test, device)
+        scores = scores or Scorer(run, policy, split.val, split.test, device)
         line = {"step": stop, **scores.validate(policy, calibrate)}
         if all(_criterion(line) < _criterion(d) for d in done.values()):
             policy.save(folder / SELECTED_DIR)  # before its line: a kill between keeps both
@@ -73,7 +73,7 @@ def action_prediction(folder: Path, root: Path, data: Path, representation: str,
         write_json_atomic(folder / SELECTION_FILE, list(done.values()), indent=1)
 
     scored = load_run_policy(folder / SELECTED_DIR if selecting else run, device=device)
-    scores = scores or _Scorer(run, scored, split.val, split.test, device)
+    scores = scores or Scorer(run, scored, split.val, split.test, device)
     best = min(done.values(), key=_criterion) if selecting else \
         scores.validate(scored, calibrate) if validation > 0 else {}
     result = {"representation": representation, "fraction": fraction, "seed": seed,
@@ -100,7 +100,7 @@ def _criterion(line: dict[str, Any]) -> float:
     return line.get("val_calibrated_mse_cm2", line["val_mse_cm2"])
 
 
-class _Scorer:
+class Scorer:
     """The validation and scored steps as the run's policies read them, encoded once."""
 
     def __init__(self, run: Path, policy, val, test, device: str):
