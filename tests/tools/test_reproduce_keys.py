@@ -56,10 +56,10 @@ def test_the_cpu_preset_finds_its_committed_runs(load_tool, tmp_path):
     config = replace(cpu(), out=tmp_path / "cpu")
     encoders, items = _items(config, tmp_path)
     assert not sorted(i.key for i in encoders if i.key not in committed)  # hours each
-    # the policy, action and ablation runs of the frame recipe are new (issue 29: the report
-    # is to be rerun with them), the references scored on 200 configurations too
+    # what is not committed yet are runs of the frame recipe (issue 29: the report is rerun
+    # with them, its runs committed as they finish): policies, action items, evaluations
     new = {i.key for i in items} - committed
-    assert {k.split("-")[0] for k in new} == {"ibc", "action", "eval"}
+    assert {k.split("-")[0] for k in new} <= {"ibc", "action", "eval"}
 
     old = _made_with_convmaxpool(config)  # what the committed report was made with
     encoders, items = _items(old, tmp_path)
