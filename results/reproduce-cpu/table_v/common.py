@@ -21,7 +21,7 @@ def item_scorer(item: Path, policy_dir: str = "train/final"):
         raise SystemExit(f"error: {item} is not a trained action item of {ITEMS}")
     a = cpu().action
     data = Path(json.loads((item / "train" / "run.json").read_text())["dataset"]["path"])
-    split = open_demos(data).split(val_fraction=a.validation or 0.08, test_fraction=a.heldout)
+    split = open_demos(data).split(val_fraction=a.validation, test_fraction=a.heldout)
     policy = load_run_policy(item / policy_dir, device="cpu")
     return policy, Scorer(item / "train", policy, split.val, split.test, "cpu")
 

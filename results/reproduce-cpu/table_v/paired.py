@@ -23,8 +23,8 @@ for item in map(Path, sys.argv[1:]):
     test = scorer.data["test"]
     predicted = calibrated(scorer.predict(policy, "test"), result["calibration"])
     errors[item.name] = ((predicted - test.actions) ** 2).mean(1) * SQUARED_CM
-    errors["mean prediction"] = ((test.actions - test.actions.mean(0)) ** 2).mean(1) * SQUARED_CM
-    episodes = test.episode
+    episodes = test.episode  # the same scored steps for every item
+errors["mean prediction"] = ((test.actions - test.actions.mean(0)) ** 2).mean(1) * SQUARED_CM
 _, episode = np.unique(episodes, return_inverse=True)
 count = np.bincount(episode)
 sums = {k: np.bincount(episode, e) for k, e in errors.items()}

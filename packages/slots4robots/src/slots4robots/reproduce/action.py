@@ -85,10 +85,10 @@ def action_prediction(folder: Path, root: Path, data: Path, representation: str,
         result.update(validation_episodes=split.val.num_episodes,
                       validation_mse_cm2=_criterion(best))
     if selecting:
-        final = load_run_policy(run, device=device)
-        fit = scores.validate(final, calibrate=True)["calibration"] if calibrate else None
+        final = load_run_policy(run, device=device)  # the last stop's, refitted as it was
         result.update(select_every=select_every, selected_step=best["step"],
-                      final_mse_cm2=scores.mse(final, "test", fit))
+                      final_mse_cm2=scores.mse(final, "test",
+                                               done[train.steps].get("calibration")))
     if calibrate:
         result.update(calibration=best["calibration"],
                       uncalibrated_mse_cm2=scores.mse(scored, "test"))
