@@ -78,10 +78,10 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
     (eval_policy.py, evaluation seed 0; the periodic evaluations use seed 1), with its steps
     lengthened by the gain measured on its training demonstrations when ``training`` says so
     (shrinkage_gain.py)."""
-    from slots4robots.jobs import eval_policy, shrinkage_gain, train_policy
+    from slots4robots.jobs import train_policy
 
     t = training
-    train_dir, eval_dir = folder / "train", folder / "eval"
+    train_dir = folder / "train"
 
     def train_run(out: Path, network, train, validations: int) -> int:
         return call_tool("train_policy", train_policy.Args(
@@ -103,11 +103,26 @@ def policy(folder: Path, root: Path, data: Path, env: str, representation: str,
             eval_every=t.train.eval_every if ft.eval_every is None else ft.eval_every),
             t.periodic_eval_episodes if ft.periodic_eval_episodes is None
             else ft.periodic_eval_episodes)
+    return evaluate_policy(folder, acting, root=root, env=env, representation=representation,
+                           episodes=episodes, training=training, seed=seed, workers=workers,
+                           device=device, processes=processes)
+
+
+def evaluate_policy(folder: Path, acting: Path, root: Path, env: str, representation: str,
+                    episodes: int, training, seed: int, workers: int, device: str,
+                    processes: int = 1, **_: Any) -> dict[str, Any]:
+    """The second half of :func:`policy`: the trained run ``acting`` (its gain measured when
+    ``training`` says so) evaluated on held-out configurations, and the item's result. Takes
+    :func:`policy`'s keywords (those it does not read are ignored)."""
+    from slots4robots.jobs import eval_policy, shrinkage_gain
+
+    eval_dir = folder / "eval"
     gain = shrinkage_gain.main(shrinkage_gain.Args(
-        policy=acting, out=folder / "shrinkage-gain.json")) if t.measure_gain else None
+        policy=acting, out=folder / "shrinkage-gain.json")) if training.measure_gain else None
     summary = eval_policy.main(eval_policy.Args(
-        policy=str(acting), env=env, num_episodes=t.eval_episodes, seed=0, workers=workers,
-        out=eval_dir, videos=t.videos, device=device, action_gain=gain))
+        policy=str(acting), env=env, num_episodes=training.eval_episodes, seed=0,
+        workers=workers, out=eval_dir, videos=training.videos, device=device,
+        action_gain=gain))
     curve = [(m["step"], m["eval/success_rate"]) for m in _metrics(acting / "metrics.jsonl")
              if "eval/success_rate" in m]
     videos = sorted((eval_dir / "videos").glob("*.mp4"))
