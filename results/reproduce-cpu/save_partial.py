@@ -16,7 +16,9 @@ of RUN/items:
   ``latest.json`` names (with the optimizer state only while the run is unfinished);
 - any other item keeps every file, but its ``checkpoint/`` (the resume state) only while it
   is unfinished (no ``item.json`` yet), and a ``final/`` policy only where it differs from
-  ``best/`` beside it (a run whose last validation was its best keeps one copy).
+  ``best/`` beside it (a run whose last validation was its best keeps one copy), and no
+  ``best/`` where the item was adopted from committed runs (``adopted_from`` in its
+  item.json names them).
 
 Files over 20 MB are left out and named.
 """
@@ -45,6 +47,9 @@ def wanted_files(item: Path) -> list[Path]:
     files = [p for p in item.rglob("*") if p.is_file() and not p.name.startswith(".")]
     if finished:
         files = [p for p in files if "checkpoint" not in p.relative_to(item).parts]
+        if "adopted_from" in json.loads((item / "item.json").read_text()):
+            # its weights are the committed runs' it names (adopt_runs.py): no second copy
+            files = [p for p in files if "best" not in p.relative_to(item).parts]
     return sorted(p for p in files if not _same_as_best(p))
 
 

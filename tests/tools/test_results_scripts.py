@@ -123,3 +123,20 @@ def test_save_partial_leaves_unfinished_runs_and_reports_out_when_told(tmp_path)
     _run("reproduce-cpu/save_partial.py", "--finished", run, dest)
     assert (dest.parent / "report.html").read_text() == "report"
     assert (dest.parent / "preset.json").read_text() == "{}"
+
+
+def test_save_partial_keeps_no_second_copy_of_an_adopted_items_weights(tmp_path):
+    run, dest = tmp_path / "run", tmp_path / "partial"
+    item = run / "items" / "ibc-rgb-adopted"
+    for folder in ("train", "fine-tune"):
+        (item / folder / "best").mkdir(parents=True)
+        (item / folder / "best" / "policy.safetensors").write_text("weights")
+        (item / folder / "metrics.jsonl").write_text("{}\n")
+    (item / "eval").mkdir()
+    (item / "eval" / "results.json").write_text("{}")
+    (item / "item.json").write_text(json.dumps({"adopted_from": {"runs": ["results/x"]}}))
+    _run("reproduce-cpu/save_partial.py", "--finished", run, dest)
+    kept = {str(p.relative_to(dest / "items")) for p in dest.rglob("*") if p.is_file()}
+    assert kept == {"ibc-rgb-adopted/item.json", "ibc-rgb-adopted/eval/results.json",
+                    "ibc-rgb-adopted/train/metrics.jsonl",
+                    "ibc-rgb-adopted/fine-tune/metrics.jsonl"}
