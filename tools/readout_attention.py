@@ -1,7 +1,8 @@
-"""Where a frames-only policy's spatial readout looks: on seeded episodes of the env, the
-share of each goal head's attention on the goal block's cells and on the other blocks',
-beside the share of the map those cells cover (a uniform softmax's share), and how peaked
-each keypoint and head is (its largest probability over the uniform one: 1 is flat).
+"""Where a policy's spatial readout looks (on frames, or a frozen encoder's features of
+them): on seeded episodes of the env, the share of each goal head's attention on the goal
+block's cells and on the other blocks', beside the share of the map those cells cover (a
+uniform softmax's share), and how peaked each keypoint and head is (its largest probability
+over the uniform one: 1 is flat).
 
     uv run tools/readout_attention.py --policy results/policies-cpu/bp8/RUN/best \
         --env BlockPush8-v0 --episodes 20
@@ -28,7 +29,8 @@ from slots4robots.cli import run_tool
 @dataclass
 class Args:
     policy: str
-    """Policy folder (or run folder: its best/) of a frames-only policy (rgb)."""
+    """Policy folder (or run folder: its best/) of a policy with a spatial readout (rgb,
+    rgb+gtseg's frames, or phi(I) of a frozen encoder: slot, ae, rgb+slot)."""
     env: str = "BlockPush8-v0"
     """Env to roll out (its block count and frame size must be the policy's)."""
     episodes: int = 20
@@ -57,18 +59,21 @@ def main(args: Args) -> None:
     if args.episodes < 1 or args.steps < 1:
         raise ValueError(f"--episodes and --steps must be >= 1, got {args.episodes} and "
                          f"{args.steps}")
-    policy = load_predictor(args.policy)[0]
+    policy, keys, size, _, features = load_predictor(args.policy)
     config = policy.config
     readouts = [m for m in policy.modules() if isinstance(m, SpatialReadout)]
     if not readouts or not readouts[0].heads:
         raise ValueError(f"{args.policy} has no spatial readout with goal heads "
                          f"(image_encoder {config.image_encoder!r})")
-    env = gym.make(args.env, image_size=tuple(config.image_size), segmentation=True)
+    env = gym.make(args.env, image_size=tuple(size), segmentation=True)
     space = env.observation_space
-    lacking = [k for k in config.keys if k not in space.spaces]
+    lacking = [k for k in keys if k not in space.spaces and k != getattr(features, "key", None)]
     if lacking:
         raise ValueError(f"{args.policy} reads {lacking}, which {args.env}'s observation "
-                         f"lacks: this tool scores frames-only policies")
+                         f"lacks: this tool scores policies on frames and frozen features")
+
+    def observed(obs: dict) -> dict:  # a frozen encoder's features added, as in evaluation
+        return obs if features is None else {**obs, features.key: features(obs["rgb"][None])[0]}
     blocks = len(env.unwrapped.block_names)
     if blocks != config.num_targets:
         raise ValueError(f"{args.policy} was trained for {config.num_targets} blocks, "
@@ -81,7 +86,7 @@ def main(args: Args) -> None:
         history = None
         for step in range(args.steps):
             record.clear()
-            action, history = policy.predict(obs, history, np.array([step == 0]))
+            action, history = policy.predict(observed(obs), history, np.array([step == 0]))
             size, (maps, attention, _) = record[-1]
             positions = attention.shape[-1]
             seg = torch.from_numpy(info["segmentation"]).float()[None, None]

@@ -247,3 +247,16 @@ def test_dataset_frames_encode_in_an_env_as_in_the_cache(demos, encoder, crop_en
     start = [0, episodes[0].num_steps]
     for i in range(2):
         np.testing.assert_array_equal(got[i], cached[start[i]:start[i] + steps])
+
+
+@pytest.mark.slow
+def test_the_readout_attention_tool_scores_a_policy_on_frozen_features(demos, encoder, tmp_path,
+                                                                        load_tool, capsys):
+    out = tmp_path / "slot-readout"
+    _run("train_policy", "--data", demos, "--representation", "slot", "--encoder", encoder,
+         "--out", out, "--network.goal-heads", 2, *TINY, here=True)
+    tool = load_tool("readout_attention")
+    tool.main(tool.Args(policy=str(out), env="BlockPush1-v0", episodes=1, steps=2))
+    scored = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert scored["frames"] == 2 and len(scored["goal_heads_on_goal_block"]) == 2
+    assert 0 < scored["goal_block_area"] < 0.2  # the env's frames at the encoding's size
