@@ -8,8 +8,8 @@ numbers at every step it reached before a session ended (to step 6000 and 4800: 
 then in results/in-progress/reproduce-*, kept in each item as job-training-so-far.jsonl), as
 its seed-0 items did to their end. Run once, 2026-12-25; a rerun finds the items done. This
 script checks that again (the settings, the dataset's episode checksums and those curves),
-then copies the committed runs' weights and records into the item's folder (train/, fine-
-tune/), runs the item's own second half (reproduce.runners.evaluate_policy: the gain where the
+then copies the committed runs' weights and records into the item's folder (train/,
+fine-tune/), runs the item's own second half (reproduce.runners.evaluate_policy: the gain where the
 recipe measures one, the 200 held-out configurations of evaluation seed 0), compares that
 evaluation with the committed one episode by episode and writes the item's done marker, with
 `adopted_from` in it.
