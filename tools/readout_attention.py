@@ -23,14 +23,15 @@ import torch.nn.functional as F
 
 import push_env  # noqa: F401  (registers the envs)
 from ibc_policy.spatial import SpatialReadout
+from slot_repr.wrappers import FeatureWrapper
 from slots4robots.cli import run_tool
 
 
 @dataclass
 class Args:
     policy: str
-    """Policy folder (or run folder: its best/) of a policy with a spatial readout (rgb,
-    rgb+gtseg's frames, or phi(I) of a frozen encoder: slot, ae, rgb+slot)."""
+    """Policy folder (or run folder: its best/) of a policy with a spatial readout on frames
+    (rgb) or on a frozen encoder's features (slot, ae, rgb+slot)."""
     env: str = "BlockPush8-v0"
     """Env to roll out (its block count and frame size must be the policy's)."""
     episodes: int = 20
@@ -66,14 +67,13 @@ def main(args: Args) -> None:
         raise ValueError(f"{args.policy} has no spatial readout with goal heads "
                          f"(image_encoder {config.image_encoder!r})")
     env = gym.make(args.env, image_size=tuple(size), segmentation=True)
+    if features is not None:  # the frozen encoder's features added, as in evaluation
+        env = FeatureWrapper(env, features)
     space = env.observation_space
-    lacking = [k for k in keys if k not in space.spaces and k != getattr(features, "key", None)]
+    lacking = [k for k in keys if k not in space.spaces]
     if lacking:
         raise ValueError(f"{args.policy} reads {lacking}, which {args.env}'s observation "
                          f"lacks: this tool scores policies on frames and frozen features")
-
-    def observed(obs: dict) -> dict:  # a frozen encoder's features added, as in evaluation
-        return obs if features is None else {**obs, features.key: features(obs["rgb"][None])[0]}
     blocks = len(env.unwrapped.block_names)
     if blocks != config.num_targets:
         raise ValueError(f"{args.policy} was trained for {config.num_targets} blocks, "
@@ -86,14 +86,14 @@ def main(args: Args) -> None:
         history = None
         for step in range(args.steps):
             record.clear()
-            action, history = policy.predict(observed(obs), history, np.array([step == 0]))
-            size, (maps, attention, _) = record[-1]
+            action, history = policy.predict(obs, history, np.array([step == 0]))
+            map_size, (maps, attention, _) = record[-1]
             positions = attention.shape[-1]
             seg = torch.from_numpy(info["segmentation"]).float()[None, None]
             goal = int(obs["target"]) + 1  # segmentation ids: 0 background, 1..n blocks
-            goal_cells = F.adaptive_avg_pool2d((seg == goal).float(), size).flatten() > 0
+            goal_cells = F.adaptive_avg_pool2d((seg == goal).float(), map_size).flatten() > 0
             other_cells = F.adaptive_avg_pool2d(((seg >= 1) & (seg <= blocks) & (seg != goal))
-                                                .float(), size).flatten() > 0
+                                                .float(), map_size).flatten() > 0
             att = attention[0].float()
             on_goal.append(att[:, goal_cells].sum(-1).numpy())
             on_others.append(att[:, other_cells].sum(-1).numpy())
