@@ -65,6 +65,9 @@ def _same_as_best(path: Path) -> bool:
 
 def main() -> None:
     args = sys.argv[1:]
+    if {"-h", "--help"} & set(args):
+        print(__doc__)
+        return
     finished_only = "--finished" in args
     args = [a for a in args if a != "--finished"]
     run = Path(args[0] if args else "runs/reproduce-cpu")

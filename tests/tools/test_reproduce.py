@@ -307,6 +307,17 @@ def test_the_report_says_how_each_cpu_row_is_trained(load_tool):
                for t in text.values())
 
 
+def test_a_success_cell_gives_the_seeds_spread_only_where_there_are_two(load_tool):
+    from slots4robots.reproduce.report import success_cell
+
+    one = {"mean": 0.09, "std": 0.0, "seeds": 1, "pooled_rate": 0.09, "episodes": 200,
+           "pooled_ci95": [0.0577, 0.1378]}
+    assert success_cell(one) == "9.0 (n=1; pooled 18/200, 5.8-13.8)"
+    two = {**one, "mean": 0.6125, "std": 0.124, "seeds": 2, "pooled_rate": 0.6125,
+           "episodes": 400, "pooled_ci95": [0.564, 0.659]}
+    assert success_cell(two) == "61.3 ± 12.4 (n=2; pooled 245/400, 56.4-65.9)"
+
+
 def test_the_paper_preset_asks_before_it_runs_on_a_cpu(load_tool, tmp_path):
     import torch
 

@@ -21,8 +21,8 @@ ACTION: dict[str, dict[float, float]] = {
     "slot": {0.0625: 2.07, 0.125: 1.93, 0.25: 1.67, 0.5: 1.55, 1.0: 1.46},
     "rgb+slot": {0.0625: 2.03, 0.125: 1.87, 0.25: 1.64, 0.5: 1.54, 1.0: 1.41},
 }
-ABLATION = ("Slot-count ablation (1000 episodes): success improves up to K=16 and drops "
-            "sharply at K=20 (the paper gives no numbers).")
+ABLATION = ("The paper's ablation (1000 episodes) gives no numbers: its success rises up to "
+            "K=16 and drops sharply at K=20.")
 
 NAMES = {"rgb": "RGB", "rgb+gtseg": "RGB + GT segmentation (oracle)", "ae": "Autoencoder",
          "rgb+ae": "RGB + Autoencoder", "slot": "Slot Attention",

@@ -128,10 +128,7 @@ def _policy(doc: Doc, stage: dict) -> None:
             if row is None:
                 cells.append("—")
                 continue
-            low, high = row["pooled_ci95"]
-            wins = round(row["pooled_rate"] * row["episodes"])
-            cell = (f"{100 * row['mean']:.1f} ± {100 * row['std']:.1f} (n={row['seeds']}; "
-                    f"pooled {wins}/{row['episodes']}, {100 * low:.1f}-{100 * high:.1f})")
+            cell = success_cell(row)
             if n in POLICY.get(rep, {}):
                 pm, ps = POLICY[rep][n]
                 cell += f" [{pm:.1f} ± {ps:.1f}, {100 * row['mean'] - pm:+.1f}]"
@@ -307,12 +304,20 @@ def _ablation(doc: Doc, stage: dict) -> None:
     if _not_run(doc, stage):
         return
     rows = stage["result"]["rows"]
-    doc.text(ABLATION)
-    doc.table(["slots K", "success % (mean ± std)", "seeds"],
-              [[str(r["slots"]), f"{100 * r['mean']:.1f} ± {100 * r['std']:.1f}",
-                str(r["seeds"])] for r in rows])
+    doc.text("Success (%) on the held-out configurations, as in Table IV. " + ABLATION)
+    doc.table(["slots K", "success %"], [[str(r["slots"]), success_cell(r)] for r in rows])
     doc.media(_rel(figures.slot_ablation(rows, doc.out / "figures" / "slot_ablation.png"),
                    doc.out), "success against K")
+
+
+def success_cell(row: dict) -> str:
+    """A success cell: the mean over training seeds (± their sample std from 2 seeds on), the
+    seeds' episodes pooled and their Wilson 95% interval."""
+    low, high = row["pooled_ci95"]
+    wins = round(row["pooled_rate"] * row["episodes"])
+    spread = f" ± {100 * row['std']:.1f}" if row["seeds"] > 1 else ""
+    return (f"{100 * row['mean']:.1f}{spread} (n={row['seeds']}; pooled {wins}/{row['episodes']}"
+            f", {100 * low:.1f}-{100 * high:.1f})")
 
 
 def _rel(path: Path | None, out: Path) -> str | None:
