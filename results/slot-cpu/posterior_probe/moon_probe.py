@@ -9,14 +9,11 @@ On the benchmark's held-out frames (as probe.py reads them) and the committed Bl
 from __future__ import annotations
 
 import sys
-import tempfile
-from pathlib import Path
 
 import numpy as np
 import torch
-from probe import benchmark
+from probe import setup
 
-from slot_repr.checkpoint import load_encoder
 from slot_repr.modules import to_model_input
 
 BLOCKS = ("blue_moon", "red_moon", "yellow_star", "yellow_pentagon")
@@ -42,14 +39,7 @@ def best_segments(masks: np.ndarray, ids: np.ndarray, value: int) -> tuple[np.nd
 
 
 def main(argv: list[str]) -> None:
-    data = Path(argv[argv.index("--data") + 1]) if "--data" in argv else None
-    modes = [a for a in argv if a != "--data" and (data is None or a != str(data))]
-    bench = benchmark()
-    torch.set_num_threads(1)
-    base = load_encoder(Path("results/slot-cpu/bp8")).eval()
-    with tempfile.TemporaryDirectory() as workdir:
-        frames, ids, layout, _ = bench._frames(bench.Args(data=data), base.config.image_size,
-                                               Path(workdir))
+    modes, _, base, frames, ids, layout = setup(argv)
     names = {i: n for n, i in layout.items()}
     for mode in modes or ["fast", "tiled"]:
         sharpen = {"posterior_sigma": 0.4} if mode == "fast" else {}

@@ -66,20 +66,27 @@ def posterior(gamma: float = 1.0, steps: int = 0, smooth: bool = False,
     return colour_posterior
 
 
-def main(argv: list[str]) -> None:
+def setup(argv: list[str]):
+    """``argv``'s names after ``--data FOLDER``, the benchmark module, the committed model and
+    the held-out frames (frames, GT ids, the id of each name) on one thread."""
     data = Path(argv[argv.index("--data") + 1]) if "--data" in argv else None
-    names = [a for a in argv if a != "--data" and (data is None or a != str(data))] or \
-        list(VARIANTS)
-    unknown = [n for n in names if n not in VARIANTS]
-    if unknown:
-        sys.exit(f"error: unknown variants {unknown}; choose from {list(VARIANTS)}")
+    names = [a for a in argv if a != "--data" and (data is None or a != str(data))]
     bench = benchmark()
     torch.set_num_threads(1)
     base = load_encoder(Path("results/slot-cpu/bp8")).eval()
     with tempfile.TemporaryDirectory() as workdir:
         frames, ids, layout, _ = bench._frames(bench.Args(data=data), base.config.image_size,
                                                Path(workdir))
-    for name in names:
+    return names, bench, base, frames, ids, layout
+
+
+def main(argv: list[str]) -> None:
+    unknown = [a for a in argv if a not in VARIANTS and a != "--data"][1 if "--data" in argv
+                                                                          else 0:]
+    if unknown:
+        sys.exit(f"error: unknown variants {unknown}; choose from {list(VARIANTS)}")
+    names, bench, base, frames, ids, layout = setup(argv)
+    for name in names or list(VARIANTS):
         settings, sigma = VARIANTS[name]
         tiling.colour_posterior = posterior(**settings)
         model = type(base)(base.config.with_reading(inference="fast", posterior_sigma=sigma,
