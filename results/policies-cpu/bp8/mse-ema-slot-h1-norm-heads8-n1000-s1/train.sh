@@ -1,4 +1,6 @@
-# slot row's MSE phase, seed 1 (the seed whose goal heads never locked on), with 8 goal heads
+# The slot row's MSE phase (bp8/phi-row.sh) on seed 1 with 8 goal heads, no periodic
+# validation (its last weights: final/). Ran on one thread beside another training to step
+# 16,000 (2026-12-25, runs/p40), then resumed with --resume on two threads to 20,000.
 set -e
 export OMP_NUM_THREADS=1
 uv run tools/train_policy.py --data data/bp8-64x128 --num-episodes 1000 --representation slot \
