@@ -7,7 +7,7 @@
 #   reads another encoder's features (default: the 8-block Slot Attention model)
 # Example: bash results/policies-cpu/bp8/phi-row.sh slot runs/slot-mse runs/slot-ft runs/slot-eval --data data/bp8-64x128 --num-episodes 1000
 set -e
-export OMP_NUM_THREADS=1
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # one thread unless told
 REP=$1; M=$2; F=$3; EVAL=$4; shift 4
 E=${ENCODER:-results/reproduce-cpu/partial/items/slot-k8-blockpush8-96x192-400-1810971aa1/run}
 COMMON="--representation $REP --encoder $E \
