@@ -66,11 +66,16 @@ def posterior(gamma: float = 1.0, steps: int = 0, smooth: bool = False,
     return colour_posterior
 
 
-def setup(argv: list[str]):
-    """``argv``'s names after ``--data FOLDER``, the benchmark module, the committed model and
-    the held-out frames (frames, GT ids, the id of each name) on one thread."""
+def parse(argv: list[str]) -> tuple[Path | None, list[str]]:
+    """``[--data FOLDER] NAME ...`` -> the folder (None: collect the frames) and the names."""
     data = Path(argv[argv.index("--data") + 1]) if "--data" in argv else None
-    names = [a for a in argv if a != "--data" and (data is None or a != str(data))]
+    return data, [a for a in argv if a != "--data" and (data is None or a != str(data))]
+
+
+def setup(argv: list[str]):
+    """``argv``'s names (:func:`parse`), the benchmark module, the committed model and the
+    held-out frames (frames, GT ids, the id of each name) on one thread."""
+    data, names = parse(argv)
     bench = benchmark()
     torch.set_num_threads(1)
     base = load_encoder(Path("results/slot-cpu/bp8")).eval()
@@ -81,9 +86,8 @@ def setup(argv: list[str]):
 
 
 def main(argv: list[str]) -> None:
-    unknown = [a for a in argv if a not in VARIANTS and a != "--data"][1 if "--data" in argv
-                                                                          else 0:]
-    if unknown:
+    unknown = [n for n in parse(argv)[1] if n not in VARIANTS]
+    if unknown:  # before the model and the frames are loaded
         sys.exit(f"error: unknown variants {unknown}; choose from {list(VARIANTS)}")
     names, bench, base, frames, ids, layout = setup(argv)
     for name in names or list(VARIANTS):
