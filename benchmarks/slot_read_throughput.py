@@ -16,7 +16,10 @@ Modes, each on the same held-out frames in one run:
   and some table);
 - fast-bf16-memo: fast-bf16 through a TileMemo (slot_repr.tiling): a tile an earlier frame
   showed is not read again (the same values: checked here);
-- shared-phi-bf16: --fast-run, a crop_context model (phi once on the whole frame), read so.
+- shared-phi-bf16: --fast-run, a crop_context model (phi once on the whole frame), read so;
+- fast-head-bf16: --head-run, the tiled model with a mask head (tools/train_mask_head.py),
+  read fast-bf16 with the head's masks in place of the colour posterior (inference
+  fast-head); shared-phi-head-bf16: --shared-head-run, the crop_context model's so.
 
 Speed is the median latency of one frame at a time (a policy's control loop) on
 --threads threads; for fast-bf16-memo, the mean over every frame of the first
@@ -57,7 +60,9 @@ MODES = {"tiled": ("tiled", {"inference": "tiled"}),
          "fast-bf16": ("tiled", {**FAST, "read_bf16": True}),
          "fast-bf16-memo": ("tiled", {**FAST, "read_bf16": True}),
          "fast-bf16-gate15": ("tiled", {**FAST, "read_bf16": True, "tile_merge_colour": 0.15}),
-         "shared-phi-bf16": ("fast", {"inference": "fast", "read_bf16": True})}
+         "shared-phi-bf16": ("fast", {"inference": "fast", "read_bf16": True}),
+         "fast-head-bf16": ("head", {"inference": "fast-head", "read_bf16": True}),
+         "shared-phi-head-bf16": ("shared_head", {"inference": "fast-head", "read_bf16": True})}
 """mode: (which run it reads, the reading settings it sets on that run's own)."""
 NOT_BLOCKS = ("background", "arm", "rod", "effector")
 
@@ -68,6 +73,10 @@ class Args:
     """The crop-trained model read in tiles (a run folder or checkpoint)."""
     fast_run: Path = Path("results/slot-cpu/bp8-fast")
     """A crop_context model, read with phi run once on the frame (shared-phi-bf16)."""
+    head_run: Path = Path("results/slot-cpu/bp8-head")
+    """The tiled model with its mask head (fast-head-bf16)."""
+    shared_head_run: Path = Path("results/slot-cpu/bp8-context-head")
+    """The crop_context model with its mask head (shared-phi-head-bf16)."""
     modes: tuple[str, ...] = tuple(MODES)
     """Reading modes to measure (MODES)."""
     data: Path | None = None
@@ -159,10 +168,12 @@ def main(args: Args) -> dict:
         raise SystemExit(f"error: --modes: unknown {unknown or 'none given'}; choose from "
                          f"{list(MODES)}")
     torch.set_num_threads(args.threads)
-    runs = {"tiled": args.tiled_run, "fast": args.fast_run}
+    runs = {"tiled": args.tiled_run, "fast": args.fast_run, "head": args.head_run,
+            "shared_head": args.shared_head_run}
     for role in {MODES[m][0] for m in args.modes}:
         if not runs[role].exists():
-            raise SystemExit(f"error: --{role}-run {runs[role]} does not exist")
+            flag = role.replace("_", "-")
+            raise SystemExit(f"error: --{flag}-run {runs[role]} does not exist")
     models = {role: load_encoder(runs[role]).eval() for role in {MODES[m][0] for m in args.modes}}
     size = next(iter(models.values())).config.image_size
     bf16 = bf16_kernels("cpu")  # without them the -bf16 modes read in float32

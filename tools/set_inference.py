@@ -21,13 +21,12 @@ from pathlib import Path
 import tyro
 
 from slot_repr.checkpoint import (
-    CheckpointError,
+    check_derived_out,
     load_model,
-    read_config,
     resolve_checkpoint,
     save_checkpoint,
 )
-from slot_repr.slot_autoencoder import SlotAttentionConfig, SlotReading
+from slot_repr.slot_autoencoder import SlotAttentionConfig, SlotReading, with_reading
 from slots4robots.cli import run_tool
 
 
@@ -43,27 +42,15 @@ class Args:
     trained with train_crop), fast reads them in one pass without the decoder."""
 
 
-def _source_of(checkpoint: Path) -> str | None:
-    """The checkpoint this tool made ``checkpoint`` from (None: not made by it)."""
-    try:
-        return read_config(checkpoint).get("inference_from")
-    except CheckpointError:
-        return None
-
-
 def main(args: Args) -> Path:
     source = resolve_checkpoint(args.run)
     model, record = load_model(source)
     if not isinstance(model.config, SlotAttentionConfig):
         raise ValueError(f"{source} holds a {record['model']} model: only Slot Attention "
                          "reads frames in tiles")
-    config = dataclasses.replace(model.config, reading=args.reading)
-    others = [p.name for p in args.out.glob("step_*")
-              if p.is_dir() and _source_of(p) != str(source)]
-    if args.out.resolve() == source.parent.resolve() or others:
-        raise ValueError(f"{args.out} is the source run or holds checkpoints not made from "
-                         f"{source} ({others}): give a new folder")
-    model.config = config
+    check_derived_out(args.out, source)
+    model = with_reading(model, dataclasses.asdict(args.reading))
+    config = model.config
     keep = {k: v for k, v in record.items()
             if k not in ("format_version", "model", "model_config", "step", "optimizer")}
     path = save_checkpoint(args.out, model, record["step"],

@@ -2,7 +2,10 @@
 
 A run folder holds ``step_<N>/`` checkpoints and ``latest.json`` naming the newest. A
 checkpoint folder holds ``config.json`` (format version, model name and config, training
-state), ``model.safetensors`` and, for resuming, ``optimizer.safetensors``.
+state), ``model.safetensors`` and, for resuming, ``optimizer.safetensors``. A checkpoint
+made from another by adding weights (``weights_from``: tools/train_mask_head.py's) holds only
+what it adds and names the other, by its path from this folder: its weights are the other's
+and its own, with no second copy.
 
 :func:`plan_run` holds the rules for training into a folder that already holds something
 (refuse, resume from the newest intact checkpoint, or start over), for every trainer.
@@ -109,10 +112,11 @@ def save_checkpoint(run_dir: str | Path, model: nn.Module, step: int,
                     optimizer: torch.optim.Optimizer | None = None,
                     extra: dict[str, Any] | None = None,
                     extra_tensors: dict[str, torch.Tensor] | None = None,
-                    keep: int = 2) -> Path:
+                    keep: int = 2, weights_from: Path | None = None) -> Path:
     """Write ``run_dir/step_<step>/`` completely, then point ``latest.json`` at it.
 
-    A crash while writing leaves the previous checkpoint as the latest one.
+    A crash while writing leaves the previous checkpoint as the latest one. ``weights_from``:
+    a checkpoint whose weights the model's are but for some it adds; only those are written.
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -121,11 +125,17 @@ def save_checkpoint(run_dir: str | Path, model: nn.Module, step: int,
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    save_file(state, str(tmp / MODEL_FILE))
     config: dict[str, Any] = {
         "format_version": FORMAT_VERSION, "model": model_name(model),
         "model_config": config_to_dict(model.config), "step": step, **(extra or {}),
     }
+    if weights_from is not None:
+        base = model_state(weights_from)
+        if any(not torch.equal(base[k], state[k]) for k in base.keys() & state.keys()):
+            raise ValueError(f"the model's weights are not {weights_from}'s")
+        state = {k: v for k, v in state.items() if k not in base}
+        config["weights_from"] = os.path.relpath(Path(weights_from).resolve(), final.resolve())
+    save_file(state, str(tmp / MODEL_FILE))
     if optimizer is not None:
         tensors, groups = _optimizer_tensors(optimizer)
         tensors.update({f"extra.{k}": v for k, v in (extra_tensors or {}).items()})
@@ -325,12 +335,51 @@ def _load_tensors(file: Path) -> dict[str, torch.Tensor]:
         raise CheckpointError(f"{file} is missing, truncated or not safetensors: {e}") from e
 
 
+def check_derived_out(out: Path, source: Path) -> None:
+    """Refuse ``out`` as the folder of a checkpoint made from ``source`` (by
+    tools/set_inference.py or tools/train_mask_head.py, recorded as ``inference_from``) when
+    it is the source's run or holds checkpoints made from anything else."""
+    def made_from(checkpoint: Path) -> str | None:
+        try:
+            return read_config(checkpoint).get("inference_from")
+        except CheckpointError:
+            return None
+
+    others = [p.name for p in Path(out).glob("step_*")
+              if p.is_dir() and made_from(p) != str(source)]
+    if Path(out).resolve() == source.parent.resolve() or others:
+        raise ValueError(f"{out} is the source run or holds checkpoints not made from "
+                         f"{source} ({others}): give a new folder")
+
+
+def weight_files(checkpoint: str | Path) -> list[Path]:
+    """The weights files a checkpoint's weights are read from: those it was made from
+    (``weights_from``), first, and its own."""
+    checkpoint = Path(checkpoint)
+    base = read_config(checkpoint).get("weights_from")
+    if base is None:
+        return [checkpoint / MODEL_FILE]
+    source = (checkpoint / base).resolve()
+    if not (source / CONFIG_FILE).is_file():
+        raise CheckpointError(f"{checkpoint} holds the weights it adds to {base} (from its "
+                              f"folder: {source}), which is missing")
+    return [*weight_files(source), checkpoint / MODEL_FILE]
+
+
+def model_state(checkpoint: str | Path) -> dict[str, torch.Tensor]:
+    """A checkpoint's weights, those it was made from included."""
+    state: dict[str, torch.Tensor] = {}
+    for file in weight_files(checkpoint):
+        state.update(_load_tensors(file))
+    return state
+
+
 def load_model(path: str | Path) -> tuple[Encoder, dict[str, Any]]:
     """Rebuild a model from its config and load its weights strictly."""
     path = resolve_checkpoint(path)
     config = read_config(path)
     model = build(config_from_dict(config["model"], config["model_config"]))
-    state = _load_tensors(path / MODEL_FILE)
+    state = model_state(path)
     try:
         model.load_state_dict(state, strict=True)
     except RuntimeError as e:

@@ -52,7 +52,7 @@ try:
 except ImportError:  # Windows
     fcntl = None
 
-from slot_repr.checkpoint import MODEL_FILE, read_config, resolve_checkpoint, write_json
+from slot_repr.checkpoint import read_config, resolve_checkpoint, weight_files, write_json
 from slot_repr.wrappers import FrozenFeatures
 
 CACHE_VERSION = 1
@@ -68,14 +68,17 @@ def _sha256_file(path: Path, h: Any = None) -> str:
 
 
 def encoder_digest(path: str | Path) -> str:
-    """sha256 of a checkpoint (or a run folder's latest one): its weights file's bytes and
-    its model name and config."""
+    """sha256 of a checkpoint (or a run folder's latest one): its weights files' bytes (those
+    of the checkpoints it was made from first) and its model name and config."""
     checkpoint = resolve_checkpoint(path)
     config = read_config(checkpoint)
     h = hashlib.sha256(json.dumps({"model": config["model"],
                                    "model_config": config.get("model_config")},
                                   sort_keys=True).encode())
-    return _sha256_file(checkpoint / MODEL_FILE, h)
+    *made_from, own = weight_files(checkpoint)
+    for file in made_from:
+        _sha256_file(file, h)
+    return _sha256_file(own, h)
 
 
 def cache_key(digest: str, settings: dict[str, Any], source: dict[str, Any] | None = None

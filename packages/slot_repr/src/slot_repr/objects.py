@@ -29,7 +29,7 @@ from gymnasium import spaces
 
 from slot_repr.encoding import FrozenEncoding, frames_of
 from slot_repr.localization import mask_moments
-from slot_repr.slot_autoencoder import SlotAttentionAutoEncoder
+from slot_repr.slot_autoencoder import FAST_READINGS, TILE_READINGS, SlotAttentionAutoEncoder
 from slot_repr.tiling import TileMemo
 
 OBJECT_KEYS = ("slots", "slot_centroids", "slot_areas", "slot_valid")
@@ -40,16 +40,16 @@ TILE_MEMO = 4096
 def num_objects(model: SlotAttentionAutoEncoder) -> int:
     """S: the entries of a frame's object reading."""
     r = model.config.reading
-    return r.tile_segments if r.inference in ("tiled", "fast") else model.config.num_slots
+    return r.tile_segments if r.inference in TILE_READINGS else model.config.num_slots
 
 
 def memo_for(model: SlotAttentionAutoEncoder, capacity: int) -> TileMemo | None:
     """A memo of ``capacity`` tiles for the model's reading where one applies (inference
-    fast, tiles read from their own crops), else None (and None for ``capacity`` 0)."""
+    fast or fast-head, tiles read from their own crops), else None (and None for ``capacity`` 0)."""
     if capacity < 0:
         raise ValueError(f"tile_memo must be >= 0 tiles, got {capacity}")
     c = model.config
-    applies = c.reading.inference == "fast" and not c.training.crop_context
+    applies = c.reading.inference in FAST_READINGS and not c.training.crop_context
     return TileMemo(capacity) if applies and capacity > 0 else None
 
 

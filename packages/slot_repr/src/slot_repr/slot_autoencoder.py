@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -13,6 +14,7 @@ from torch import nn
 
 from slot_repr.device import bf16_kernels
 from slot_repr.localization import mask_features
+from slot_repr.mask_head import MaskHead
 from slot_repr.modules import (
     BroadcastDecoder,
     CNNEncoder,
@@ -79,14 +81,16 @@ class SlotReading:
     """How a trained model reads whole frames (masks, slots, probe inputs): settings of the
     reading, not of the weights (tools/set_inference.py changes them on a checkpoint)."""
 
-    inference: Literal["whole", "tiled", "fast"] = "whole"
+    inference: Literal["whole", "tiled", "fast", "fast-head"] = "whole"
     """whole: one pass over the frame (the paper's). tiled: needs train_crop; the model runs
     on crops of its training size at half-crop strides and the slots of overlapping crops
     that agree are merged into segments (slot_repr.tiling): a crop-trained model binds the
     blocks there and not on a whole frame at once (results/slot-cpu). fast: the tiled reading
     with all tiles' Slot Attention in one batch and each tile's last attention map (sharpened
     by the mixture posterior of the colours, posterior_sigma) as its masks: no decoder; with
-    crop_context phi also runs once on the whole frame (slot_repr.tiling.read_fast)."""
+    crop_context phi also runs once on the whole frame (slot_repr.tiling.read_fast).
+    fast-head: fast with each tile's masks from a mask head trained on the model's own tiled
+    reading (slot_repr.mask_head, tools/train_mask_head.py; its weights are the model's)."""
     posterior_sigma: float = 0.0
     """0, the decoder's masks (the paper's); > 0, the mixture's posterior, each pixel's
     responsibility of slot k given the colour observed there, proportional to mask_k times a
@@ -117,8 +121,8 @@ class SlotReading:
     (slot_repr.device.bf16_kernels: PyTorch's fallback kernels are 45x slower)."""
 
     def __post_init__(self) -> None:
-        if self.inference not in ("whole", "tiled", "fast"):
-            raise ValueError(f"inference must be whole, tiled or fast, got "
+        if self.inference not in ("whole", *TILE_READINGS):
+            raise ValueError(f"inference must be whole, tiled, fast or fast-head, got "
                              f"{self.inference!r}")
         if self.posterior_sigma < 0:
             raise ValueError(f"posterior_sigma must be >= 0, got {self.posterior_sigma}")
@@ -129,6 +133,11 @@ class SlotReading:
             raise ValueError(f"tile_merge_colour must be > 0 (or None: no colour gate), got "
                              f"{self.tile_merge_colour}")
 
+
+FAST_READINGS = ("fast", "fast-head")
+"""Readings without the decoder (slot_repr.tiling.read_fast)."""
+TILE_READINGS = ("tiled", *FAST_READINGS)
+"""Readings of a crop-trained model's tiles, into a frame's segments."""
 
 READING_FIELDS = tuple(f.name for f in dataclasses.fields(SlotReading))
 """The names of the reading settings (SlotReading), which decide how whole frames are read,
@@ -275,6 +284,8 @@ class SlotAttentionAutoEncoder(nn.Module):
                                         output_stride=c.decoder_stride)
         if self.uses_background:  # the median frame, in model input units; saved with it
             self.register_buffer("background", torch.zeros(3, *c.image_size))
+        if c.reading.inference == "fast-head":  # trained by tools/train_mask_head.py
+            self.mask_head = MaskHead()
 
     @property
     def uses_background(self) -> bool:
@@ -365,9 +376,11 @@ class SlotAttentionAutoEncoder(nn.Module):
         if r.inference == "tiled":
             return read_tiled(self, image, r.tile_segments, r.tile_merge_iou, bf16,
                               r.tile_merge_colour)
-        if r.inference == "fast":
+        if r.inference in FAST_READINGS:
+            head = None if r.inference == "fast" else functools.partial(self.mask_head,
+                                                                         bf16=bf16)
             return read_fast(self, image, r.tile_segments, r.tile_merge_iou,
-                             r.posterior_sigma, bf16, memo, r.tile_merge_colour)
+                             r.posterior_sigma, bf16, memo, r.tile_merge_colour, head)
         out = self(image)
         return {**out, "masks": self.posterior(out, image)}
 
@@ -438,6 +451,12 @@ def with_reading(model: SlotAttentionAutoEncoder, reading: dict[str, Any]
         raise TypeError(f"reading settings apply to a Slot Attention model, got "
                         f"{type(model).__name__}")
     read = SlotAttentionAutoEncoder(model.config.with_reading(**reading))
-    read.load_state_dict(model.state_dict())
+    state = model.state_dict()
+    if not hasattr(model, "mask_head") and hasattr(read, "mask_head"):
+        raise ValueError("inference fast-head needs the model's trained mask head: "
+                         "make one with tools/train_mask_head.py")
+    if not hasattr(read, "mask_head"):  # a reading without the head drops its weights
+        state = {k: v for k, v in state.items() if not k.startswith("mask_head.")}
+    read.load_state_dict(state)
     param = next(model.parameters())
     return read.to(param.device).train(model.training).requires_grad_(param.requires_grad)

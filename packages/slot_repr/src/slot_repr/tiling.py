@@ -181,6 +181,10 @@ def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
 
 
+MaskLogits = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+"""Tiles' attention ``[N, K, P]`` and pixel colours ``[N, P, 3]`` -> logits ``[N, K, P]`` of
+each pixel's slot (slot_repr.mask_head.MaskHead)."""
+
 ReadTiles = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 """Tiles ``crops [N, 3, h, w]`` at ``offset [N, 2]`` -> argmax slots ``[N, h, w]`` and slots
 ``[N, K, D]``."""
@@ -243,7 +247,8 @@ class TileMemo:
 @torch.no_grad()
 def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
               posterior_sigma: float = 0.0, bf16: bool = False, memo: TileMemo | None = None,
-              merge_colour: float | None = None) -> dict[str, torch.Tensor]:
+              merge_colour: float | None = None, head: MaskLogits | None = None
+              ) -> dict[str, torch.Tensor]:
     """The tiled reading of :func:`read_tiled` without the decoder: every tile's Slot
     Attention runs in one batch and a tile's masks are its last attention map. phi runs as
     the model was trained: for a ``crop_context`` model once on the whole frame, its
@@ -258,7 +263,9 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     attention under bfloat16 autocast (on CPUs with AVX-512 BF16 or AMX, and GPUs, 2-4x
     faster). ``memo``: tiles seen before are not read again (:class:`TileMemo`; not for a
     ``crop_context`` model, whose tiles see the frame around them). ``merge_colour``: as in
-    :func:`merge_tiles`. Returns :func:`segments`' ``masks``, ``slots`` and ``count``.
+    :func:`merge_tiles`. ``head``: a tile's masks are the argmax of ``head(attn, colours)``
+    in place of the colour posterior (slot_repr.mask_head). Returns :func:`segments`'
+    ``masks``, ``slots`` and ``count``.
     """
     c = model.config
     (h, w), crop, k = c.image_size, c.training.train_crop, c.num_slots
@@ -270,7 +277,7 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     corners = torch.from_numpy(layout.corners).long().to(image.device)
     per_pass = frames_per_pass(len(corners), image.device)
     read_tiles = functools.partial(_read_crops, model, posterior_sigma=posterior_sigma,
-                                   bf16=bf16)
+                                   bf16=bf16, head=head)
     parts = []
     for start in range(0, len(image), per_pass):
         chunk = image[start:start + per_pass]
@@ -278,7 +285,7 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
             with torch.autocast(image.device.type, dtype=torch.bfloat16, enabled=bf16):
                 slots, attn = _bind_shared(model, chunk, index)
             colours = per_tile(chunk.flatten(2).transpose(1, 2), index)
-            labels = _tile_labels(attn.float(), colours, posterior_sigma, crop)
+            labels = _tile_labels(attn.float(), colours, posterior_sigma, crop, head)
             pixels = colours.view(len(colours), *crop, 3)
         else:
             offset = corners.repeat(len(chunk), 1)
@@ -292,18 +299,22 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
 
 
 def _read_crops(model, crops: torch.Tensor, offset: torch.Tensor, posterior_sigma: float,
-                bf16: bool) -> tuple[torch.Tensor, torch.Tensor]:
+                bf16: bool, head: MaskLogits | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
     """Tiles ``crops [N, 3, h, w]`` at ``offset``: argmax slot ``[N, h, w]``, slots."""
     with torch.autocast(crops.device.type, dtype=torch.bfloat16, enabled=bf16):
         slots, attn = model.bind(crops, offset)
     return _tile_labels(attn.float(), crops.flatten(2).transpose(1, 2), posterior_sigma,
-                        crops.shape[-2:]), slots
+                        crops.shape[-2:], head), slots
 
 
 def _tile_labels(attn: torch.Tensor, colours: torch.Tensor, posterior_sigma: float,
-                 crop) -> torch.Tensor:
-    """Each tile pixel's slot: the attention's argmax (sharpened by the colours)."""
-    if posterior_sigma > 0:
+                 crop, head: MaskLogits | None = None) -> torch.Tensor:
+    """Each tile pixel's slot: the attention's argmax (sharpened by the colours), or the
+    ``head``'s."""
+    if head is not None:
+        attn = head(attn, colours)
+    elif posterior_sigma > 0:
         attn = colour_posterior(attn, colours, posterior_sigma)
     return attn.max(dim=1).indices.view(-1, *crop)  # 8x argmax's speed over K here
 
