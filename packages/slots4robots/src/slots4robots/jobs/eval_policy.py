@@ -251,10 +251,10 @@ def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tup
     """Run the episodes --out does not hold yet, then summarise them all."""
     done, superseded = _prepare(args, settings)
     todo = [i for i in range(args.num_episodes) if i not in done]
-    bar = tqdm(total=args.num_episodes, initial=len(done), desc=f"{args.policy} on {args.env}",
-               unit="ep")
-
     with contextlib.ExitStack() as files:
+        # closed on the way out of an interrupt too: the tool's error line starts a line
+        bar = files.enter_context(tqdm(total=args.num_episodes, initial=len(done),
+                                       desc=f"{args.policy} on {args.env}", unit="ep"))
         log = None
 
         def finished(result: EpisodeResult) -> None:
@@ -283,7 +283,6 @@ def _evaluate(args: Args, predictor: Predictor, keys: tuple[str, ...], size: tup
                 record = sum(i < args.videos for i in todo)
                 evaluator(predictor, [seeds[i] for i in todo], record=record,
                           on_episode=finished)
-    bar.close()
     episodes = [episode_result(r) for r in done.values()]
     summary = {**summarise(episodes), "settings": settings}
     write_json_atomic(args.out / RESULTS_FILE, summary, indent=1)
