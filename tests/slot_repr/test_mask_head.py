@@ -183,3 +183,17 @@ def test_a_checkpoint_made_from_another_holds_only_what_it_adds(tmp_path):
     with pytest.raises(ValueError, match="weights are not"):
         save_checkpoint(tmp_path / "bad", other, 3,
                         weights_from=tmp_path / "moved" / "step_00000003")
+
+
+def test_the_head_under_bf16_gives_nearly_the_float_labels():
+    """bf16 (the reading's read_bf16): the MLP in bfloat16, the features and the posterior it
+    corrects in float32; where the CPU has no bf16 kernels autocast still runs it (slowly)."""
+    attn, colours = _tiles(32)
+    torch.manual_seed(0)
+    head = MaskHead()
+    torch.nn.init.normal_(head.rest[-1].weight, std=0.3)
+    with torch.no_grad():
+        full, half = head(attn, colours), head(attn, colours, bf16=True)
+    assert half.dtype == torch.float32
+    assert (full.argmax(dim=1) == half.argmax(dim=1)).float().mean() > 0.97
+    assert not torch.equal(full, half)  # it did run in bfloat16

@@ -157,7 +157,7 @@ def teacher_tiles(model, frames: np.ndarray, teacher_sigma: float) -> Tiles:
         image = to_model_input(torch.from_numpy(frame[None]))
         crops = crop_frames(image.repeat_interleave(len(corners), 0), corners, crop)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            slots, attn = (tiling._bind_shared(model, image, index)
+            slots, attn = (tiling.bind_shared(model, image, index)
                            if c.training.crop_context else model.bind(crops, corners))
             out = model.decode(slots, corners, crop)
         error = (out["slot_rgb"].float() - crops.unsqueeze(1)).pow(2).sum(dim=2)

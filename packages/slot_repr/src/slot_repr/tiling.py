@@ -283,7 +283,7 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
         chunk = image[start:start + per_pass]
         if c.training.crop_context:
             with torch.autocast(image.device.type, dtype=torch.bfloat16, enabled=bf16):
-                slots, attn = _bind_shared(model, chunk, index)
+                slots, attn = bind_shared(model, chunk, index)
             colours = per_tile(chunk.flatten(2).transpose(1, 2), index)
             labels = _tile_labels(attn.float(), colours, posterior_sigma, crop, head)
             pixels = colours.view(len(colours), *crop, 3)
@@ -319,7 +319,7 @@ def _tile_labels(attn: torch.Tensor, colours: torch.Tensor, posterior_sigma: flo
     return attn.max(dim=1).indices.view(-1, *crop)  # 8x argmax's speed over K here
 
 
-def _bind_shared(model, frames: torch.Tensor, index: torch.Tensor
+def bind_shared(model, frames: torch.Tensor, index: torch.Tensor
                  ) -> tuple[torch.Tensor, torch.Tensor]:
     """Slot Attention on every tile ``index [T, P]`` of ``frames`` with phi and the
     position-wise projections computed once per frame: ``slots [B * T, K, D]``, ``attn``."""
