@@ -19,10 +19,11 @@ Modes, each on the same held-out frames in one run:
 - shared-phi-bf16: --fast-run, a crop_context model (phi once on the whole frame), read so;
 - fast-head-bf16: --head-run, the tiled model with a mask head (tools/train_mask_head.py),
   read fast-bf16 with the head's masks in place of the colour posterior (inference
-  fast-head); shared-phi-head-bf16: --shared-head-run, the crop_context model's so.
+  fast-head); fast-head-bf16-memo: the same through a TileMemo; shared-phi-head-bf16:
+  --shared-head-run, the crop_context model's so.
 
 Speed is the median latency of one frame at a time (a policy's control loop) on
---threads threads; for fast-bf16-memo, the mean over every frame of the first
+--threads threads; for the -memo modes, the mean over every frame of the first
 --timed-episodes episodes read in order, each episode with an empty memo at its start;
 binding is scored on --frames frames against their GT
 segmentation (slot_repr.metrics.binding): FG-ARI over the blocks, rod and effector, and each
@@ -62,6 +63,7 @@ MODES = {"tiled": ("tiled", {"inference": "tiled"}),
          "fast-bf16-gate15": ("tiled", {**FAST, "read_bf16": True, "tile_merge_colour": 0.15}),
          "shared-phi-bf16": ("fast", {"inference": "fast", "read_bf16": True}),
          "fast-head-bf16": ("head", {"inference": "fast-head", "read_bf16": True}),
+         "fast-head-bf16-memo": ("head", {"inference": "fast-head", "read_bf16": True}),
          "shared-phi-head-bf16": ("shared_head", {"inference": "fast-head", "read_bf16": True})}
 """mode: (which run it reads, the reading settings it sets on that run's own)."""
 NOT_BLOCKS = ("background", "arm", "rod", "effector")
@@ -90,7 +92,7 @@ class Args:
     timed: int = 12
     """Frames read one at a time for the latency."""
     timed_episodes: int = 2
-    """Whole episodes read in order for fast-bf16-memo's latency."""
+    """Whole episodes read in order for the -memo modes' latency."""
     threads: int = 1
     """torch threads."""
     out: Path | None = None

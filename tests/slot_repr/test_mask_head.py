@@ -8,6 +8,7 @@ from synthetic import squares
 
 from slot_repr.checkpoint import load_model, save_checkpoint
 from slot_repr.mask_head import (
+    TILES_PER_CHUNK,
     MaskHead,
     MaskHeadTraining,
     Tiles,
@@ -91,7 +92,7 @@ def test_training_teaches_the_head_a_teacher_it_can_learn():
     def tiles(seed):
         attn, colours = _tiles(256, seed)
         scalars = pixel_features(attn, colours)[0]
-        log_attn, error = scalars[..., 0] * 6, scalars[..., 2]
+        log_attn, error = scalars[0] * 6, scalars[2]
         labels = (log_attn - error / (2 * 0.1 ** 2)).argmax(dim=1).to(torch.uint8)
         return Tiles(attn.half(), colours.half(), labels)
 
@@ -185,15 +186,21 @@ def test_a_checkpoint_made_from_another_holds_only_what_it_adds(tmp_path):
                         weights_from=tmp_path / "moved" / "step_00000003")
 
 
-def test_the_head_under_bf16_gives_nearly_the_float_labels():
-    """bf16 (the reading's read_bf16): the MLP in bfloat16, the features and the posterior it
-    corrects in float32; where the CPU has no bf16 kernels autocast still runs it (slowly)."""
-    attn, colours = _tiles(32)
+def test_the_heads_split_channels_first_layers_are_one_mlp_on_each_pixels_features():
+    """The head as written (first layer split by what varies, channels first, a few tiles at
+    a time) equals the plain MLP on each pixel-slot row of all 11 inputs."""
+    attn, colours = _tiles(2 * TILES_PER_CHUNK + 3)
     torch.manual_seed(0)
     head = MaskHead()
     torch.nn.init.normal_(head.rest[-1].weight, std=0.3)
+    scalars, mean, posterior = pixel_features(attn, colours)
+    n, k, p = attn.shape
+    rows = torch.cat([scalars.permute(1, 2, 3, 0), colours[:, None].expand(n, k, p, 3),
+                      mean[:, :, None].expand(n, k, p, 3)], dim=-1)
+    first = torch.nn.Linear(11, 16)
     with torch.no_grad():
-        full, half = head(attn, colours), head(attn, colours, bf16=True)
-    assert half.dtype == torch.float32
-    assert (full.argmax(dim=1) == half.argmax(dim=1)).float().mean() > 0.97
-    assert not torch.equal(full, half)  # it did run in bfloat16
+        first.weight.copy_(torch.cat([head.scalars.weight, head.pixel.weight,
+                                      head.slot.weight], dim=1))
+        first.bias.copy_(head.scalars.bias)
+        expected = posterior + head.rest(first(rows)).squeeze(-1)
+        torch.testing.assert_close(head(attn, colours), expected, rtol=1e-5, atol=1e-5)

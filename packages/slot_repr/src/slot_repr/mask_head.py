@@ -14,6 +14,7 @@ trains it on a model's frames.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,20 +32,34 @@ FAST_SIGMA = 0.4
 """The std of the colour posterior the head corrects: the fast reading's (its benchmark's)."""
 
 
+TILES_PER_CHUNK = 4
+"""Tiles whose pixels go through the MLP together: their hidden activations ([16, 4 x 8 x
+1024] floats, 2 MB) stay near the core (a frame's 55 tiles 3x faster than 8 at a time on an
+AMD EPYC core, whose 4 MB ones miss)."""
+
+
+@functools.lru_cache(maxsize=8)
+def _band(side: int, width: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    """``[side, side]`` the 1-D mean over ``width`` neighbours (fewer at the edges) as a
+    matrix."""
+    i = torch.arange(side, device=device)
+    near = ((i[:, None] - i[None]).abs() <= width // 2).to(dtype)
+    return near / near.sum(dim=1, keepdim=True)
+
+
 def _box_mean(maps: torch.Tensor, side: int, width: int = 5) -> torch.Tensor:
     """``[N, K, side * side]`` maps averaged over ``width`` x ``width`` pixels around (fewer at
-    the edges), as two 1-D means: a clipped window is a rectangle, so this is the 2-D mean."""
+    the edges): a clipped window is a rectangle, so the 2-D mean is the 1-D mean along
+    columns of the 1-D mean along rows, two small matrix products (5x faster than pooling)."""
     n, k, p = maps.shape
-    x = maps.view(n * k, side, side)
-    x = F.avg_pool1d(x, width, 1, width // 2, count_include_pad=False)  # along rows
-    x = F.avg_pool1d(x.transpose(1, 2), width, 1, width // 2, count_include_pad=False)
-    return x.transpose(1, 2).reshape(n, k, p)
+    band = _band(side, width, maps.device, maps.dtype)
+    return (band @ maps.view(n * k, side, side) @ band.T).reshape(n, k, p)
 
 
 def pixel_features(attn: torch.Tensor, colours: torch.Tensor
                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """From ``attn [N, K, P]`` (square tiles) and ``colours [N, P, 3]``: the scalars ``[N, K,
-    P, 5]`` of every tile pixel and slot (log attention there and over the 5x5 around, the
+    """From ``attn [N, K, P]`` (square tiles) and ``colours [N, P, 3]``: the scalars ``[5, N,
+    K, P]`` of every tile pixel and slot (log attention there and over the 5x5 around, the
     colour error to the slot's colour, their posterior and its log-share among the slots),
     each slot's colour ``[N, K, 3]`` (the mean over its attention's core, attention ** 16:
     the attention's long tail over the table would pull it towards the table's) and the
@@ -60,7 +75,7 @@ def pixel_features(attn: torch.Tensor, colours: torch.Tensor
     posterior = log_attn - error / (2 * FAST_SIGMA ** 2)
     maps = (log_attn / 6, _box_mean(log_attn, int(round(p ** 0.5))) / 6, error,
             posterior / 12, posterior.log_softmax(dim=1) / 6)
-    return torch.stack(maps, dim=-1), mean, posterior
+    return torch.stack(maps), mean, posterior
 
 
 class MaskHead(nn.Module):
@@ -68,7 +83,8 @@ class MaskHead(nn.Module):
     slot, as a correction of the colour posterior (zero at initialisation, so an untrained
     head reads as the posterior). Its first layer is split by what the inputs vary over (the
     pixel's colour is added once a pixel, the slot's once a slot): no ``[N, K, P, 11]``
-    input is built."""
+    input is built. The layers run channels first (``weight @ [C, N * K * P]``), a few tiles
+    at a time (``TILES_PER_CHUNK``): 3-4x faster on a CPU core than rows of features."""
 
     def __init__(self, hidden: tuple[int, ...] = HIDDEN):
         super().__init__()
@@ -84,17 +100,29 @@ class MaskHead(nn.Module):
         nn.init.zeros_(layers[-1].weight)
         nn.init.zeros_(layers[-1].bias)
 
-    def forward(self, attn: torch.Tensor, colours: torch.Tensor, bf16: bool = False
-                ) -> torch.Tensor:
-        """``bf16``: the MLP under bfloat16 autocast (where the device has the kernels: 1.6x
-        faster on an AVX-512 BF16 core, 99.7% of the labels unchanged on BlockPush8)."""
-        colours = colours.float()
-        scalars, mean, posterior = pixel_features(attn.float(), colours)
-        with torch.autocast(attn.device.type, dtype=torch.bfloat16, enabled=bf16):
-            first = (self.scalars(scalars) + self.pixel(colours)[:, None]
-                     + self.slot(mean)[:, :, None])
-            correction = self.rest(first).squeeze(-1)
-        return posterior + correction.float()
+    def forward(self, attn: torch.Tensor, colours: torch.Tensor) -> torch.Tensor:
+        return torch.cat([self._logits(a, c) for a, c in
+                          zip(attn.float().split(TILES_PER_CHUNK),
+                              colours.float().split(TILES_PER_CHUNK), strict=True)])
+
+    def _logits(self, attn: torch.Tensor, colours: torch.Tensor) -> torch.Tensor:
+        n, k, p = attn.shape
+        scalars, mean, posterior = pixel_features(attn, colours)
+        first = _channels_first(self.scalars, scalars.view(5, -1)).view(-1, n, k, p)
+        pixel = self.pixel.weight @ colours.reshape(-1, 3).T  # [H, N * P]
+        slot = self.slot.weight @ mean.reshape(-1, 3).T  # [H, N * K]
+        first += pixel.view(-1, n, 1, p) + slot.view(-1, n, k, 1)
+        x = first.view(len(first), -1)
+        for layer in self.rest:
+            x = x.relu_() if isinstance(layer, nn.ReLU) else _channels_first(layer, x)
+        return posterior + x.view(n, k, p)
+
+
+def _channels_first(layer: nn.Linear, x: torch.Tensor) -> torch.Tensor:
+    """``layer`` applied to the columns of ``x [in, M]``: ``[out, M]``."""
+    if layer.bias is None:
+        return layer.weight @ x
+    return torch.addmm(layer.bias[:, None], layer.weight, x)
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -377,8 +376,7 @@ class SlotAttentionAutoEncoder(nn.Module):
             return read_tiled(self, image, r.tile_segments, r.tile_merge_iou, bf16,
                               r.tile_merge_colour)
         if r.inference in FAST_READINGS:
-            head = None if r.inference == "fast" else functools.partial(self.mask_head,
-                                                                         bf16=bf16)
+            head = None if r.inference == "fast" else self.mask_head
             return read_fast(self, image, r.tile_segments, r.tile_merge_iou,
                              r.posterior_sigma, bf16, memo, r.tile_merge_colour, head)
         out = self(image)

@@ -289,7 +289,9 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
             pixels = colours.view(len(colours), *crop, 3)
         else:
             offset = corners.repeat(len(chunk), 1)
-            crops = crop_frames(chunk.repeat_interleave(len(corners), dim=0), offset, crop)
+            # gathered as the pixels of the frame they are: channels-last, as phi reads best
+            crops = per_tile(chunk.flatten(2).transpose(1, 2), index).view(
+                -1, *crop, 3).permute(0, 3, 1, 2)
             labels, slots = (read_tiles(crops, offset) if memo is None
                              else memo.read(crops, offset, read_tiles))
             pixels = _pixels(crops)
@@ -302,6 +304,8 @@ def _read_crops(model, crops: torch.Tensor, offset: torch.Tensor, posterior_sigm
                 bf16: bool, head: MaskLogits | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Tiles ``crops [N, 3, h, w]`` at ``offset``: argmax slot ``[N, h, w]``, slots."""
+    if bf16:  # oneDNN's bf16 convolutions on channels-last input: phi 1.3x faster on a CPU
+        crops = crops.contiguous(memory_format=torch.channels_last)
     with torch.autocast(crops.device.type, dtype=torch.bfloat16, enabled=bf16):
         slots, attn = model.bind(crops, offset)
     return _tile_labels(attn.float(), crops.flatten(2).transpose(1, 2), posterior_sigma,
