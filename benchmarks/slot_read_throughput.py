@@ -19,11 +19,13 @@ Modes, each on the same held-out frames in one run:
 - shared-phi-bf16: --fast-run, a crop_context model (phi once on the whole frame), read so;
 - fast-head-bf16: --head-run, the tiled model with a mask head (tools/train_mask_head.py),
   read fast-bf16 with the head's masks in place of the colour posterior (inference
-  fast-head); fast-head-bf16-memo: the same through a TileMemo; shared-phi-head-bf16:
+  fast-head); fast-head-bf16-memo: the same through a TileMemo; fast-head-bf16-stride24(-memo):
+  with tiles 24 pixels apart (32 on a 96x192 frame, not 55); shared-phi-head-bf16:
   --shared-head-run, the crop_context model's so.
 
 Speed is the median latency of one frame at a time (a policy's control loop) on
---threads threads; for the -memo modes, the mean over every frame of the first
+--threads threads, the modes taking turns frame by frame (a slower spell of a shared machine
+falls on all alike); for the -memo modes, the mean over every frame of the first
 --timed-episodes episodes read in order, each episode with an empty memo at its start;
 binding is scored on --frames frames against their GT
 segmentation (slot_repr.metrics.binding): FG-ARI over the blocks, rod and effector, and each
@@ -64,6 +66,10 @@ MODES = {"tiled": ("tiled", {"inference": "tiled"}),
          "shared-phi-bf16": ("fast", {"inference": "fast", "read_bf16": True}),
          "fast-head-bf16": ("head", {"inference": "fast-head", "read_bf16": True}),
          "fast-head-bf16-memo": ("head", {"inference": "fast-head", "read_bf16": True}),
+         "fast-head-bf16-stride24": ("head", {"inference": "fast-head", "read_bf16": True,
+                                              "tile_stride": 24}),
+         "fast-head-bf16-stride24-memo": ("head", {"inference": "fast-head", "read_bf16": True,
+                                                   "tile_stride": 24}),
          "shared-phi-head-bf16": ("shared_head", {"inference": "fast-head", "read_bf16": True})}
 """mode: (which run it reads, the reading settings it sets on that run's own)."""
 NOT_BLOCKS = ("background", "arm", "rod", "effector")
@@ -116,52 +122,57 @@ def _frames(args: Args, size: tuple[int, int], workdir: Path) -> tuple[np.ndarra
     return frames[pick], ids[pick], ds.segmentation_ids, episodes
 
 
-def _latency(model, frames: np.ndarray, timed: int) -> float:
-    """Median seconds of one frame's read."""
+def _latencies(models: dict[str, object], frames: np.ndarray, timed: int) -> dict[str, float]:
+    """Median seconds of one frame's read, for every model: the modes take turns on each
+    frame, so that a slower spell of a shared machine falls on all of them alike."""
     x = [to_model_input(torch.from_numpy(frames[i:i + 1]))
          for i in np.linspace(0, len(frames) - 1, timed).astype(int)]
-    model.read(x[0])  # warm-up
-    times = []
+    times: dict[str, list[float]] = {mode: [] for mode in models}
+    for model in models.values():
+        model.read(x[0])  # warm-up
     for frame in x:
-        start = time.perf_counter()
-        model.read(frame)
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
-
-
-def _episode_latency(model, episodes: list[np.ndarray]) -> float:
-    """Mean seconds a frame of whole episodes read in order through a TileMemo (empty at
-    each episode's start); raises if any reading differs from the memo-less one."""
-    total, count = 0.0, 0
-    for rgb in episodes:
-        memo = TileMemo()
-        for frame in to_model_input(torch.from_numpy(rgb)):
+        for mode, model in models.items():
             start = time.perf_counter()
-            out = model.read(frame[None], memo)
-            total += time.perf_counter() - start
-            count += 1
-            if not torch.equal(out["masks"], model.read(frame[None])["masks"]):
-                raise SystemExit("error: the memo's reading differs from the plain one")
-    return total / count
+            model.read(frame)
+            times[mode].append(time.perf_counter() - start)
+    return {mode: float(np.median(t)) for mode, t in times.items()}
 
 
-def measure(model, frames: np.ndarray, ids: np.ndarray, layout: dict[str, int],
-            timed: int, episodes: list[np.ndarray] | None = None) -> dict[str, float]:
-    """Speed (of ``episodes`` through a memo when given) and binding of ``model``."""
+def _episode_latencies(models: dict[str, object], episodes: list[np.ndarray]
+                       ) -> dict[str, float]:
+    """Mean seconds a frame of whole episodes read in order through a TileMemo (empty at
+    each episode's start), the models taking turns by episode; raises if any reading differs
+    from the memo-less one."""
+    total = dict.fromkeys(models, 0.0)
+    count = sum(len(rgb) for rgb in episodes)
+    for rgb in episodes:
+        x = to_model_input(torch.from_numpy(rgb))
+        for mode, model in models.items():
+            memo = TileMemo()
+            for frame in x:
+                start = time.perf_counter()
+                out = model.read(frame[None], memo)
+                total[mode] += time.perf_counter() - start
+                if not torch.equal(out["masks"], model.read(frame[None])["masks"]):
+                    raise SystemExit(f"error: {mode}: the memo's reading differs from the "
+                                     f"plain one")
+    return {mode: seconds / count for mode, seconds in total.items()}
+
+
+def scores(model, frames: np.ndarray, ids: np.ndarray, layout: dict[str, int]
+           ) -> dict[str, float]:
+    """Binding of ``model``'s reading against the GT segmentation ``ids``."""
     names = list(layout)
     scored = [n for n in names if n not in ("background", "arm")]
     blocks = [i for i, n in enumerate(names) if n not in NOT_BLOCKS]
-    seconds = (_latency(model, frames, timed) if episodes is None
-               else _episode_latency(model, episodes))
-    scores = binding(model, frames, ids, list(layout.values()),
+    result = binding(model, frames, ids, list(layout.values()),
                      ari_ids=[layout[n] for n in scored])
-    return {"ms_per_frame": seconds * 1e3, "frames_per_s": 1 / seconds,
-            "fg_ari": float(scores["fg_ari"]),
-            "block_iou_min": float(np.nanmin(scores["masks"][blocks])),
-            "block_iou_mean": float(np.nanmean(scores["masks"][blocks])),
-            "fixed_regions_fg_ari": float(scores["fixed_regions_fg_ari"]),
-            "fixed_regions_block_iou_mean": float(np.nanmean(scores["fixed_regions"][blocks])),
-            "block_iou": {names[i]: float(scores["masks"][i]) for i in blocks}}
+    return {"fg_ari": float(result["fg_ari"]),
+            "block_iou_min": float(np.nanmin(result["masks"][blocks])),
+            "block_iou_mean": float(np.nanmean(result["masks"][blocks])),
+            "fixed_regions_fg_ari": float(result["fixed_regions_fg_ari"]),
+            "fixed_regions_block_iou_mean": float(np.nanmean(result["fixed_regions"][blocks])),
+            "block_iou": {names[i]: float(result["masks"][i]) for i in blocks}}
 
 
 def main(args: Args) -> dict:
@@ -188,14 +199,21 @@ def main(args: Args) -> dict:
     print(f"{len(frames)} frames of {size[0]}x{size[1]} ({args.data or args.env}), "
           f"{args.timed} timed one at a time on {args.threads} thread(s); bf16 kernels: "
           f"{'yes' if bf16 else 'no (the -bf16 modes run in float32)'}")
+    readers = {}
     for mode in args.modes:
         role, settings = MODES[mode]
         base = models[role]
-        model = type(base)(base.config.with_reading(**settings))
-        model.load_state_dict(base.state_dict())
-        figures = measure(model.eval(), frames, ids, layout, args.timed,
-                          episodes if mode.endswith("-memo") else None)
-        report["modes"][mode] = {"run": str(runs[role]), **settings, **figures}
+        readers[mode] = type(base)(base.config.with_reading(**settings))
+        readers[mode].load_state_dict(base.state_dict())
+        readers[mode].eval()
+    memo_modes = {m: r for m, r in readers.items() if m.endswith("-memo")}
+    seconds = {**_latencies({m: r for m, r in readers.items() if m not in memo_modes},
+                            frames, args.timed),
+               **(_episode_latencies(memo_modes, episodes) if memo_modes else {})}
+    for mode, model in readers.items():
+        figures = {"ms_per_frame": seconds[mode] * 1e3, "frames_per_s": 1 / seconds[mode],
+                   **scores(model, frames, ids, layout)}
+        report["modes"][mode] = {"run": str(runs[MODES[mode][0]]), **MODES[mode][1], **figures}
         print(f"{mode:13s} {figures['ms_per_frame']:8.1f} ms/frame ({figures['frames_per_s']:6.2f}"
               f" frames/s)  FG-ARI {figures['fg_ari']:.3f} (fixed regions "
               f"{figures['fixed_regions_fg_ari']:.3f})  block IoU min "

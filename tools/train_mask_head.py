@@ -4,12 +4,12 @@ as its tiled reading's (slot_repr.mask_head).
     uv run tools/train_mask_head.py --run results/slot-cpu/bp8 --data runs/bp8-96-train \
         --out runs/bp8-head
 
-The head learns, on the tiles of --frames evenly spaced frames of the first --episodes
-episodes of --data (frames at the model's size; no segmentation needed), to label each pixel
-as the model's own tiled reading labels it (the decoder's mixture posterior of the same
-slots: self-supervised). OUT gets a checkpoint of the same step that holds the head's weights
-and reads the source's for the rest (weights_from: the source must stay where it is),
-read with inference fast-head (the source's other reading settings kept),
+The head learns, on the tiles of --frames evenly spaced frames of the first --episodes episodes
+of --data (area-resized to the model's size, as the encodings read them; no segmentation
+needed), to label each pixel as the model's own tiled reading labels it (the decoder's mixture
+posterior of the same slots: self-supervised). OUT gets a checkpoint of the same step that
+holds the head's weights and reads the source's for the rest (weights_from: the source must
+stay where it is), read with inference fast-head (the source's other reading settings kept),
 metrics.jsonl (the head's loss) and, in its config, the agreement with the teacher on the
 frames held out from that training (the last tenth) beside the colour posterior's. Like
 tools/set_inference.py, an OUT holding checkpoints not made from the same source is refused.
@@ -35,6 +35,7 @@ from slot_repr.checkpoint import (
     resolve_checkpoint,
     save_checkpoint,
 )
+from slot_repr.encoding import resize_frames
 from slot_repr.mask_head import MaskHeadTraining, agreement, teacher_tiles, train_mask_head
 from slot_repr.slot_autoencoder import SlotAttentionConfig
 from slots4robots.cli import run_tool
@@ -58,16 +59,14 @@ class Args:
 
 def _frames(data: Path, episodes: int, count: int, size: tuple[int, int]) -> np.ndarray:
     ds = open_demos(data)
-    if tuple(ds.image_size) != tuple(size):
-        raise ValueError(f"{data} holds frames of {tuple(ds.image_size)}; the model reads "
-                         f"{tuple(size)}")
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     frames = ds.select(first=min(episodes, ds.num_episodes)).frames()
     if len(frames) < count:
         raise ValueError(f"--frames {count}: the first {episodes} episodes of {data} hold "
                          f"{len(frames)} frames")
-    return frames[np.linspace(0, len(frames) - 1, count).astype(int)]
+    # frames of another size are read as the encodings read them: area-resized to the model's
+    return resize_frames(frames[np.linspace(0, len(frames) - 1, count).astype(int)], size)
 
 
 def main(args: Args) -> Path:

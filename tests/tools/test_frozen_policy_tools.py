@@ -184,6 +184,27 @@ def test_the_token_reading_can_be_set_and_only_for_tokens(demos, encoder, crop_e
         pi.encoding_record("slot", encoder, ds, None, {"tile_segments": 12})
 
 
+def test_tokens_read_with_the_encoders_mask_head_at_another_stride(demos, crop_encoder,
+                                                                    tmp_path):
+    """--token-inference fast-head reads the tiles' masks with a mask head
+    (tools/train_mask_head.py), --tile-stride sets the tiles' spacing; both are the encoding's
+    reading, and a model without a head is refused in one line."""
+    head = tmp_path / "head"
+    _run("train_mask_head", "--run", crop_encoder, "--data", demos, "--out", head,
+         "--episodes", 1, "--frames", 4, "--steps", 2, "--log-every", 1, here=True)
+    out = tmp_path / "tokens"
+    _run("train_policy", "--data", demos, "--representation", "slot-tokens", "--encoder", head,
+         "--out", out, "--token-inference", "fast-head", "--tile-stride", 6,
+         "--network.token-width", 8, *TINY, here=True)
+    reading = json.loads((out / "run.json").read_text())["encoding"]["reading"]
+    assert reading == {**pi.READINGS["slot-tokens"], "inference": "fast-head", "tile_stride": 6}
+    refused = _run("train_policy", "--data", demos, "--representation", "slot-tokens",
+                   "--encoder", crop_encoder, "--out", tmp_path / "x", "--token-inference",
+                   "fast-head", *TINY, check=False, here=True)
+    assert refused.returncode == 2 and "tools/train_mask_head.py" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1
+
+
 def test_encoder_kind_and_rgb_concatenation(demos, encoder):
     ds = open_demos(demos)
     with pytest.raises(ValueError, match="--representation ae cannot read the encoder"):

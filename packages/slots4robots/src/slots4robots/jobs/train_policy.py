@@ -84,6 +84,12 @@ class Args:
     """slot-tokens: tile slots merge into one segment only when also their mean colours are
     closer than this (RGB in [0, 1]; slot_repr's SlotReading.tile_merge_colour); default:
     the representation's (no colour gate)."""
+    token_inference: Literal["fast", "fast-head"] | None = None
+    """slot-tokens: how each tile's masks are drawn: fast (its attention, sharpened by the
+    colours) or fast-head (the encoder's mask head: a checkpoint of tools/train_mask_head.py);
+    default: the representation's (fast)."""
+    tile_stride: int | None = None
+    """slot-tokens: pixels between neighbouring tiles (default: half the crop)."""
     goal_pick_labels: GoalLabels = "none"
     """slot-tokens with --train.goal-pick-weight: where the goal heads' labels come from (gt:
     the GT segmentation under each token, a privileged row; file: --goal-pick-file;
@@ -143,6 +149,8 @@ def _check(args: Args, main_rank: bool) -> list[int]:
     args.network.validate()
     if args.tile_segments is not None and args.tile_segments < 1:
         raise ValueError(f"--tile-segments must be >= 1, got {args.tile_segments}")
+    if args.tile_stride is not None and args.tile_stride < 1:
+        raise ValueError(f"--tile-stride must be >= 1, got {args.tile_stride}")
     labelled = args.goal_pick_labels != "none"
     if labelled != (args.train.goal_pick_weight > 0):
         raise ValueError(f"--train.goal-pick-weight > 0 and --goal-pick-labels go together, "
@@ -196,7 +204,9 @@ def main(args: Args) -> None:
         raise ValueError(f"--goal-pick-labels gt reads the GT segmentation: {args.data} has "
                          f"no GT segmentation (collect it with --segmentation)")
     reading = {key: value for key, value in (("tile_segments", args.tile_segments),
-                                             ("tile_merge_colour", args.tile_merge_colour))
+                                             ("tile_merge_colour", args.tile_merge_colour),
+                                             ("inference", args.token_inference),
+                                             ("tile_stride", args.tile_stride))
                if value is not None} or None
     encoding = encoding_record(args.representation, args.encoder, ds,
                                None if args.feature_size == "frame" else args.feature_size,
