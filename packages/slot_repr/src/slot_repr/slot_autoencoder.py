@@ -25,7 +25,7 @@ from slot_repr.modules import (
     to_model_input,
 )
 from slot_repr.slot_attention import LearnedSlots, SampledSlots, SlotAttention
-from slot_repr.tiling import TileMemo, read_fast, read_tiled
+from slot_repr.tiling import TileMemo, mixture_posterior, read_fast, read_tiled
 
 REMOVED_OPTIONS: dict[str, Any] = {
     "decoder_learned_upsample": False, "position_keys": True, "foreground_weight": 0.0,
@@ -389,9 +389,7 @@ class SlotAttentionAutoEncoder(nn.Module):
         sigma = self.config.reading.posterior_sigma
         if sigma <= 0:
             return out["masks"]
-        error = (out["slot_rgb"].float() - image.float().unsqueeze(1)).pow(2).sum(dim=2)
-        prior = out["masks"].float().clamp_min(1e-6).log()
-        return (prior - error / (2 * sigma ** 2)).softmax(dim=1)
+        return mixture_posterior(out, image, sigma).softmax(dim=1)
 
     def masks(self, image: torch.Tensor) -> torch.Tensor:
         """The masks of :meth:`read`, summing to 1 over the first axis."""

@@ -342,6 +342,16 @@ def per_tile(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
         b * len(index), index.shape[1], channels)
 
 
+def mixture_posterior(out: dict[str, torch.Tensor], image: torch.Tensor, sigma: float
+                      ) -> torch.Tensor:
+    """Log-responsibilities ``[N, K, H, W]`` (unnormalised) of a decoder's K slots for the
+    pixels of ``image [N, 3, H, W]``: its masks (``out["masks"]``) as the prior and a Gaussian
+    (std ``sigma``) of each pixel's colour around the colour each slot draws there
+    (``out["slot_rgb"]``)."""
+    error = (out["slot_rgb"].float() - image.float().unsqueeze(1)).pow(2).sum(dim=2)
+    return out["masks"].float().clamp_min(1e-6).log() - error / (2 * sigma ** 2)
+
+
 def colour_posterior(attn: torch.Tensor, colours: torch.Tensor, sigma: float) -> torch.Tensor:
     """Log-responsibilities ``[N, K, P]`` of K slots for P pixels: the attention ``attn
     [N, K, P]`` as the prior and a Gaussian (std ``sigma``) of each pixel's colour
