@@ -20,7 +20,8 @@ Modes, each on the same held-out frames in one run:
 - fast-head-bf16: --head-run, the tiled model with a mask head (tools/train_mask_head.py),
   read fast-bf16 with the head's masks in place of the colour posterior (inference
   fast-head); fast-head-bf16-memo: the same through a TileMemo; fast-head-bf16-stride24(-memo):
-  with tiles 24 pixels apart (32 on a 96x192 frame, not 55); shared-phi-head-bf16:
+  with tiles 24 pixels apart (32 on a 96x192 frame, not 55), -stride28(-memo): 28 apart (28
+  tiles: the fewest that still overlap in both directions); shared-phi-head-bf16:
   --shared-head-run, the crop_context model's so.
 
 Speed is the median latency of one frame at a time (a policy's control loop) on
@@ -70,6 +71,10 @@ MODES = {"tiled": ("tiled", {"inference": "tiled"}),
                                               "tile_stride": 24}),
          "fast-head-bf16-stride24-memo": ("head", {"inference": "fast-head", "read_bf16": True,
                                                    "tile_stride": 24}),
+         "fast-head-bf16-stride28": ("head", {"inference": "fast-head", "read_bf16": True,
+                                              "tile_stride": 28}),
+         "fast-head-bf16-stride28-memo": ("head", {"inference": "fast-head", "read_bf16": True,
+                                                   "tile_stride": 28}),
          "shared-phi-head-bf16": ("shared_head", {"inference": "fast-head", "read_bf16": True})}
 """mode: (which run it reads, the reading settings it sets on that run's own)."""
 NOT_BLOCKS = ("background", "arm", "rod", "effector")
