@@ -54,28 +54,24 @@ from slot_repr.checkpoint import load_encoder
 from slot_repr.device import bf16_kernels
 from slot_repr.metrics import binding
 from slot_repr.modules import to_model_input
+from slot_repr.slot_autoencoder import with_reading
 from slot_repr.tiling import TileMemo
 
-FAST = {"inference": "fast", "posterior_sigma": 0.4}  # 0.4: the best of 0.1 / 0.2 / 0.4
-MODES = {"tiled": ("tiled", {"inference": "tiled"}),
-         "tiled-bf16": ("tiled", {"inference": "tiled", "read_bf16": True}),
-         "tiled-bf16-stride24": ("tiled", {"inference": "tiled", "read_bf16": True,
-                                           "tile_stride": 24}),
-         "fast-bf16": ("tiled", {**FAST, "read_bf16": True}),
-         "fast-bf16-memo": ("tiled", {**FAST, "read_bf16": True}),
-         "fast-bf16-gate15": ("tiled", {**FAST, "read_bf16": True, "tile_merge_colour": 0.15}),
-         "shared-phi-bf16": ("fast", {"inference": "fast", "read_bf16": True}),
-         "fast-head-bf16": ("head", {"inference": "fast-head", "read_bf16": True}),
-         "fast-head-bf16-memo": ("head", {"inference": "fast-head", "read_bf16": True}),
-         "fast-head-bf16-stride24": ("head", {"inference": "fast-head", "read_bf16": True,
+FAST = {"inference": "fast", "posterior_sigma": 0.4, "read_bf16": True}  # 0.4: best of 0.1-0.4
+HEAD = {"inference": "fast-head", "read_bf16": True}
+READINGS = {"tiled": ("tiled", {"inference": "tiled"}),
+            "tiled-bf16": ("tiled", {"inference": "tiled", "read_bf16": True}),
+            "tiled-bf16-stride24": ("tiled", {"inference": "tiled", "read_bf16": True,
                                               "tile_stride": 24}),
-         "fast-head-bf16-stride24-memo": ("head", {"inference": "fast-head", "read_bf16": True,
-                                                   "tile_stride": 24}),
-         "fast-head-bf16-stride28": ("head", {"inference": "fast-head", "read_bf16": True,
-                                              "tile_stride": 28}),
-         "fast-head-bf16-stride28-memo": ("head", {"inference": "fast-head", "read_bf16": True,
-                                                   "tile_stride": 28}),
-         "shared-phi-head-bf16": ("shared_head", {"inference": "fast-head", "read_bf16": True})}
+            "fast-bf16": ("tiled", FAST),
+            "fast-bf16-gate15": ("tiled", {**FAST, "tile_merge_colour": 0.15}),
+            "shared-phi-bf16": ("fast", {"inference": "fast", "read_bf16": True}),
+            "fast-head-bf16": ("head", HEAD),
+            "fast-head-bf16-stride24": ("head", {**HEAD, "tile_stride": 24}),
+            "fast-head-bf16-stride28": ("head", {**HEAD, "tile_stride": 28}),
+            "shared-phi-head-bf16": ("shared_head", HEAD)}
+MODES = {**READINGS, **{f"{mode}-memo": READINGS[mode] for mode in (
+    "fast-bf16", "fast-head-bf16", "fast-head-bf16-stride24", "fast-head-bf16-stride28")}}
 """mode: (which run it reads, the reading settings it sets on that run's own)."""
 NOT_BLOCKS = ("background", "arm", "rod", "effector")
 
@@ -204,13 +200,8 @@ def main(args: Args) -> dict:
     print(f"{len(frames)} frames of {size[0]}x{size[1]} ({args.data or args.env}), "
           f"{args.timed} timed one at a time on {args.threads} thread(s); bf16 kernels: "
           f"{'yes' if bf16 else 'no (the -bf16 modes run in float32)'}")
-    readers = {}
-    for mode in args.modes:
-        role, settings = MODES[mode]
-        base = models[role]
-        readers[mode] = type(base)(base.config.with_reading(**settings))
-        readers[mode].load_state_dict(base.state_dict())
-        readers[mode].eval()
+    readers = {mode: with_reading(models[MODES[mode][0]], MODES[mode][1]).eval()
+               for mode in args.modes}
     memo_modes = {m: r for m, r in readers.items() if m.endswith("-memo")}
     seconds = {**_latencies({m: r for m, r in readers.items() if m not in memo_modes},
                             frames, args.timed),
