@@ -12,7 +12,10 @@ ARGS="--data data/bp8-96x192-n2000 --num-episodes 2000 --representation slot-tok
 if [ -f $RUN/run.json ]; then RESUME=--resume; fi
 OMP_NUM_THREADS=1 uv run tools/train_policy.py $ARGS --out $RUN $RESUME
 uv run tools/shrinkage_gain.py --policy $RUN --out $RUN/shrinkage-gain.json
-GAIN=$(python3 -c "import json; print(round(json.load(open('$RUN/shrinkage-gain.json'))['gain'], 3))")
+# the gain this run measured; where it has none (a dry run), the one committed beside this script
+GAIN_FILE=$RUN/shrinkage-gain.json
+[ -f $GAIN_FILE ] || GAIN_FILE=$(dirname "$0")/shrinkage-gain.json
+GAIN=$(python3 -c "import json, sys; print(round(json.load(open(sys.argv[1]))['gain'], 3))" $GAIN_FILE)
 uv run tools/eval_policy.py --policy $RUN --goal-track 0.04 --action-gain $GAIN --num-episodes 200 \
   --seed 0 --workers 2 --threads 1 --videos 2 --out $RUN-eval
 # This run was stopped at its 20,000-step validation for the session's time (runs/p44/after20k.sh):
