@@ -401,23 +401,22 @@ def segments(labels: torch.Tensor, tile_slots: torch.Tensor, layout: TileLayout,
     tile_slots = tile_slots.float().view(len(labels), t * k, -1)
     owner, ly, lx = _pixel_maps(layout, device)
     h, w = owner.shape
-    masks = torch.zeros(len(labels), max_segments, h, w, device=device)
-    slots = torch.zeros(len(labels), max_segments, tile_slots.shape[-1], device=device)
-    counts = torch.zeros(len(labels), dtype=torch.long)
-    ids = torch.arange(max_segments, device=device)[:, None, None]
     if merge_colour is not None:  # [0, 1] RGB, as merge_colour is measured in
         colours = ((colours.float().view(len(labels), t, *labels.shape[-2:], 3) + 1) / 2
                    ).cpu().numpy()
-    for b in range(len(labels)):
-        frame_colours = colours[b] if merge_colour is not None else None
-        segment = torch.from_numpy(merge_tiles(labels[b].cpu().numpy(), layout, k, merge_iou,
-                                               frame_colours, merge_colour)).to(device)
-        counts[b] = int(segment.max()) + 1
-        segment = segment.clamp(max=max_segments - 1)
-        masks[b] = (segment[None] == ids).float()
-        pixel = owner * k + labels[b][owner, ly, lx]  # the tile slot each pixel shows
-        weight = torch.zeros(max_segments, t * k, device=device)
-        weight.index_put_((segment.flatten(), pixel.flatten()),
-                          torch.ones(h * w, device=device), accumulate=True)
-        slots[b] = weight @ tile_slots[b] / weight.sum(dim=1, keepdim=True).clamp(min=1)
+    frame_labels = labels.cpu().numpy()
+    segment = torch.from_numpy(np.stack([
+        merge_tiles(frame_labels[b], layout, k, merge_iou,
+                    colours[b] if merge_colour is not None else None, merge_colour)
+        for b in range(len(labels))])).to(device).view(len(labels), h * w)
+    counts = segment.max(dim=1).values.cpu() + 1
+    segment = segment.clamp(max=max_segments - 1)
+    # one-hot by scatter: building it by comparison costs 1-4 ms a frame on a CPU core
+    masks = torch.zeros(len(labels), max_segments, h * w, device=device).scatter_(
+        1, segment[:, None], 1.0).view(len(labels), max_segments, h, w)
+    pixel = owner * k + labels[:, owner, ly, lx]  # [B, H, W]: the tile slot each pixel shows
+    weight = torch.zeros(len(labels), max_segments * t * k, device=device).scatter_add_(
+        1, segment * (t * k) + pixel.view(len(labels), -1),
+        torch.ones(segment.shape, device=device)).view(len(labels), max_segments, t * k)
+    slots = weight @ tile_slots / weight.sum(dim=2, keepdim=True).clamp(min=1)
     return {"masks": masks, "slots": slots, "count": counts}
