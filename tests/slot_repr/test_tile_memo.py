@@ -1,5 +1,6 @@
-"""Tiles of a fast reading remembered between frames (slot_repr.tiling.TileMemo): the same
-readings, fewer tiles read, bounded memory."""
+"""Tiles of a fast reading remembered between frames (slot_repr.tiling.TileMemo) and the
+median frame's tiles read once (slot_repr.tiling.BackgroundTiles): the same readings, fewer
+tiles read, bounded memory."""
 
 import numpy as np
 import pytest
@@ -9,6 +10,7 @@ from slot_repr.modules import to_model_input
 from slot_repr.objects import FrozenObjects, memo_for
 from slot_repr.registry import build
 from slot_repr.slot_autoencoder import SlotAttentionConfig
+from slot_repr import tiling
 from slot_repr.tiling import TileMemo, tile_layout
 from slot_repr.wrappers import FrozenFeatures
 
@@ -102,3 +104,50 @@ def test_token_and_object_readers_give_the_same_values_with_and_without_a_memo()
     plain = FrozenObjects(model, (16, 32), device="cpu", tile_memo=0)(frames)
     for key, value in objects.items():
         np.testing.assert_array_equal(value, plain[key])
+
+
+def _count_tiles_read(monkeypatch) -> list[int]:
+    read, counts = tiling._read_crops, []
+
+    def counted(model, crops, *args, **kwargs):
+        counts.append(len(crops))
+        return read(model, crops, *args, **kwargs)
+    monkeypatch.setattr(tiling, "_read_crops", counted)
+    return counts
+
+
+def test_tiles_that_show_the_median_frame_are_read_once_and_change_no_value(monkeypatch):
+    model, frames = _model(), _episode()
+    model.fit_background(frames)  # the scene: the patch covers each pixel in one frame of 4
+    x = to_model_input(torch.from_numpy(frames))
+    counts = _count_tiles_read(monkeypatch)
+    fast = [model.read(frame[None]) for frame in x]
+    tiles = len(tile_layout((16, 32), (8, 8)).corners)
+    assert counts[0] == tiles  # the median frame's tiles, once
+    assert all(0 < n < tiles for n in counts[1:])  # then only those the patch touches
+    assert model.background_tiles(x.device) is model.background_tiles(x.device)
+    monkeypatch.setattr(model, "background_tiles", lambda device: None)
+    for a, b in zip(fast, [model.read(frame[None]) for frame in x], strict=True):
+        for key in ("masks", "slots", "count"):
+            assert torch.equal(a[key], b[key])
+    assert counts[-1] == tiles
+
+
+def test_the_median_frames_reading_is_made_again_when_the_model_changes():
+    model, frames = _model(), _episode()
+    model.fit_background(frames)
+    first = model.background_tiles(torch.device("cpu"))
+    x = to_model_input(torch.from_numpy(frames[:1]))
+    before = model.read(x)
+    with torch.no_grad():
+        model.slots_init.slots.add_(0.5)  # a weight changed in place: its version counter moves
+    changed = model.background_tiles(torch.device("cpu"))
+    assert changed is not first
+    after = model.read(x)
+    plain = model.read(x, TileMemo())  # a memo reads every tile of a first frame
+    assert torch.equal(after["slots"], plain["slots"])
+    assert not torch.equal(after["slots"], before["slots"])
+    model.fit_background(frames[::-1].copy())
+    assert model.background_tiles(torch.device("cpu")) is not changed
+    assert model.train().background_tiles(torch.device("cpu")) is None  # slot noise
+    assert _model(crop_context=True).background_tiles(torch.device("cpu")) is None

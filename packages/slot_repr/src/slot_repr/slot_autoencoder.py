@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -25,7 +26,14 @@ from slot_repr.modules import (
     to_model_input,
 )
 from slot_repr.slot_attention import LearnedSlots, SampledSlots, SlotAttention
-from slot_repr.tiling import TileMemo, mixture_posterior, read_fast, read_tiled
+from slot_repr.tiling import (
+    BackgroundTiles,
+    TileMemo,
+    mixture_posterior,
+    read_fast,
+    read_tiled,
+    tile_layout,
+)
 
 REMOVED_OPTIONS: dict[str, Any] = {
     "decoder_learned_upsample": False, "position_keys": True, "foreground_weight": 0.0,
@@ -378,9 +386,28 @@ class SlotAttentionAutoEncoder(nn.Module):
         if r.inference in FAST_READINGS:
             head = None if r.inference == "fast" else self.mask_head
             return read_fast(self, image, r.tile_segments, r.tile_merge_iou,
-                             r.posterior_sigma, bf16, memo, r.tile_merge_colour, head)
+                             r.posterior_sigma, bf16, memo, r.tile_merge_colour, head,
+                             self.background_tiles(image.device))
         out = self(image)
         return {**out, "masks": self.posterior(out, image)}
+
+    def background_tiles(self, device: torch.device) -> BackgroundTiles | None:
+        """The fast reading's :class:`~slot_repr.tiling.BackgroundTiles` of this model's median
+        frame under its reading, made again whenever the reading, the device or any weight
+        or buffer changed (their version counters); None in training mode (slot noise), for
+        a ``crop_context`` model and without a median frame."""
+        c = self.config
+        if self.training or not self.uses_background or c.training.crop_context:
+            return None
+        key = (c.reading, str(device),
+               tuple(t._version for t in itertools.chain(self.parameters(), self.buffers())))
+        if getattr(self, "_background_key", None) != key:
+            layout = tile_layout(tuple(c.image_size), tuple(c.training.train_crop),
+                                 c.reading.tile_stride)
+            self._background_tiles = BackgroundTiles(self.background.to(device), layout,
+                                                     tuple(c.training.train_crop))
+            self._background_key = key
+        return self._background_tiles
 
     def posterior(self, out: dict[str, torch.Tensor], image: torch.Tensor) -> torch.Tensor:
         """The masks of ``out`` (this model's output on ``image``, frames or crops) as

@@ -244,11 +244,47 @@ class TileMemo:
                 torch.stack([found[key][1] for key in keys]))
 
 
+class BackgroundTiles:
+    """The tiles of a model's median frame (``background [3, H, W]``, model input: the empty
+    board), read once: a tile of a frame that shows exactly the median frame's pixels at its
+    place takes their reading without being read (23-26% of the tiles of a held-out
+    BlockPush8 frame, 37% on BlockPush4). Exact for the reason :class:`TileMemo` is; it
+    needs no earlier frame, so an independent frame gains too. One serves one model under
+    one reading (the model keeps it: ``SlotAttentionAutoEncoder.background_tiles``)."""
+
+    def __init__(self, background: torch.Tensor, layout: TileLayout, crop: tuple[int, int]):
+        device = background.device
+        index = torch.from_numpy(tile_positions(layout, background.shape[-1], crop)).to(device)
+        self.pixels = _gathered_crops(background[None], index, crop)
+        self.corners = torch.from_numpy(layout.corners).long().to(device)
+        self.place = torch.full(background.shape[-2:], -1, dtype=torch.long, device=device)
+        self.place[self.corners[:, 0], self.corners[:, 1]] = torch.arange(len(self.corners),
+                                                                            device=device)
+        self.labels: torch.Tensor | None = None
+        self.slots: torch.Tensor | None = None
+
+    def read(self, crops: torch.Tensor, offset: torch.Tensor, read_tiles: ReadTiles
+             ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``read_tiles(crops, offset)`` for the tiles that are not the median frame's."""
+        if self.labels is None:
+            labels, slots = read_tiles(self.pixels, self.corners)
+            self.labels, self.slots = labels.long(), slots.float()
+        place = self.place[offset[:, 0], offset[:, 1]]
+        if (place < 0).any():
+            raise ValueError("BackgroundTiles reads tiles at its layout's corners only")
+        fresh = ~(crops == self.pixels[place]).flatten(1).all(dim=1)
+        labels, slots = self.labels[place], self.slots[place]
+        if fresh.any():
+            new_labels, new_slots = read_tiles(crops[fresh], offset[fresh])
+            labels[fresh], slots[fresh] = new_labels.long(), new_slots.float()
+        return labels, slots
+
+
 @torch.no_grad()
 def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
               posterior_sigma: float = 0.0, bf16: bool = False, memo: TileMemo | None = None,
-              merge_colour: float | None = None, head: MaskLogits | None = None
-              ) -> dict[str, torch.Tensor]:
+              merge_colour: float | None = None, head: MaskLogits | None = None,
+              background: BackgroundTiles | None = None) -> dict[str, torch.Tensor]:
     """The tiled reading of :func:`read_tiled` without the decoder: every tile's Slot
     Attention runs in one batch and a tile's masks are its last attention map. phi runs as
     the model was trained: for a ``crop_context`` model once on the whole frame, its
@@ -264,20 +300,24 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
     faster). ``memo``: tiles seen before are not read again (:class:`TileMemo`; not for a
     ``crop_context`` model, whose tiles see the frame around them). ``merge_colour``: as in
     :func:`merge_tiles`. ``head``: a tile's masks are the argmax of ``head(attn, colours)``
-    in place of the colour posterior (slot_repr.mask_head). Returns :func:`segments`'
-    ``masks``, ``slots`` and ``count``.
+    in place of the colour posterior (slot_repr.mask_head). ``background``: tiles that show
+    the model's median frame are not read (:class:`BackgroundTiles`; not for a
+    ``crop_context`` model either). Returns :func:`segments`' ``masks``, ``slots`` and
+    ``count``.
     """
     c = model.config
     (h, w), crop, k = c.image_size, c.training.train_crop, c.num_slots
-    if memo is not None and c.training.crop_context:
-        raise ValueError("a TileMemo reads tiles by their own pixels; a crop_context model's "
-                         "tiles also see the frame around them")
+    if (memo is not None or background is not None) and c.training.crop_context:
+        raise ValueError("a TileMemo or BackgroundTiles reads tiles by their own pixels; a "
+                         "crop_context model's tiles also see the frame around them")
     layout = tile_layout((h, w), tuple(crop), c.reading.tile_stride)
     index = torch.from_numpy(tile_positions(layout, w, crop)).to(image.device)
     corners = torch.from_numpy(layout.corners).long().to(image.device)
     per_pass = frames_per_pass(len(corners), image.device)
     read_tiles = functools.partial(_read_crops, model, posterior_sigma=posterior_sigma,
                                    bf16=bf16, head=head)
+    if background is not None:
+        read_tiles = functools.partial(background.read, read_tiles=read_tiles)
     parts = []
     for start in range(0, len(image), per_pass):
         chunk = image[start:start + per_pass]
@@ -289,15 +329,22 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
             pixels = colours.view(len(colours), *crop, 3)
         else:
             offset = corners.repeat(len(chunk), 1)
-            # gathered as the pixels of the frame they are: channels-last, as phi reads best
-            crops = per_tile(chunk.flatten(2).transpose(1, 2), index).view(
-                -1, *crop, 3).permute(0, 3, 1, 2)
+            crops = _gathered_crops(chunk, index, crop)
             labels, slots = (read_tiles(crops, offset) if memo is None
                              else memo.read(crops, offset, read_tiles))
             pixels = _pixels(crops)
         parts.append(segments(labels, slots, layout, k, max_segments, merge_iou, pixels,
                               merge_colour))
     return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
+
+
+def _gathered_crops(frames: torch.Tensor, index: torch.Tensor, crop: tuple[int, int]
+                    ) -> torch.Tensor:
+    """The tiles ``index`` (:func:`tile_positions`) of ``frames [B, 3, H, W]`` as crops
+    ``[B * T, 3, h, w]``, gathered as the pixels of the frame they are: channels-last, as phi
+    reads best."""
+    return per_tile(frames.flatten(2).transpose(1, 2), index).view(-1, *crop, 3).permute(
+        0, 3, 1, 2)
 
 
 def _read_crops(model, crops: torch.Tensor, offset: torch.Tensor, posterior_sigma: float,
