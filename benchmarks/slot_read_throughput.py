@@ -22,7 +22,10 @@ Modes, each on the same held-out frames in one run:
   fast-head); fast-head-bf16-memo: the same through a TileMemo; fast-head-bf16-stride24(-memo):
   with tiles 24 pixels apart (32 on a 96x192 frame, not 55), -stride28(-memo): 28 apart (28
   tiles: the fewest that still overlap in both directions); shared-phi-head-bf16:
-  --shared-head-run, the crop_context model's so.
+  --shared-head-run, the crop_context model's so. The fast modes take the tiles that show
+  the model's median frame (the empty board) from its reading of that frame
+  (slot_repr.tiling.BackgroundTiles, exact); fast-head-bf16-stride24-all-tiles and
+  -stride28-all-tiles read every tile, for comparison.
 
 Speed is the median latency of one frame at a time (a policy's control loop) on
 --threads threads, the modes taking turns frame by frame (a slower spell of a shared machine
@@ -71,8 +74,11 @@ READINGS = {"tiled": ("tiled", {"inference": "tiled"}),
             "fast-head-bf16-stride28": ("head", {**HEAD, "tile_stride": 28}),
             "shared-phi-head-bf16": ("shared_head", HEAD)}
 MODES = {**READINGS, **{f"{mode}-memo": READINGS[mode] for mode in (
-    "fast-bf16", "fast-head-bf16", "fast-head-bf16-stride24", "fast-head-bf16-stride28")}}
-"""mode: (which run it reads, the reading settings it sets on that run's own)."""
+    "fast-bf16", "fast-head-bf16", "fast-head-bf16-stride24", "fast-head-bf16-stride28")},
+    **{f"{mode}-all-tiles": READINGS[mode] for mode in (
+        "fast-head-bf16-stride24", "fast-head-bf16-stride28")}}
+"""mode: (which run it reads, the reading settings it sets on that run's own); an -all-tiles
+mode reads the median frame's tiles too (read_background_tiles off)."""
 NOT_BLOCKS = ("background", "arm", "rod", "effector")
 
 
@@ -202,6 +208,8 @@ def main(args: Args) -> dict:
           f"{'yes' if bf16 else 'no (the -bf16 modes run in float32)'}")
     readers = {mode: with_reading(models[MODES[mode][0]], MODES[mode][1]).eval()
                for mode in args.modes}
+    for mode, reader in readers.items():
+        reader.read_background_tiles = not mode.endswith("-all-tiles")
     memo_modes = {m: r for m, r in readers.items() if m.endswith("-memo")}
     seconds = {**_latencies({m: r for m, r in readers.items() if m not in memo_modes},
                             frames, args.timed),

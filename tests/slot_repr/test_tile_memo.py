@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
+from slot_repr import tiling
 from slot_repr.modules import to_model_input
 from slot_repr.objects import FrozenObjects, memo_for
 from slot_repr.registry import build
 from slot_repr.slot_autoencoder import SlotAttentionConfig
-from slot_repr import tiling
 from slot_repr.tiling import TileMemo, tile_layout
 from slot_repr.wrappers import FrozenFeatures
 
@@ -126,7 +126,7 @@ def test_tiles_that_show_the_median_frame_are_read_once_and_change_no_value(monk
     assert counts[0] == tiles  # the median frame's tiles, once
     assert all(0 < n < tiles for n in counts[1:])  # then only those the patch touches
     assert model.background_tiles(x.device) is model.background_tiles(x.device)
-    monkeypatch.setattr(model, "background_tiles", lambda device: None)
+    model.read_background_tiles = False
     for a, b in zip(fast, [model.read(frame[None]) for frame in x], strict=True):
         for key in ("masks", "slots", "count"):
             assert torch.equal(a[key], b[key])

@@ -391,13 +391,19 @@ class SlotAttentionAutoEncoder(nn.Module):
         out = self(image)
         return {**out, "masks": self.posterior(out, image)}
 
+    read_background_tiles = True
+    """Whether the fast reading takes the median frame's tiles from :meth:`background_tiles`
+    (the same values; False reads every tile, as benchmarks compare)."""
+
     def background_tiles(self, device: torch.device) -> BackgroundTiles | None:
         """The fast reading's :class:`~slot_repr.tiling.BackgroundTiles` of this model's median
         frame under its reading, made again whenever the reading, the device or any weight
         or buffer changed (their version counters); None in training mode (slot noise), for
-        a ``crop_context`` model and without a median frame."""
+        a ``crop_context`` model, without a median frame and without
+        :attr:`read_background_tiles`."""
         c = self.config
-        if self.training or not self.uses_background or c.training.crop_context:
+        if (self.training or not self.uses_background or c.training.crop_context
+                or not self.read_background_tiles):
             return None
         key = (c.reading, str(device),
                tuple(t._version for t in itertools.chain(self.parameters(), self.buffers())))
