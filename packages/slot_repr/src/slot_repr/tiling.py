@@ -178,7 +178,7 @@ def read_tiled(model, image: torch.Tensor, max_segments: int, merge_iou: float,
         parts.append({**segments(labels, out["slots"], layout, k, max_segments, merge_iou,
                                  _pixels(crops), merge_colour),
                       "recon": tile_recon[:, owner, :, ly, lx].permute(2, 3, 0, 1)})
-    return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
+    return _joined(parts)
 
 
 MaskLogits = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
@@ -335,6 +335,14 @@ def read_fast(model, image: torch.Tensor, max_segments: int, merge_iou: float,
             pixels = _pixels(crops)
         parts.append(segments(labels, slots, layout, k, max_segments, merge_iou, pixels,
                               merge_colour))
+    return _joined(parts)
+
+
+def _joined(parts: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """The passes' outputs as one batch (one pass's as they are: a frame's masks are 4.7 MB,
+    and copying them cost a CPU core 1-3 ms)."""
+    if len(parts) == 1:
+        return parts[0]
     return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
 
 
