@@ -398,15 +398,15 @@ class SlotAttentionAutoEncoder(nn.Module):
     def background_tiles(self, device: torch.device) -> BackgroundTiles | None:
         """The fast reading's :class:`~slot_repr.tiling.BackgroundTiles` of this model's median
         frame under its reading, made again whenever the reading, the device or any weight
-        or buffer changed (their version counters); None in training mode (slot noise), for
+        or buffer changed (their storage or version counter); None in training mode (slot noise), for
         a ``crop_context`` model, without a median frame and without
         :attr:`read_background_tiles`."""
         c = self.config
         if (self.training or not self.uses_background or c.training.crop_context
                 or not self.read_background_tiles):
             return None
-        key = (c.reading, str(device),
-               tuple(t._version for t in itertools.chain(self.parameters(), self.buffers())))
+        key = (c.reading, str(device), tuple((t.data_ptr(), t._version) for t in
+                                             itertools.chain(self.parameters(), self.buffers())))
         if getattr(self, "_background_key", None) != key:
             layout = tile_layout(tuple(c.image_size), tuple(c.training.train_crop),
                                  c.reading.tile_stride)
