@@ -108,10 +108,12 @@ class MaskHead(nn.Module):
     def _logits(self, attn: torch.Tensor, colours: torch.Tensor) -> torch.Tensor:
         n, k, p = attn.shape
         scalars, mean, posterior = pixel_features(attn, colours)
-        first = _channels_first(self.scalars, scalars.view(5, -1)).view(-1, n, k, p)
+        first = (self.scalars.weight @ scalars.view(5, -1)).view(-1, n, k, p)
         pixel = self.pixel.weight @ colours.reshape(-1, 3).T  # [H, N * P]
-        slot = self.slot.weight @ mean.reshape(-1, 3).T  # [H, N * K]
-        first += pixel.view(-1, n, 1, p) + slot.view(-1, n, k, 1)
+        slot = torch.addmm(self.scalars.bias[:, None], self.slot.weight,
+                           mean.reshape(-1, 3).T)  # [H, N * K], with the first bias
+        first += pixel.view(-1, n, 1, p)  # in place: no [H, N, K, P] sum is made
+        first += slot.view(-1, n, k, 1)
         x = first.view(len(first), -1)
         for layer in self.rest:
             x = x.relu_() if isinstance(layer, nn.ReLU) else _channels_first(layer, x)
