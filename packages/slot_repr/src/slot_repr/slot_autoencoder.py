@@ -398,8 +398,8 @@ class SlotAttentionAutoEncoder(nn.Module):
     def background_tiles(self, device: torch.device) -> BackgroundTiles | None:
         """The fast reading's :class:`~slot_repr.tiling.BackgroundTiles` of this model's median
         frame under its reading, made again whenever the reading, the device or any weight
-        or buffer changed (their storage or version counter); None in training mode (slot noise), for
-        a ``crop_context`` model, without a median frame and without
+        or buffer changed (their storage or version counter); None in training mode (slot
+        noise), for a ``crop_context`` model, without a median frame and without
         :attr:`read_background_tiles`."""
         c = self.config
         if (self.training or not self.uses_background or c.training.crop_context
