@@ -144,7 +144,9 @@ def test_the_median_frames_reading_is_made_again_when_the_model_changes():
     changed = model.background_tiles(torch.device("cpu"))
     assert changed is not first
     after = model.read(x)
-    plain = model.read(x, TileMemo())  # a memo reads every tile of a first frame
+    model.read_background_tiles = False  # every tile read with the changed weights
+    plain = model.read(x)
+    model.read_background_tiles = True
     assert torch.equal(after["slots"], plain["slots"])
     assert not torch.equal(after["slots"], before["slots"])
     model.fit_background(frames[::-1].copy())

@@ -276,6 +276,10 @@ class SlotAttentionAutoEncoder(nn.Module):
     crops with ``config.training.train_crop``).
     """
 
+    read_background_tiles = True
+    """Whether the fast reading takes the median frame's tiles from :meth:`background_tiles`
+    (the same values; False reads every tile, as benchmarks compare)."""
+
     def __init__(self, config: SlotAttentionConfig):
         super().__init__()
         self.config = c = config
@@ -390,10 +394,6 @@ class SlotAttentionAutoEncoder(nn.Module):
                              self.background_tiles(image.device))
         out = self(image)
         return {**out, "masks": self.posterior(out, image)}
-
-    read_background_tiles = True
-    """Whether the fast reading takes the median frame's tiles from :meth:`background_tiles`
-    (the same values; False reads every tile, as benchmarks compare)."""
 
     def background_tiles(self, device: torch.device) -> BackgroundTiles | None:
         """The fast reading's :class:`~slot_repr.tiling.BackgroundTiles` of this model's median
